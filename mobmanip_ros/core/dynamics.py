@@ -1,0 +1,143 @@
+"""Rigid-body dynamics: the arm (Eq. 8, 31), the platform in wheel space (Eq. 9-10), combined (Eq. 11).
+
+The arm terms come from pinocchio (CRBA, Coriolis matrix, generalized
+gravity, RNEA, joint torque regressor). The platform's wheel-space model is
+derived from its Lagrangian (see ``PlatformDynamics``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from mobmanip_ros.core.errors import finite_vector
+from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.robot_config import RobotConfig
+from mobmanip_ros.core.robot_model import placement_se3
+
+N_ARM = 6
+
+
+class ArmDynamics:
+    """Eq. 8: tau = H(q) q_dd + C(q, q_d) q_d + G(q), and the regressor of Eq. 31."""
+
+    def __init__(self, model: pin.Model) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.n = model.nv
+
+    def _state(self, q: ArrayLike, v: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+        qv = finite_vector("q", q, self.n)
+        vv = np.zeros(self.n) if v is None else finite_vector("q_dot", v, self.n)
+        return qv, vv
+
+    def mass_matrix(self, q: ArrayLike) -> NDArray[np.float64]:
+        """H(q), symmetric positive definite (CRBA fills the upper triangle)."""
+        qv, _ = self._state(q)
+        h = pin.crba(self.model, self.data, qv)
+        return np.triu(h) + np.triu(h, 1).T
+
+    def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
+        """C(q, q_d) such that H_dot - 2C is skew-symmetric."""
+        qv, vv = self._state(q, v)
+        return pin.computeCoriolisMatrix(self.model, self.data, qv, vv).copy()
+
+    def gravity(self, q: ArrayLike) -> NDArray[np.float64]:
+        """G(q)."""
+        qv, _ = self._state(q)
+        return pin.computeGeneralizedGravity(self.model, self.data, qv).copy()
+
+    def inverse_dynamics(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> NDArray[np.float64]:
+        """Joint torques for (q, q_d, q_dd) by RNEA."""
+        qv, vv = self._state(q, v)
+        return pin.rnea(self.model, self.data, qv, vv, finite_vector("q_ddot", a, self.n)).copy()
+
+    def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> NDArray[np.float64]:
+        """Joint accelerations under torques (ABA)."""
+        qv, vv = self._state(q, v)
+        return pin.aba(self.model, self.data, qv, vv, finite_vector("tau", tau, self.n)).copy()
+
+    def regressor(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> NDArray[np.float64]:
+        """W(q, q_d, q_dd) of Eq. 31, n x 10n: tau = W @ inertial_parameters().
+
+        Columns per link: m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz
+        (pinocchio's order; inertia about the joint-frame origin).
+        """
+        qv, vv = self._state(q, v)
+        return pin.computeJointTorqueRegressor(self.model, self.data, qv, vv,
+                                               finite_vector("q_ddot", a, self.n)).copy()
+
+    def inertial_parameters(self) -> NDArray[np.float64]:
+        """The model's own P of Eq. 29, stacked per link in the regressor's column order."""
+        return np.concatenate([self.model.inertias[j].toDynamicParameters() for j in range(1, self.model.njoints)])
+
+
+class PlatformDynamics:
+    """Eq. 9-10 in wheel space: T_M = J theta_dd + f theta_d + N.
+
+    Derivation (docs/paper-mapping.md): with body twist xi = J_c theta_d, the
+    kinetic energy is 1/2 xi^T diag(m, m, J_z) xi + 1/2 J_w |theta_d|^2, so the
+    wheel-space mass matrix is J = J_c^T diag(m, m, J_z) J_c + J_w I. For the
+    X-arranged wheels its entries are the paper's A, B, C, D with (W+L)^2 in
+    place of the printed (W+L), in wheel order FL, FR, RL, RR.
+
+    ``m`` is the whole translating mass (platform plus the arm it carries),
+    ``J_z`` the platform's yaw inertia plus the arm's mass at its mount radius.
+    N is rolling resistance mu R F_N sign(theta_d) with F_N = m g / 4 per wheel
+    (assumption (b) of §2.1), its sign smoothed by tanh over ``sign_velocity``.
+    """
+
+    def __init__(self, cfg: RobotConfig, mecanum: MecanumKinematics, sign_velocity: float = 0.05) -> None:
+        p = cfg.platform
+        arm_mass = float(np.sum(cfg.arm.mass))
+        mount_xy = placement_se3(cfg.arm.mount).translation[:2]
+        self.translating_mass = p.mass + arm_mass
+        self.yaw_inertia = p.yaw_inertia + arm_mass * float(mount_xy @ mount_xy)
+        self.wheel_inertia = p.wheel_inertia
+        self.viscous_friction = np.asarray(p.wheel_viscous_friction, dtype=float)
+        self.wheel_radius = p.wheel_radius
+        g = float(np.linalg.norm(cfg.gravity))
+        self.rolling_torque = p.rolling_resistance_coefficient * p.wheel_radius * self.translating_mass * g / 4.0
+        self.sign_velocity = sign_velocity
+        jc = mecanum.forward_matrix
+        body = np.diag([self.translating_mass, self.translating_mass, self.yaw_inertia])
+        self._mass = jc.T @ body @ jc + self.wheel_inertia * np.eye(4)
+
+    def mass_matrix(self) -> NDArray[np.float64]:
+        """J of Eq. 10 (4x4, kg m^2), wheel order A-D."""
+        return self._mass.copy()
+
+    def resistance(self, wheel_rates: ArrayLike, manipulator_force: float = 0.0) -> NDArray[np.float64]:
+        """N of Eq. 10: rolling resistance plus R F_rd / 4 of the arm's push along the motion (Eq. 9)."""
+        rates = finite_vector("wheel_rates", wheel_rates, 4)
+        return (self.rolling_torque * np.tanh(rates / self.sign_velocity)
+                + self.wheel_radius * manipulator_force / 4.0)
+
+    def inverse_dynamics(self, wheel_rates: ArrayLike, wheel_accelerations: ArrayLike,
+                         manipulator_force: float = 0.0) -> NDArray[np.float64]:
+        """Wheel torques T_M (N m) of Eq. 10."""
+        rates = finite_vector("wheel_rates", wheel_rates, 4)
+        acc = finite_vector("wheel_accelerations", wheel_accelerations, 4)
+        return self._mass @ acc + self.viscous_friction * rates + self.resistance(rates, manipulator_force)
+
+
+class CombinedDynamics:
+    """Eq. 11: the block-diagonal model [T_M; tau] of wheels and arm, used for feed-forward."""
+
+    def __init__(self, platform: PlatformDynamics, arm: ArmDynamics) -> None:
+        self.platform = platform
+        self.arm = arm
+
+    def inverse_dynamics(self, q_arm: ArrayLike, velocities: ArrayLike, accelerations: ArrayLike) -> NDArray[np.float64]:
+        """Actuator torques (wheels A-D, arm joints) for actuator velocities and accelerations (10 each)."""
+        v = finite_vector("velocities", velocities, 10)
+        a = finite_vector("accelerations", accelerations, 10)
+        return np.concatenate([self.platform.inverse_dynamics(v[:4], a[:4]),
+                               self.arm.inverse_dynamics(q_arm, v[4:], a[4:])])
+
+    def mass_matrix(self, q_arm: ArrayLike) -> NDArray[np.float64]:
+        """The 10x10 block-diagonal inertia of Eq. 11."""
+        out = np.zeros((10, 10))
+        out[:4, :4] = self.platform.mass_matrix()
+        out[4:, 4:] = self.arm.mass_matrix(q_arm)
+        return out

@@ -1,0 +1,1 @@
+"""Command-line tools (URDF export, identification, experiments, benchmarks) on the core."""

@@ -1,0 +1,48 @@
+"""Shared fixtures: the package's robot description and models built from it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobmanip_ros.core.dynamics import ArmDynamics, PlatformDynamics
+from mobmanip_ros.core.kinematics import WholeBodyKinematics
+from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
+from mobmanip_ros.core.robot_model import RobotModel
+from mobmanip_ros.resources import config_file
+
+
+@pytest.fixture(scope="session")
+def robot_config() -> RobotConfig:
+    return load_robot_config(config_file("robot.yaml"))
+
+
+@pytest.fixture(scope="session")
+def robot_model(robot_config: RobotConfig) -> RobotModel:
+    return RobotModel.from_config(robot_config)
+
+
+@pytest.fixture(scope="session")
+def mecanum(robot_config: RobotConfig) -> MecanumKinematics:
+    p = robot_config.platform
+    return MecanumKinematics(p.wheel_radius, p.half_wheelbase, p.half_track)
+
+
+@pytest.fixture(scope="session")
+def kinematics(robot_model: RobotModel, mecanum: MecanumKinematics) -> WholeBodyKinematics:
+    return WholeBodyKinematics(robot_model, mecanum)
+
+
+@pytest.fixture(scope="session")
+def arm_dynamics(robot_model: RobotModel) -> ArmDynamics:
+    return ArmDynamics(robot_model.arm)
+
+
+@pytest.fixture(scope="session")
+def platform_dynamics(robot_config: RobotConfig, mecanum: MecanumKinematics) -> PlatformDynamics:
+    return PlatformDynamics(robot_config, mecanum)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20221215)
