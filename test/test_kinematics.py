@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from mobmanip_ros.core.errors import NonFiniteInputError
-from mobmanip_ros.core.odometry import integrate_twist
+from mobmanip_ros.core.odometry import apply_body_displacement, integrate_twist
 from mobmanip_ros.core.robot_model import placement_se3
 
 
@@ -65,6 +65,12 @@ def test_whole_body_chain_eq7(kinematics, robot_config, rng) -> None:
         assert kinematics.tcp_pose(base, q).isApprox(expected, 1e-10)
 
 
+def tcp_after(kinematics, base, q, rates, t):
+    """TCP pose after driving the actuators at ``rates`` for ``t`` seconds (t may be negative)."""
+    moved_base = apply_body_displacement(base, kinematics.mecanum.body_twist(rates[:4]) * t)
+    return kinematics.tcp_pose(moved_base, q + rates[4:] * t)
+
+
 def test_whole_body_jacobian_against_finite_differences(kinematics, rng) -> None:
     eps = 1e-6
     for _ in range(10):
@@ -72,12 +78,7 @@ def test_whole_body_jacobian_against_finite_differences(kinematics, rng) -> None
         q = rng.uniform(-np.pi, np.pi, 6)
         rates = rng.normal(size=10)
 
-        def pose_after(t):
-            moved_base = integrate_twist(base, kinematics.mecanum.body_twist(rates[:4]), t) if t >= 0 else \
-                integrate_twist(base, -kinematics.mecanum.body_twist(rates[:4]), -t)
-            return kinematics.tcp_pose(moved_base, q + rates[4:] * t)
-
-        plus, minus = pose_after(eps), pose_after(-eps)
+        plus, minus = (tcp_after(kinematics, base, q, rates, t) for t in (eps, -eps))
         linear = (plus.translation - minus.translation) / (2 * eps)
         angular = pin.log3(plus.rotation @ minus.rotation.T) / (2 * eps)
         twist = kinematics.whole_body_jacobian(base, q) @ rates

@@ -128,7 +128,8 @@ class CombinedDynamics:
         self.platform = platform
         self.arm = arm
 
-    def inverse_dynamics(self, q_arm: ArrayLike, velocities: ArrayLike, accelerations: ArrayLike) -> NDArray[np.float64]:
+    def inverse_dynamics(self, q_arm: ArrayLike, velocities: ArrayLike,
+                         accelerations: ArrayLike) -> NDArray[np.float64]:
         """Actuator torques (wheels A-D, arm joints) for actuator velocities and accelerations (10 each)."""
         v = finite_vector("velocities", velocities, 10)
         a = finite_vector("accelerations", accelerations, 10)

@@ -16,8 +16,14 @@ import pinocchio as pin
 
 from mobmanip_ros.core.mecanum import CONTACT_SIGN
 from mobmanip_ros.core.robot_config import RobotConfig
-from mobmanip_ros.core.robot_model import ARM_BASE_FRAME, FLANGE_FRAME, TCP_FRAME, arm_dh_transforms, arm_link_inertia, \
-    placement_se3
+from mobmanip_ros.core.robot_model import (
+    ARM_BASE_FRAME,
+    FLANGE_FRAME,
+    TCP_FRAME,
+    arm_dh_transforms,
+    arm_link_inertia,
+    placement_se3,
+)
 
 _FMT = "{:.17g}"
 
@@ -77,7 +83,7 @@ def robot_urdf(cfg: RobotConfig, name: str = "mobmanip") -> str:
     _visual(base, "box", pin.SE3(np.eye(3), np.array([0.0, 0.0, p.height / 2 + p.wheel_radius / 2])),
             size=_vec([p.length, p.width, p.height - p.wheel_radius]))
     disc = pin.SE3(pin.utils.rotate("x", np.pi / 2), np.zeros(3))
-    for name_i, sign in zip(p.wheel_names, CONTACT_SIGN):
+    for name_i, sign in zip(p.wheel_names, CONTACT_SIGN, strict=True):
         link = name_i.removesuffix("_joint") + "_link"
         ET.SubElement(robot, "link", name=link)
         wheel = robot.find(f"link[@name='{link}']")

@@ -1,0 +1,29 @@
+"""ament_python build of mobmanip_ros: executables go to lib/mobmanip_ros for ``ros2 run``."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "mobmanip_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="mobmanip_ros developers",
+    maintainer_email="mobmanip@example.com",
+    description="Null-space task arbitration and hybrid torque control of a mecanum mobile manipulator",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "export_urdf = mobmanip_ros.tools.export_urdf:main",
+        ],
+    },
+)
