@@ -23,6 +23,10 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
+            "fake_hardware = mobmanip_ros.nodes.fake_hardware:main",
+            "wheel_odometry = mobmanip_ros.nodes.wheel_odometry:main",
+            "arm_joint_state = mobmanip_ros.nodes.arm_joint_state:main",
+            "sim = mobmanip_ros.nodes.sim:main",
             "export_urdf = mobmanip_ros.tools.export_urdf:main",
         ],
     },

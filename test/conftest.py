@@ -46,3 +46,9 @@ def platform_dynamics(robot_config: RobotConfig, mecanum: MecanumKinematics) -> 
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20221215)
+
+
+@pytest.fixture(scope="session")
+def robot_layout(robot_config: RobotConfig):
+    from mobmanip_ros.hardware.drives import load_drive_layout
+    return load_drive_layout(config_file("drives.yaml"), robot_config.actuator_names)

@@ -1,0 +1,1 @@
+"""CAN hardware layer: ODrive CAN Simple codec, drive layout, bus factory and feedback tracking (no rclpy)."""

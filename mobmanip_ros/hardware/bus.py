@@ -1,0 +1,17 @@
+"""Open the CAN buses: ``socketcan`` on the robot, python-can's in-process ``virtual`` bus in tests and sim."""
+from __future__ import annotations
+
+import can
+
+REFUSED_INTERFACES = ("udp_multicast",)
+"""Interfaces that would put CAN traffic on the host network."""
+
+
+def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages: bool = False) -> can.BusABC:
+    """A python-can bus; refuses multicast transports. For socketcan the bitrate is set by ``ip link``."""
+    if interface in REFUSED_INTERFACES:
+        raise ValueError(f"CAN interface {interface!r} multicasts on the host network; use socketcan or virtual")
+    kwargs: dict = {"interface": interface, "channel": channel, "receive_own_messages": receive_own_messages}
+    if interface not in ("socketcan", "virtual"):
+        kwargs["bitrate"] = int(bitrate)
+    return can.Bus(**kwargs)

@@ -1,0 +1,188 @@
+"""ODrive CAN Simple frames, packed and unpacked by cantools from ``config/odrive_cansimple.dbc``.
+
+Arbitration id = ``node_id << 5 | message_id`` (11-bit standard ids). Decoding
+never raises on bad input: a frame that is not ours, has the wrong length or
+carries a non-finite value comes back as a ``Rejected`` with its reason.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+
+import cantools
+
+from mobmanip_ros.resources import config_file
+
+NODE_ID_MAX = 0x3F
+FRAME_LENGTH = 8
+
+
+class MessageId(IntEnum):
+    HEARTBEAT = 0x001
+    SET_AXIS_STATE = 0x007
+    GET_ENCODER_ESTIMATES = 0x009
+    SET_CONTROLLER_MODE = 0x00B
+    SET_INPUT_TORQUE = 0x00E
+    GET_IQ = 0x014
+
+
+class AxisState(IntEnum):
+    """ODrive axis states used here."""
+
+    UNDEFINED = 0
+    IDLE = 1
+    CLOSED_LOOP_CONTROL = 8
+
+
+class ControlMode(IntEnum):
+    TORQUE_CONTROL = 1
+
+
+class InputMode(IntEnum):
+    PASSTHROUGH = 1
+
+
+AXIS_ERROR_WATCHDOG_TIMER_EXPIRED = 0x800
+"""ODrive 0.5 AxisError bit: no command within the watchdog timeout."""
+
+
+@dataclass(frozen=True)
+class EncoderEstimate:
+    node_id: int
+    position: float   # turns (motor)
+    velocity: float   # turns/s (motor)
+
+
+@dataclass(frozen=True)
+class IqFeedback:
+    node_id: int
+    setpoint: float   # A
+    measured: float   # A
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    node_id: int
+    axis_error: int
+    axis_state: int
+    motor_error: bool = False
+    encoder_error: bool = False
+    controller_error: bool = False
+
+
+@dataclass(frozen=True)
+class TorqueCommand:
+    node_id: int
+    torque: float     # N*m (motor)
+
+
+@dataclass(frozen=True)
+class AxisStateRequest:
+    node_id: int
+    state: int
+
+
+@dataclass(frozen=True)
+class ControllerModeRequest:
+    node_id: int
+    control_mode: int
+    input_mode: int
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A frame the decoder would not accept, and why (one of ``REJECT_REASONS``)."""
+
+    arbitration_id: int
+    reason: str
+
+
+REJECT_REASONS = ("extended_id", "remote_frame", "unknown_message", "wrong_length", "non_finite", "unknown_node")
+
+Decoded = EncoderEstimate | IqFeedback | Heartbeat | TorqueCommand | AxisStateRequest | ControllerModeRequest
+
+
+def arbitration_id(node_id: int, message: MessageId) -> int:
+    """The 11-bit id of ``message`` for axis ``node_id``."""
+    if not 0 <= node_id <= NODE_ID_MAX:
+        raise ValueError(f"CAN Simple node id must be 0..{NODE_ID_MAX}, got {node_id}")
+    return (node_id << 5) | int(message)
+
+
+def split_arbitration_id(can_id: int) -> tuple[int, int]:
+    """(node_id, message id) of an 11-bit CAN Simple id."""
+    return can_id >> 5, can_id & 0x1F
+
+
+class CanSimpleCodec:
+    """Encode and decode the CAN Simple messages this package uses."""
+
+    def __init__(self, dbc_path: str | Path | None = None) -> None:
+        self._db = cantools.database.load_file(str(dbc_path or config_file("odrive_cansimple.dbc")))
+        self._by_id = {m.frame_id: m for m in self._db.messages}
+        missing = {int(m) for m in MessageId} - set(self._by_id)
+        if missing:
+            raise ValueError(f"DBC lacks CAN Simple messages {sorted(missing)}")
+
+    def _encode(self, node_id: int, message: MessageId, signals: dict[str, float]) -> tuple[int, bytes]:
+        return arbitration_id(node_id, message), self._by_id[int(message)].encode(signals, scaling=False)
+
+    def encode_torque(self, node_id: int, torque: float) -> tuple[int, bytes]:
+        if not math.isfinite(torque):
+            raise ValueError(f"torque command for node {node_id} is not finite: {torque}")
+        return self._encode(node_id, MessageId.SET_INPUT_TORQUE, {"Input_Torque": torque})
+
+    def encode_axis_state(self, node_id: int, state: AxisState) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.SET_AXIS_STATE, {"Axis_Requested_State": int(state)})
+
+    def encode_controller_mode(self, node_id: int, control: ControlMode = ControlMode.TORQUE_CONTROL,
+                               input_mode: InputMode = InputMode.PASSTHROUGH) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.SET_CONTROLLER_MODE,
+                            {"Control_Mode": int(control), "Input_Mode": int(input_mode)})
+
+    def encode_encoder_estimate(self, node_id: int, position: float, velocity: float) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.GET_ENCODER_ESTIMATES, {"Pos_Estimate": position,
+                                                                       "Vel_Estimate": velocity})
+
+    def encode_iq(self, node_id: int, setpoint: float, measured: float) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.GET_IQ, {"Iq_Setpoint": setpoint, "Iq_Measured": measured})
+
+    def encode_heartbeat(self, node_id: int, axis_error: int, axis_state: int) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.HEARTBEAT, {
+            "Axis_Error": axis_error, "Axis_State": axis_state, "Motor_Error_Flag": 0, "Encoder_Error_Flag": 0,
+            "Controller_Error_Flag": 0, "Trajectory_Done_Flag": 0})
+
+    def decode(self, can_id: int, data: bytes, *, is_extended: bool = False,
+               is_remote: bool = False) -> Decoded | Rejected:
+        """Decode one frame; never raises."""
+        if is_extended:
+            return Rejected(can_id, "extended_id")
+        if is_remote:
+            return Rejected(can_id, "remote_frame")
+        node_id, message_id = split_arbitration_id(can_id)
+        message = self._by_id.get(message_id)
+        if message is None:
+            return Rejected(can_id, "unknown_message")
+        if len(data) != FRAME_LENGTH:
+            return Rejected(can_id, "wrong_length")
+        s = message.decode(bytes(data), scaling=False, decode_choices=False)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in s.values()):
+            return Rejected(can_id, "non_finite")
+        match MessageId(message_id):
+            case MessageId.GET_ENCODER_ESTIMATES:
+                return EncoderEstimate(node_id, float(s["Pos_Estimate"]), float(s["Vel_Estimate"]))
+            case MessageId.GET_IQ:
+                return IqFeedback(node_id, float(s["Iq_Setpoint"]), float(s["Iq_Measured"]))
+            case MessageId.HEARTBEAT:
+                return Heartbeat(node_id, int(s["Axis_Error"]), int(s["Axis_State"]), bool(s["Motor_Error_Flag"]),
+                                 bool(s["Encoder_Error_Flag"]), bool(s["Controller_Error_Flag"]))
+            case MessageId.SET_INPUT_TORQUE:
+                return TorqueCommand(node_id, float(s["Input_Torque"]))
+            case MessageId.SET_AXIS_STATE:
+                return AxisStateRequest(node_id, int(s["Axis_Requested_State"]))
+            case MessageId.SET_CONTROLLER_MODE:
+                return ControllerModeRequest(node_id, int(s["Control_Mode"]), int(s["Input_Mode"]))
+            case _:
+                return Rejected(can_id, "unknown_message")

@@ -1,0 +1,1 @@
+"""rclpy nodes: thin adapters from topics and CAN frames to the core."""

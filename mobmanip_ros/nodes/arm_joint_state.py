@@ -1,0 +1,32 @@
+"""``arm_joint_state``: arm drive feedback -> /joint_states (effort from motor current by Eq. 38)."""
+from __future__ import annotations
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from mobmanip_ros.hardware.feedback import JointSample
+from mobmanip_ros.ros import conversions
+from mobmanip_ros.ros.can_feedback_node import CanFeedbackNode
+
+
+class ArmJointState(CanFeedbackNode):
+    NODE_NAME = "arm_joint_state"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, "arm", [], **kwargs)
+        self._names = self.robot.arm.joint_names
+        self._pub = self.create_publisher(JointState, "/joint_states", 10)
+
+    def on_sample(self, sample: JointSample) -> None:
+        effort = sample.effort if np.all(np.isfinite(sample.effort)) else None
+        self._pub.publish(conversions.joint_state(conversions.stamp_from_seconds(sample.stamp), self._names,
+                                                  sample.position, sample.velocity, effort))
+
+
+def main(args: list[str] | None = None) -> None:
+    from mobmanip_ros.ros.spin import spin_nodes
+    raise SystemExit(spin_nodes(args, ArmJointState))
+
+
+if __name__ == "__main__":
+    main()

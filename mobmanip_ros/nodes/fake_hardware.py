@@ -1,0 +1,192 @@
+"""``fake_hardware``: the robot's ten drives on the CAN bus, backed by the simulated plant.
+
+Every control period it reads the host's frames (axis state, controller mode,
+torque commands) into the drive emulators, advances the plant by the elapsed
+wall time under the torques the powered axes apply (idle wheels: zero torque;
+idle arm joints: held by their brakes), then answers with encoder-estimate,
+Iq (current from torque by Eq. 38) and heartbeat frames, with the configured
+noise, latency and frame loss. Ground truth goes to
+/fake_hardware/ground_truth/{odom,tcp_pose} for tests.
+"""
+from __future__ import annotations
+
+import heapq
+import time
+
+import can
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from std_srvs.srv import SetBool
+
+from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus_load import check_bus_load
+from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
+from mobmanip_ros.hardware.drives import load_drive_layout
+from mobmanip_ros.hardware.protocol import CanSimpleCodec
+from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
+from mobmanip_ros.sim.disturbances import SlipSchedule
+from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
+
+SPECS = CAN_SPECS + [
+    ParameterSpec("physics_step", 0.002, "largest plant integration sub-step (s)", 1e-4, 0.01),
+    ParameterSpec("initial_arm_positions", [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
+                  "arm joint positions at start (rad)", length=6),
+    ParameterSpec("initial_base_pose", [0.0, 0.0, 0.0], "platform pose at start (x m, y m, yaw rad)", length=3),
+    ParameterSpec("slip_ratio", [0.8, 0.8, 0.8, 0.8], "slip ratio per wheel inside the slip windows (Eq. 14)",
+                  -1.0, 1.0, length=4),
+    ParameterSpec("slip_windows", [], "[start, end, ...] pairs of sim time (s) with slip", array_of=float),
+    ParameterSpec("slip_noise_std", 0.0, "std of random extra slip per wheel and period", 0.0, 1.0),
+    ParameterSpec("position_noise_std", 0.0, "encoder position noise std (rad)", 0.0, 1.0),
+    ParameterSpec("velocity_noise_std", 0.0, "encoder velocity noise std (rad/s)", 0.0, 10.0),
+    ParameterSpec("current_noise_std", 0.0, "motor current noise std (A)", 0.0, 10.0),
+    ParameterSpec("feedback_latency", 0.0, "delay from plant to bus (s)", 0.0, 1.0),
+    ParameterSpec("drop_probability", 0.0, "probability that a feedback frame is lost", 0.0, 1.0),
+    ParameterSpec("seed", 1, "random seed of noise, slip and frame loss", 0, 2**31 - 1),
+    ParameterSpec("payload_mass", 1.5, "payload at the flange the nominal model lacks (kg)", 0.0, 10.0),
+    ParameterSpec("payload_com", [0.0, 0.0, 0.05], "payload centre of mass in the flange frame (m)", length=3),
+    ParameterSpec("arm_viscous_friction", [0.8, 0.8, 0.6, 0.2, 0.2, 0.2], "joint viscous friction (N m s/rad)",
+                  0.0, 100.0, length=6),
+    ParameterSpec("arm_coulomb_friction", [1.5, 1.5, 1.0, 0.4, 0.4, 0.4], "joint Coulomb friction (N m)",
+                  0.0, 100.0, length=6),
+    ParameterSpec("ground_truth_rate", 50.0, "rate of the ground-truth topics (Hz)", 0.1, 1000.0),
+]
+MAX_CATCH_UP = 0.05
+"""s: a longer stall of the executor is not integrated in one go (the plant would jump)."""
+
+
+class FakeHardware(Node):
+    NODE_NAME = "fake_hardware"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        p = self.params = declare(self, SPECS)
+        robot = load_robot_config(config_path(p["robot_config"], "robot.yaml"))
+        layout = load_drive_layout(config_path(p["drives_config"], "drives.yaml"), robot.actuator_names)
+        for warning in check_bus_load(layout, p["control_rate"]):
+            self.get_logger().warning(warning)
+        self._drives = layout.drives
+        self._effort_limit = np.concatenate([np.full(4, robot.platform.wheel_effort_limit), robot.arm.effort_limit])
+        self.plant = MobileManipulatorPlant(
+            robot, PlantParameters(payload_mass=p["payload_mass"], payload_com=np.array(p["payload_com"]),
+                                   arm_viscous_friction=np.array(p["arm_viscous_friction"]),
+                                   arm_coulomb_friction=np.array(p["arm_coulomb_friction"])),
+            np.array(p["initial_base_pose"]), np.array(p["initial_arm_positions"]), max_step=p["physics_step"])
+        self._rng = np.random.default_rng(p["seed"])
+        self.slip = SlipSchedule(np.array(p["slip_ratio"]), p["slip_windows"], p["slip_noise_std"], self._rng)
+        self._slip_now = np.zeros(4)
+        codec = self._codec = CanSimpleCodec()
+        self._buses: dict[str, can.BusABC] = {}
+        self._emulators: dict[str, DriveBusEmulator] = {}
+        for bus, channel in (("wheels", p["wheel_bus_channel"]), ("arm", p["arm_bus_channel"])):
+            self._buses[bus] = open_bus(p["can_interface"], channel, layout.bitrate)
+            self._emulators[bus] = DriveBusEmulator(layout.on_bus(bus), codec, layout.command_timeout)
+        self._axes = [a for bus in ("wheels", "arm") for a in self._emulators[bus].axes]
+        self._outbox: list[tuple[float, int, str, int, bytes]] = []
+        self._sequence = 0
+        self._heartbeat_period = 1.0 / layout.heartbeat_rate
+        self._next_heartbeat = 0.0
+        self._last_tick = time.monotonic()
+        self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)
+        self._tcp_pub = self.create_publisher(PoseStamped, "/fake_hardware/ground_truth/tcp_pose", 10)
+        self.create_timer(1.0 / p["control_rate"], self._tick)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0 / p["ground_truth_rate"], self._publish_ground_truth)
+        self._feedback_enabled = True
+        self.create_service(SetBool, "~/set_feedback_enabled", self._set_feedback_enabled)
+
+    def applied_torques(self) -> np.ndarray:
+        """Joint torques the powered axes apply now, within the actuators' limits."""
+        tau = np.array([a.joint_torque() for a in self._axes])
+        return np.clip(tau, -self._effort_limit, self._effort_limit)
+
+    def _tick(self) -> None:
+        now_mono, now = time.monotonic(), time.time()
+        dt = min(now_mono - self._last_tick, MAX_CATCH_UP)
+        self._last_tick = now_mono
+        for bus, emulator in self._emulators.items():
+            while (msg := self._buses[bus].recv(timeout=0.0)) is not None:
+                emulator.handle(msg.arbitration_id, bytes(msg.data), now, is_extended=msg.is_extended_id,
+                                is_remote=msg.is_remote_frame)
+            emulator.enforce_watchdog(now)
+        tau = self.applied_torques()
+        braked = np.array([not a.powered for a in self._emulators["arm"].axes])
+        self._slip_now = self.slip.at(self.plant.state.time)
+        if dt > 0:
+            self.plant.step(tau, dt, self._slip_now, braked)
+        if self._feedback_enabled:
+            self._queue_feedback(now, tau)
+        self._flush(now)
+
+    def _queue_feedback(self, now: float, tau: np.ndarray) -> None:
+        p, s = self.params, self.plant.state
+        position = np.concatenate([s.wheel_angle, s.q])
+        velocity = np.concatenate([s.wheel_rate, s.q_dot])
+        position = position + self._rng.normal(0.0, p["position_noise_std"], 10)
+        velocity = velocity + self._rng.normal(0.0, p["velocity_noise_std"], 10)
+        current_noise = self._rng.normal(0.0, p["current_noise_std"], 10)
+        due = now + p["feedback_latency"]
+        heartbeat = now >= self._next_heartbeat
+        if heartbeat:
+            self._next_heartbeat = now + self._heartbeat_period
+        for i, (drive, axis) in enumerate(zip(self._drives, self._axes, strict=True)):
+            current = drive.current_from_torque(tau[i]) if axis.powered else 0.0
+            frames = [self._codec.encode_encoder_estimate(drive.node_id, drive.motor_turns(position[i]),
+                                                          drive.motor_turns(velocity[i])),
+                      self._codec.encode_iq(drive.node_id, current, current + current_noise[i])]
+            if heartbeat:
+                frames.append(self._codec.encode_heartbeat(drive.node_id, axis.error, axis.state))
+            for can_id, data in frames:
+                if p["drop_probability"] > 0 and self._rng.random() < p["drop_probability"]:
+                    continue
+                self._sequence += 1
+                heapq.heappush(self._outbox, (due, self._sequence, drive.bus, can_id, data))
+
+    def _flush(self, now: float) -> None:
+        while self._outbox and self._outbox[0][0] <= now:
+            _, _, bus, can_id, data = heapq.heappop(self._outbox)
+            try:
+                self._buses[bus].send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            except can.CanError as exc:
+                self.get_logger().error(f"cannot send feedback on {bus}: {exc}", throttle_duration_sec=1.0)
+
+    def _publish_ground_truth(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        self._odom_pub.publish(conversions.odometry("odom", "base_link", stamp, self.plant.state.base_pose,
+                                                    self.plant.body_twist(self._slip_now)))
+        self._tcp_pub.publish(conversions.pose_stamped("odom", stamp, self.plant.tcp_pose()))
+        self._publish_diagnostics(stamp)
+
+    def _publish_diagnostics(self, stamp) -> None:
+        slipping = self.slip.active(self.plant.state.time)
+        self._diagnostics_pub.publish(diagnostics.array(stamp, diagnostics.status(
+            "fake_hardware: plant", diagnostics.WARN if slipping else diagnostics.OK,
+            "wheels slipping" if slipping else "nominal", sim_time=f"{self.plant.state.time:.3f}",
+            slip_active=slipping, slip=" ".join(f"{x:.3f}" for x in self._slip_now),
+            feedback_enabled=self._feedback_enabled,
+            drives_powered=sum(a.powered for a in self._axes))))
+
+    def _set_feedback_enabled(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        """Fault injection: stop (or resume) every feedback frame, as a cut cable would."""
+        self._feedback_enabled = request.data
+        response.success, response.message = True, f"feedback {'enabled' if request.data else 'disabled'}"
+        self.get_logger().warning(response.message)
+        return response
+
+    def destroy_node(self) -> None:
+        for bus in self._buses.values():
+            bus.shutdown()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    from mobmanip_ros.ros.spin import spin_nodes
+    raise SystemExit(spin_nodes(args, FakeHardware))
+
+
+if __name__ == "__main__":
+    main()

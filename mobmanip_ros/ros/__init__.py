@@ -1,0 +1,1 @@
+"""ROS adapters shared by the nodes: parameters, message conversion, diagnostics, CAN plumbing."""

@@ -1,0 +1,104 @@
+"""Base of the nodes that turn one bus's drive feedback into ROS state (wheel odometry, arm joint state).
+
+python-can's notifier thread decodes every frame as it arrives and hands each
+complete sample to ``on_sample`` (publishing from that thread keeps the
+frame-to-message latency low). A timer checks freshness: a drive whose encoder
+frames stop for ``stale_timeout`` makes the node report STALE, and no sample is
+published until every drive reports again. ``/diagnostics`` carries the bus
+health: frames, rejected frames by reason, stale and faulted drives.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import can
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus_load import check_bus_load
+from mobmanip_ros.hardware.drives import load_drive_layout
+from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample
+from mobmanip_ros.hardware.protocol import CanSimpleCodec
+from mobmanip_ros.ros import diagnostics
+from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
+
+FEEDBACK_SPECS = [
+    ParameterSpec("stale_timeout", 0.05, "feedback older than this (s) is stale", 0.001, 10.0),
+    ParameterSpec("diagnostics_rate", 5.0, "rate of freshness checks and /diagnostics (Hz)", 0.1, 100.0),
+]
+
+
+class CanFeedbackNode(Node):
+    """Reads the feedback of the drives on ``bus`` ("wheels" or "arm")."""
+
+    def __init__(self, name: str, bus: str, extra_specs: list[ParameterSpec], **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.params = declare(self, CAN_SPECS + FEEDBACK_SPECS + extra_specs)
+        self.robot = load_robot_config(config_path(self.params["robot_config"], "robot.yaml"))
+        layout = load_drive_layout(config_path(self.params["drives_config"], "drives.yaml"),
+                                   self.robot.actuator_names)
+        for warning in check_bus_load(layout, self.params["control_rate"]):
+            self.get_logger().warning(warning)
+        self.bus_name = bus
+        self.tracker = FeedbackTracker(layout.on_bus(bus), CanSimpleCodec())
+        channel = self.params["wheel_bus_channel" if bus == "wheels" else "arm_bus_channel"]
+        self._channel = channel
+        self._bus = open_bus(self.params["can_interface"], channel, layout.bitrate)
+        self._stale: list[str] = [d.joint for d in self.tracker.drives]
+        self._callback_errors = 0
+        self._lock = threading.Lock()
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0 / self.params["diagnostics_rate"], self._check_health)
+        self._notifier = can.Notifier(self._bus, [self._on_frame])
+        self.context.on_shutdown(self._notifier.stop)  # no publishing into a context that is gone
+
+    def on_sample(self, sample: JointSample) -> None:
+        """Publish one complete sample (subclasses)."""
+        raise NotImplementedError
+
+    def _on_frame(self, msg: can.Message) -> None:
+        try:
+            if self.tracker.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp,
+                                   is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame):
+                with self._lock:
+                    self.on_sample(self.tracker.take_sample())
+        except Exception as exc:  # noqa: BLE001 - the notifier thread must survive any bad frame
+            self._callback_errors += 1
+            self.get_logger().error(f"feedback frame 0x{msg.arbitration_id:x} failed: {exc!r}",
+                                    throttle_duration_sec=1.0)
+
+    @property
+    def stale(self) -> bool:
+        return bool(self._stale)
+
+    def _check_health(self) -> None:
+        stale = self.tracker.stale_drives(time.time(), self.params["stale_timeout"])
+        if stale and not self._stale:
+            self.get_logger().warning(f"{self.bus_name} feedback stale: {', '.join(stale)}")
+        elif self._stale and not stale:
+            self.get_logger().info(f"{self.bus_name} feedback fresh again")
+        self._stale = stale
+        health = self.tracker.health()
+        faults = self.tracker.drive_faults()
+        rejected = sum(health.rejected.values())
+        if stale:
+            level, message = diagnostics.STALE, f"no feedback from {', '.join(stale)}"
+        elif faults:
+            level, message = diagnostics.ERROR, "; ".join(faults)
+        elif rejected or self._callback_errors:
+            level, message = diagnostics.WARN, f"{rejected} frames rejected"
+        else:
+            level, message = diagnostics.OK, "feedback fresh"
+        values = {f"rejected_{k}": v for k, v in sorted(health.rejected.items())}
+        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
+            f"{self.get_name()}: CAN {self.bus_name}", level, message, hardware_id=self._channel,
+            frames=health.frames, rejected=rejected, stale_drives=",".join(stale), faults=";".join(faults),
+            callback_errors=self._callback_errors, **values)))
+
+    def destroy_node(self) -> None:
+        self._notifier.stop()
+        self._bus.shutdown()
+        super().destroy_node()

@@ -1,0 +1,81 @@
+"""Arrays and poses <-> ROS messages (REP 103/105 frames, SI units)."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, PoseStamped, Quaternion
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+
+def stamp_from_seconds(seconds: float) -> Time:
+    sec = int(np.floor(seconds))
+    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+
+
+def seconds_from_stamp(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+
+
+def pose_from_se3(transform: pin.SE3) -> Pose:
+    pose = Pose()
+    t = transform.translation
+    pose.position.x, pose.position.y, pose.position.z = float(t[0]), float(t[1]), float(t[2])
+    q = pin.Quaternion(transform.rotation)
+    pose.orientation = Quaternion(x=float(q.x), y=float(q.y), z=float(q.z), w=float(q.w))
+    return pose
+
+
+def se3_from_pose(pose: Pose) -> pin.SE3:
+    q = pose.orientation
+    quat = pin.Quaternion(q.w, q.x, q.y, q.z)
+    norm = quat.norm()
+    if not np.isfinite(norm) or norm < 1e-9:
+        raise ValueError("orientation quaternion is zero or not finite")
+    quat.normalize()
+    return pin.SE3(quat.matrix(), np.array([pose.position.x, pose.position.y, pose.position.z]))
+
+
+def pose_stamped(frame_id: str, stamp: Time, transform: pin.SE3) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id, msg.header.stamp = frame_id, stamp
+    msg.pose = pose_from_se3(transform)
+    return msg
+
+
+def odometry(frame_id: str, child_frame_id: str, stamp: Time, pose: np.ndarray, twist: np.ndarray,
+             pose_covariance: list[float] | None = None, twist_covariance: list[float] | None = None) -> Odometry:
+    """Planar pose (x, y, yaw) in ``frame_id`` and body twist (v_x, v_y, omega) in ``child_frame_id``."""
+    msg = Odometry()
+    msg.header.frame_id, msg.header.stamp, msg.child_frame_id = frame_id, stamp, child_frame_id
+    msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
+    msg.pose.pose.orientation = yaw_quaternion(float(pose[2]))
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y = float(twist[0]), float(twist[1])
+    msg.twist.twist.angular.z = float(twist[2])
+    if pose_covariance is not None:
+        msg.pose.covariance = np.diag(pose_covariance).reshape(-1).tolist()
+    if twist_covariance is not None:
+        msg.twist.covariance = np.diag(twist_covariance).reshape(-1).tolist()
+    return msg
+
+
+def planar_pose(msg: Odometry) -> np.ndarray:
+    """(x, y, yaw) of an Odometry pose."""
+    q = msg.pose.pose.orientation
+    yaw = np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    return np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, yaw])
+
+
+def joint_state(stamp: Time, names: tuple[str, ...], position=None, velocity=None, effort=None) -> JointState:
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [] if position is None else [float(x) for x in position]
+    msg.velocity = [] if velocity is None else [float(x) for x in velocity]
+    msg.effort = [] if effort is None else [float(x) for x in effort]
+    return msg

@@ -1,0 +1,91 @@
+"""Drive layout, Eq. 38, bus-load arithmetic and the drive emulator's watchdog."""
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+import yaml
+
+from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus_load import bus_loads, check_bus_load, frame_bits
+from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
+from mobmanip_ros.hardware.drives import drive_layout_from_dict
+from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState, CanSimpleCodec
+from mobmanip_ros.resources import config_file
+
+
+@pytest.fixture
+def raw():
+    return yaml.safe_load(config_file("drives.yaml").read_text())
+
+
+def test_layout_puts_wheels_and_arm_on_separate_buses(robot_layout, robot_config) -> None:
+    assert [d.joint for d in robot_layout.on_bus("wheels")] == list(robot_config.platform.wheel_names)
+    assert [d.joint for d in robot_layout.on_bus("arm")] == list(robot_config.arm.joint_names)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d["drives"].pop(), "expected 10 entries"),
+    (lambda d: d["drives"][4].update(bus="body"), r"drives\.4\.bus"),
+    (lambda d: d["drives"][1].update(node_id=0), "node ids on bus 'wheels' must be unique"),
+    (lambda d: d["drives"][2].update(node_id=64), r"drives\.2\.node_id"),
+    (lambda d: d["drives"][0].update(torque_constant=0.0), r"drives\.0\.torque_constant: must be > 0"),
+])
+def test_bad_layouts_refused(raw, robot_config, mutate, message) -> None:
+    data = copy.deepcopy(raw)
+    mutate(data)
+    with pytest.raises(ConfigError, match=message):
+        drive_layout_from_dict(data, robot_config.actuator_names)
+
+
+def test_eq38_and_unit_round_trips(robot_layout) -> None:
+    d = robot_layout.drives[5]
+    assert d.torque_from_current(d.current_from_torque(12.5)) == pytest.approx(12.5)
+    assert d.joint_position(d.motor_turns(1.0)) == pytest.approx(1.0)
+    assert d.joint_position(1.0) == pytest.approx(2 * math.pi / d.gear_ratio)
+
+
+def test_frame_bits_from_the_can_frame_format() -> None:
+    # SOF 1 + id 11 + RTR/IDE/r0 3 + DLC 4 + data 64 + CRC 15 + delimiters/ACK 4 + EOF 7 + IFS 3 = 111;
+    # the 98 stuffable bits (SOF..CRC) add at most (98 - 1) // 4 = 24 stuff bits.
+    assert frame_bits(8, worst_case=False) == 111
+    assert frame_bits(8) == 135
+
+
+def test_default_plan_stays_under_70_percent_at_250_hz(robot_layout) -> None:
+    loads = {b.bus: b for b in bus_loads(robot_layout, 250.0)}
+    # arm: 6 drives x (3 frames x 250 Hz + 10 Hz heartbeat) = 4560 frames/s x 135 bit = 61.6 %.
+    assert loads["arm"].frames_per_second == 6 * (3 * 250 + 10)
+    assert loads["arm"].load == pytest.approx(4560 * 135 / 1e6)
+    assert check_bus_load(robot_layout, 250.0) == []
+
+
+def test_overloaded_plan_is_warned_or_refused(robot_layout) -> None:
+    assert any("arm" in w for w in check_bus_load(robot_layout, 300.0))   # 6 x 910 x 135 bit = 73.7 %: warned
+    assert check_bus_load(robot_layout, 280.0) == []                       # 68.9 %: fine
+    with pytest.raises(ValueError, match="cannot carry"):
+        check_bus_load(robot_layout, 500.0)                               # arm 123 %: refused
+
+
+def test_multicast_transport_refused() -> None:
+    with pytest.raises(ValueError, match="multicasts"):
+        open_bus("udp_multicast", "239.0.0.1", 1e6)
+
+
+def test_emulator_applies_torque_only_when_enabled_and_watchdog_trips(robot_layout) -> None:
+    codec = CanSimpleCodec()
+    bus = DriveBusEmulator(robot_layout.on_bus("wheels"), codec, watchdog_timeout=0.1)
+    bus.handle(*codec.encode_torque(0, 2.0), now=0.0)
+    assert bus.axes[0].joint_torque() == 0.0                 # idle: unpowered
+    bus.handle(*codec.encode_controller_mode(0), now=0.0)
+    bus.handle(*codec.encode_axis_state(0, AxisState.CLOSED_LOOP_CONTROL), now=0.0)
+    bus.handle(*codec.encode_torque(0, 2.0), now=0.01)
+    assert bus.axes[0].joint_torque() == 2.0
+    bus.enforce_watchdog(0.05)
+    assert bus.axes[0].powered
+    bus.enforce_watchdog(0.2)                                 # no command for 0.19 s > 0.1 s
+    assert not bus.axes[0].powered and bus.axes[0].error & AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+    bus.handle(0x7FF, bytes(3), now=0.3)
+    assert bus.rejected == 1

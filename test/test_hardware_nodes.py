@@ -1,0 +1,184 @@
+"""Closed-loop tests of the hardware path on the fake hardware: odometry, joint states, staleness, bus health."""
+from __future__ import annotations
+
+import time
+
+import can
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from harness import BusDriver, RosGraph, wheel_twist_tracker
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from mobmanip_ros.nodes.arm_joint_state import ArmJointState
+from mobmanip_ros.nodes.fake_hardware import FakeHardware
+from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
+from mobmanip_ros.ros.conversions import planar_pose
+
+ODOM, TRUTH, DIAG = "/odom", "/fake_hardware/ground_truth/odom", "/diagnostics"
+
+
+def record_state_topics(g: RosGraph) -> None:
+    g.probe.record(ODOM, Odometry)
+    g.probe.record(TRUTH, Odometry)
+    g.probe.record(DIAG, DiagnosticArray)
+    g.probe.record("/joint_states", JointState)
+    g.probe.record("/wheel_states", JointState)
+
+
+def drive(g: RosGraph, mecanum, robot_layout, profile, duration: float) -> float:
+    """Drive the platform along ``profile`` (body twist of time) for ``duration`` s; returns path length (m)."""
+    with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
+                   wheel_twist_tracker(mecanum, profile)):
+        t0 = time.monotonic()
+        path, last = 0.0, None
+        while time.monotonic() - t0 < duration:
+            time.sleep(0.05)
+            truth = g.probe.latest(TRUTH)
+            if truth is not None:
+                xy = planar_pose(truth)[:2]
+                path += 0.0 if last is None else float(np.linalg.norm(xy - last))
+                last = xy
+    time.sleep(0.5)  # drives idle, platform rolls out
+    return path
+
+
+def final_error(g: RosGraph) -> float:
+    odom, truth = planar_pose(g.probe.latest(ODOM)), planar_pose(g.probe.latest(TRUTH))
+    return float(np.linalg.norm(odom[:2] - truth[:2]))
+
+
+NOISY = {"position_noise_std": 1e-4, "velocity_noise_std": 1e-3, "seed": 7}
+
+
+def square(t: float) -> np.ndarray:
+    leg = int(t // 1.5) % 4
+    return 0.5 * np.array([(1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0)][leg], dtype=float)
+
+
+def circle(t: float) -> np.ndarray:
+    return np.array([0.5, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("profile, duration", [(square, 6.0), (circle, 6.3)], ids=["square", "circle"])
+def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout) -> None:
+    with RosGraph([FakeHardware, WheelOdometry], {**NOISY}) as g:
+        record_state_topics(g)
+        g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
+        path = drive(g, mecanum, robot_layout, profile, duration)
+        assert path > 2.5, f"the platform barely moved ({path:.2f} m)"
+        error = final_error(g)
+        assert error < 0.005 * path, f"odometry off by {error * 1000:.1f} mm after {path:.2f} m"
+        truth = planar_pose(g.probe.latest(TRUTH))
+        if profile is square:
+            assert np.linalg.norm(truth[:2]) < 0.1 * path  # a closed square returns near the start
+
+
+def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> None:
+    with RosGraph([FakeHardware, WheelOdometry], {"slip_windows": [1.0, 2.0], "slip_ratio": [0.8] * 4}) as g:
+        record_state_topics(g)
+        fake = g.nodes["fake_hardware"]
+        g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
+        errors: dict[str, list[float]] = {"before": [], "inside": [], "after": []}
+        reports: dict[str, list[bool]] = {"before": [], "inside": [], "after": []}
+        with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
+                       wheel_twist_tracker(mecanum, lambda t: np.array([0.4, 0.0, 0.0]))):
+            while (t := fake.plant.state.time) < 3.0:
+                time.sleep(0.05)
+                phase = "before" if t < 1.0 else "inside" if t < 2.0 else "after"
+                errors[phase].append(final_error(g))
+                status = [s for a in [g.probe.latest(DIAG)] if a for s in a.status if s.name == "fake_hardware: plant"]
+                if status:
+                    reports[phase].append(status[0].level == DiagnosticStatus.WARN)
+        assert max(errors["before"]) < 0.01
+        drift = np.mean(errors["after"][-5:])
+        assert drift > 0.15, f"0.8 slip over 1 s at 0.4 m/s must leave a drift near 0.3 m, got {drift:.3f}"
+        assert max(errors["after"]) - min(errors["after"][2:]) < 0.03, "drift must not grow outside the window"
+        assert any(reports["inside"]) and not any(reports["before"][:-1])
+
+
+def test_joint_states_match_the_true_arm(robot_layout, robot_config, arm_dynamics) -> None:
+    # No payload: the nominal model's gravity compensation is then exact and only the nudge moves the arm.
+    with RosGraph([FakeHardware, ArmJointState], {"payload_mass": 0.0}) as g:
+        record_state_topics(g)
+        fake = g.nodes["fake_hardware"]
+        g.wait_for(lambda: g.probe.latest("/joint_states") is not None, 5.0, "first /joint_states")
+        msg = g.probe.latest("/joint_states")
+        assert tuple(msg.name) == robot_config.arm.joint_names
+        np.testing.assert_allclose(msg.position, fake.plant.state.q, atol=1e-6)   # braked: held where put
+        nudge = np.array([0.0, 0.0, 0.0, 0.5, 0.0, -0.3])
+
+        def gravity_and_nudge(t, sample):   # nominal gravity compensation keeps the motion gentle
+            q = fake.params["initial_arm_positions"] if sample is None else sample.position
+            return arm_dynamics.gravity(q) + nudge
+
+        with BusDriver(g.channels["arm_bus_channel"], robot_layout.on_bus("arm"), gravity_and_nudge):
+            time.sleep(1.0)
+            msg = g.probe.latest("/joint_states")
+            lag = 0.05 * np.abs(fake.plant.state.q_dot) + 1e-4
+            assert np.all(np.abs(np.array(msg.position) - fake.plant.state.q) <= lag)
+            # Effort by Eq. 38 from the drives' current: the torque the drives apply.
+            np.testing.assert_allclose(msg.effort, fake.applied_torques()[4:], atol=0.1)
+        # Powered with these torques the brakes are off and the arm sags; idle again, the brakes hold it.
+        time.sleep(0.1)
+        held = np.array(g.probe.latest("/joint_states").position)
+        assert np.abs(held - fake.params["initial_arm_positions"]).max() > 0.05
+        time.sleep(0.3)
+        np.testing.assert_allclose(g.probe.latest("/joint_states").position, held, atol=1e-6)
+
+
+def node_level(g: RosGraph, name_prefix: str) -> int | None:
+    for arr in reversed([m for _, m in g.probe.messages[DIAG][-20:]]):
+        for s in arr.status:
+            if s.name.startswith(name_prefix):
+                return s.level[0] if isinstance(s.level, bytes) else s.level
+    return None
+
+
+def test_stale_feedback_reported_and_recovered() -> None:
+    params = {"stale_timeout": 0.05, "diagnostics_rate": 20.0}
+    with RosGraph([FakeHardware, WheelOdometry, ArmJointState], params) as g:
+        record_state_topics(g)
+        ok, stale = DiagnosticStatus.OK[0], DiagnosticStatus.STALE[0]
+        for node in ("wheel_odometry", "arm_joint_state"):
+            g.wait_for(lambda n=node: node_level(g, n) == ok, 5.0, f"{node} OK")
+        g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
+        t_cut = time.monotonic()
+        for node in ("wheel_odometry", "arm_joint_state"):
+            g.wait_for(lambda n=node: node_level(g, n) == stale, 1.0, f"{node} STALE")
+        assert time.monotonic() - t_cut < 0.5
+        time.sleep(0.2)
+        assert not g.probe.since(ODOM, time.monotonic() - 0.1), "no /odom while stale"
+        g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
+        for node in ("wheel_odometry", "arm_joint_state"):
+            g.wait_for(lambda n=node: node_level(g, n) == ok, 2.0, f"{node} OK again")
+        g.wait_for(lambda: bool(g.probe.since(ODOM, time.monotonic() - 0.1)), 1.0, "/odom again")
+
+
+def test_malformed_frames_are_counted_not_fatal_and_reset_works() -> None:
+    with RosGraph([FakeHardware, WheelOdometry], {"diagnostics_rate": 20.0}) as g:
+        record_state_topics(g)
+        g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
+        bus = can.Bus(interface="virtual", channel=g.channels["wheel_bus_channel"])
+        try:
+            bus.send(can.Message(arbitration_id=0x009, data=bytes(3), is_extended_id=False))     # short
+            bus.send(can.Message(arbitration_id=0x01F, data=bytes(8), is_extended_id=False))     # unknown message
+            bus.send(can.Message(arbitration_id=0x129, data=bytes(8), is_extended_id=False))     # node 9: not ours
+            bus.send(can.Message(arbitration_id=0x009, data=b"\x00\x00\xc0\x7f" + bytes(4),      # NaN position
+                                 is_extended_id=False))
+        finally:
+            bus.shutdown()
+
+        def counted() -> bool:
+            arr = g.probe.latest(DIAG)
+            values = {kv.key: kv.value for a in [arr] if a for s in a.status
+                      if s.name.startswith("wheel_odometry") for kv in s.values}
+            return all(values.get(f"rejected_{r}") == "1" for r in ("wrong_length", "unknown_message",
+                                                                     "unknown_node", "non_finite"))
+        g.wait_for(counted, 2.0, "rejected frames counted by reason")
+        count = len(g.probe.messages[ODOM])
+        g.wait_for(lambda: len(g.probe.messages[ODOM]) > count + 10, 2.0, "/odom keeps coming")
+        response = g.probe.call(Trigger, "/wheel_odometry/reset", Trigger.Request())
+        assert response.success

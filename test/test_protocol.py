@@ -1,0 +1,105 @@
+"""ODrive CAN Simple codec: documented examples byte for byte, round trips, and a fuzzed decoder."""
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mobmanip_ros.hardware.feedback import FeedbackTracker
+from mobmanip_ros.hardware.protocol import (
+    REJECT_REASONS,
+    AxisState,
+    AxisStateRequest,
+    CanSimpleCodec,
+    ControllerModeRequest,
+    EncoderEstimate,
+    Heartbeat,
+    IqFeedback,
+    MessageId,
+    Rejected,
+    TorqueCommand,
+    arbitration_id,
+    split_arbitration_id,
+)
+
+CODEC = CanSimpleCodec()
+
+
+def test_documented_arbitration_id_example() -> None:
+    # ODrive docs, "CAN Frame": axis 0x01 with command 0x0C gives 0x2C.
+    assert (0x01 << 5 | 0x0C) == 0x2C
+    assert arbitration_id(1, MessageId.SET_INPUT_TORQUE) == 0x2E
+    assert split_arbitration_id(0x2C) == (1, 0x0C)
+    with pytest.raises(ValueError):
+        arbitration_id(64, MessageId.HEARTBEAT)
+
+
+def test_documented_heartbeat_bytes() -> None:
+    # ODrive cansimple docs (generated from the official DBC): Axis_Error 1, Axis_State 11 (HOMING).
+    can_id, data = CODEC.encode_heartbeat(0, axis_error=1, axis_state=11)
+    assert can_id == 0x001 and data == b"\x01\x00\x00\x00\x0b\x00\x00\x00"
+    assert CODEC.decode(can_id, data) == Heartbeat(0, 1, 11)
+
+
+def test_float_signals_are_ieee754_little_endian() -> None:
+    # -2.5 as float32 little endian is 00 00 20 c0 (the same bytes third-party CAN Simple codecs document).
+    can_id, data = CODEC.encode_torque(1, -2.5)
+    assert can_id == 0x02E and data[:4] == bytes.fromhex("000020c0")
+    can_id, data = CODEC.encode_encoder_estimate(3, 1.25, -0.5)
+    assert can_id == (3 << 5 | 0x09) and data == struct.pack("<ff", 1.25, -0.5)
+
+
+@pytest.mark.parametrize("frame, expected", [
+    (CODEC.encode_torque(5, 3.5), TorqueCommand(5, 3.5)),
+    (CODEC.encode_axis_state(2, AxisState.CLOSED_LOOP_CONTROL), AxisStateRequest(2, 8)),
+    (CODEC.encode_controller_mode(4), ControllerModeRequest(4, 1, 1)),
+    (CODEC.encode_encoder_estimate(63, -12.75, 3.0), EncoderEstimate(63, -12.75, 3.0)),
+    (CODEC.encode_iq(0, 1.5, -0.25), IqFeedback(0, 1.5, -0.25)),
+    (CODEC.encode_heartbeat(7, 0x800, 1), Heartbeat(7, 0x800, 1)),
+])
+def test_round_trip_every_message(frame, expected) -> None:
+    assert CODEC.decode(*frame) == expected
+
+
+def test_non_finite_torque_is_refused_at_encode() -> None:
+    with pytest.raises(ValueError, match="not finite"):
+        CODEC.encode_torque(0, math.nan)
+
+
+@pytest.mark.parametrize("kwargs, data, reason", [
+    ({"is_extended": True}, bytes(8), "extended_id"),
+    ({"is_remote": True}, b"", "remote_frame"),
+    ({}, bytes(7), "wrong_length"),
+    ({}, bytes(9), "wrong_length"),
+    ({}, struct.pack("<ff", math.nan, 0.0), "non_finite"),
+])
+def test_bad_frames_are_rejected_with_reason(kwargs, data, reason) -> None:
+    assert CODEC.decode(0x009, data, **kwargs) == Rejected(0x009, reason)
+    assert CODEC.decode(0x01F, bytes(8)) == Rejected(0x01F, "unknown_message")
+
+
+@settings(max_examples=500, deadline=None)
+@given(can_id=st.integers(0, 0x7FF), data=st.binary(min_size=0, max_size=12), extended=st.booleans(),
+       remote=st.booleans())
+def test_fuzzed_frames_never_raise(can_id, data, extended, remote) -> None:
+    result = CODEC.decode(can_id, data, is_extended=extended, is_remote=remote)
+    if isinstance(result, Rejected):
+        assert result.reason in REJECT_REASONS
+    else:
+        assert len(data) == 8 and not extended and not remote
+        assert all(math.isfinite(v) for v in vars(result).values() if isinstance(v, float))
+
+
+@settings(max_examples=300, deadline=None)
+@given(frames=st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=10)), max_size=40))
+def test_tracker_counts_every_rejected_frame(robot_layout, frames) -> None:
+    tracker = FeedbackTracker(robot_layout.on_bus("arm"), CODEC)
+    for can_id, data in frames:
+        tracker.ingest(can_id, data, 0.0)
+    health = tracker.health()
+    assert health.frames == len(frames)
+    accepted = health.frames - sum(health.rejected.values()) - health.ignored
+    assert accepted >= 0
