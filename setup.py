@@ -28,6 +28,7 @@ setup(
             "arm_joint_state = mobmanip_ros.nodes.arm_joint_state:main",
             "sim = mobmanip_ros.nodes.sim:main",
             "export_urdf = mobmanip_ros.tools.export_urdf:main",
+            "bench_hardware = mobmanip_ros.tools.bench_hardware:main",
         ],
     },
 )
