@@ -34,6 +34,9 @@ arm:
     radius: [0.060, 0.054, 0.045, 0.040, 0.040, 0.032]
     length: [0.150, 0.425, 0.392, 0.120, 0.120, 0.040]
     axis: [z, x, x, z, z, z]
+  # Rotor inertia reflected through each joint's ~100:1 harmonic drive (pinocchio's armature), added
+  # to H(q)'s diagonal [ASM: UR5e-class rotors of ~3.4e-5 (size 3) and ~7e-6 (size 1) kg*m^2 times 101^2].
+  rotor_inertia: [0.35, 0.35, 0.35, 0.07, 0.07, 0.07]
   position_limit: [6.283185307179586, 6.283185307179586, 3.141592653589793,
                    6.283185307179586, 6.283185307179586, 6.283185307179586]  # [URD] +-
   velocity_limit: [3.14159, 3.14159, 3.14159, 3.14159, 3.14159, 3.14159]       # [URD] rad/s

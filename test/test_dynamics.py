@@ -59,7 +59,7 @@ def test_gravity_is_gradient_of_potential_energy(arm_dynamics, rng) -> None:
 
 def test_regressor_times_parameters_is_rnea(arm_dynamics, rng) -> None:
     params = arm_dynamics.inertial_parameters()
-    assert params.shape == (60,)
+    assert params.shape == (66,)
     for _ in range(10):
         q, v, a = random_state(rng)
         np.testing.assert_allclose(arm_dynamics.regressor(q, v, a) @ params, arm_dynamics.inverse_dynamics(q, v, a),

@@ -15,7 +15,7 @@ from std_srvs.srv import SetBool, Trigger
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
-from mobmanip_ros.ros.conversions import planar_pose
+from mobmanip_ros.ros.conversions import planar_pose, seconds_from_stamp
 
 ODOM, TRUTH, DIAG = "/odom", "/fake_hardware/ground_truth/odom", "/diagnostics"
 
@@ -43,6 +43,18 @@ def drive(g: RosGraph, mecanum, robot_layout, profile, duration: float) -> float
                 last = xy
     time.sleep(0.5)  # drives idle, platform rolls out
     return path
+
+
+def aligned_error(g: RosGraph) -> float:
+    """Position error of the newest /odom that ground truth brackets, against ground truth at its stamp."""
+    truth = [(seconds_from_stamp(m.header.stamp), planar_pose(m)[:2]) for _, m in g.probe.messages[TRUTH][-20:]]
+    for _, odom in reversed(g.probe.messages[ODOM][-50:]):
+        t = seconds_from_stamp(odom.header.stamp)
+        for (t0, p0), (t1, p1) in zip(truth, truth[1:], strict=False):
+            if t0 <= t <= t1:
+                expected = p0 + (p1 - p0) * ((t - t0) / (t1 - t0) if t1 > t0 else 0.0)
+                return float(np.linalg.norm(planar_pose(odom)[:2] - expected))
+    raise AssertionError("no /odom message inside the recorded ground truth")
 
 
 def final_error(g: RosGraph) -> float:
@@ -88,7 +100,7 @@ def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> No
             while (t := fake.plant.state.time) < 3.0:
                 time.sleep(0.05)
                 phase = "before" if t < 1.0 else "inside" if t < 2.0 else "after"
-                errors[phase].append(final_error(g))
+                errors[phase].append(aligned_error(g))
                 status = [s for a in [g.probe.latest(DIAG)] if a for s in a.status if s.name == "fake_hardware: plant"]
                 if status:
                     reports[phase].append(status[0].level == DiagnosticStatus.WARN)

@@ -33,7 +33,9 @@ def test_urdf_arm_kinematics_and_dynamics_equal_model(urdf_model, robot_config, 
         assert data.oMf[urdf_model.getFrameId(TCP_FRAME)].isApprox(kinematics.tcp_pose([0, 0, 0], q_arm), 1e-9)
         h = pin.crba(urdf_model, data, q)
         h = np.triu(h) + np.triu(h, 1).T
-        np.testing.assert_allclose(h[np.ix_(iv, iv)], arm_dynamics.mass_matrix(q_arm), atol=1e-9)
+        # URDF has no field for rotor inertia (pinocchio's armature): add it back before comparing.
+        expected = arm_dynamics.mass_matrix(q_arm) - np.diag(robot_config.arm.rotor_inertia)
+        np.testing.assert_allclose(h[np.ix_(iv, iv)], expected, atol=1e-9)
         g = pin.computeGeneralizedGravity(urdf_model, data, q)
         np.testing.assert_allclose(g[iv], arm_dynamics.gravity(q_arm), atol=1e-9)
 

@@ -19,12 +19,38 @@ N_ARM = 6
 
 
 class ArmDynamics:
-    """Eq. 8: tau = H(q) q_dd + C(q, q_d) q_d + G(q), and the regressor of Eq. 31."""
+    """Eq. 8: tau = H(q) q_dd + C(q, q_d) q_d + G(q), the regressor of Eq. 31, and joint friction.
 
-    def __init__(self, model: pin.Model) -> None:
+    Friction (viscous F_v and Coulomb F_c per joint) is zero on the nominal model;
+    an identified model (``with_parameters``) carries the identified values.
+    """
+
+    def __init__(self, model: pin.Model, viscous_friction: ArrayLike | None = None,
+                 coulomb_friction: ArrayLike | None = None, sign_velocity: float = 0.02) -> None:
         self.model = model
         self.data = model.createData()
         self.n = model.nv
+        self.viscous_friction = np.zeros(self.n) if viscous_friction is None else finite_vector(
+            "viscous_friction", viscous_friction, self.n)
+        self.coulomb_friction = np.zeros(self.n) if coulomb_friction is None else finite_vector(
+            "coulomb_friction", coulomb_friction, self.n)
+        self.sign_velocity = sign_velocity
+
+    def with_parameters(self, inertial_parameters: ArrayLike, viscous_friction: ArrayLike,
+                        coulomb_friction: ArrayLike) -> ArmDynamics:
+        """A copy carrying ``inertial_parameters`` (the regressor's order: 10 per link, then the n rotor
+        inertias) and this friction."""
+        params = finite_vector("inertial_parameters", inertial_parameters, 11 * self.n)
+        model = self.model.copy()
+        for j in range(1, model.njoints):
+            model.inertias[j] = pin.Inertia.FromDynamicParameters(params[10 * (j - 1):10 * j])
+        model.armature[:] = params[10 * self.n:]
+        return ArmDynamics(model, viscous_friction, coulomb_friction, self.sign_velocity)
+
+    def friction(self, v: ArrayLike) -> NDArray[np.float64]:
+        """F_v q_d + F_c sign(q_d), the sign smoothed by tanh over ``sign_velocity``."""
+        vv = finite_vector("q_dot", v, self.n)
+        return self.viscous_friction * vv + self.coulomb_friction * np.tanh(vv / self.sign_velocity)
 
     def _state(self, q: ArrayLike, v: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         qv = finite_vector("q", q, self.n)
@@ -58,18 +84,21 @@ class ArmDynamics:
         return pin.aba(self.model, self.data, qv, vv, finite_vector("tau", tau, self.n)).copy()
 
     def regressor(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> NDArray[np.float64]:
-        """W(q, q_d, q_dd) of Eq. 31, n x 10n: tau = W @ inertial_parameters().
+        """W(q, q_d, q_dd) of Eq. 31, n x 11n: tau = W @ inertial_parameters().
 
         Columns per link: m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz
-        (pinocchio's order; inertia about the joint-frame origin).
+        (pinocchio's order; inertia about the joint-frame origin); then one column
+        per joint for its rotor inertia (armature), which adds I_a q_dd to its torque.
         """
         qv, vv = self._state(q, v)
-        return pin.computeJointTorqueRegressor(self.model, self.data, qv, vv,
-                                               finite_vector("q_ddot", a, self.n)).copy()
+        av = finite_vector("q_ddot", a, self.n)
+        links = pin.computeJointTorqueRegressor(self.model, self.data, qv, vv, av)
+        return np.hstack([links, np.diag(av)])
 
     def inertial_parameters(self) -> NDArray[np.float64]:
-        """The model's own P of Eq. 29, stacked per link in the regressor's column order."""
-        return np.concatenate([self.model.inertias[j].toDynamicParameters() for j in range(1, self.model.njoints)])
+        """The model's own P of Eq. 29 stacked per link in the regressor's column order, then the rotor inertias."""
+        links = [self.model.inertias[j].toDynamicParameters() for j in range(1, self.model.njoints)]
+        return np.concatenate(links + [self.model.armature])
 
 
 class PlatformDynamics:

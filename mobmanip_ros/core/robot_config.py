@@ -100,6 +100,7 @@ class ArmConfig:
     cylinder_radius: np.ndarray
     cylinder_length: np.ndarray
     cylinder_axis: tuple[str, ...]
+    rotor_inertia: np.ndarray           # kg m^2 at the joint (armature)
     position_limit: np.ndarray
     velocity_limit: np.ndarray
     effort_limit: np.ndarray
@@ -173,6 +174,7 @@ def robot_config_from_dict(data: Mapping[str, Any]) -> RobotConfig:
         cylinder_radius=cyl.vector("radius", n, positive=True),
         cylinder_length=cyl.vector("length", n, positive=True),
         cylinder_axis=cyl.choices("axis", n, ("x", "y", "z")),
+        rotor_inertia=arm.vector("rotor_inertia", n, non_negative=True),
         position_limit=arm.vector("position_limit", n, positive=True),
         velocity_limit=arm.vector("velocity_limit", n, positive=True),
         effort_limit=arm.vector("effort_limit", n, positive=True),

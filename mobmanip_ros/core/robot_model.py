@@ -76,6 +76,7 @@ def _append_arm(model: pin.Model, parent: int, mount: pin.SE3, arm: ArmConfig) -
             max_config=np.array([arm.position_limit[i]]),
         )
         model.appendBodyToJoint(parent, arm_link_inertia(arm, i), pin.SE3.Identity())
+        model.armature[model.joints[parent].idx_v] = arm.rotor_inertia[i]
         placement = dh[i]
     flange = model.addFrame(pin.Frame(FLANGE_FRAME, parent, dh[5], pin.FrameType.OP_FRAME))
     model.addFrame(pin.Frame(TCP_FRAME, parent, flange, dh[5] * placement_se3(arm.tcp), pin.FrameType.OP_FRAME))

@@ -5,7 +5,9 @@ positive = rolling forward), ``arm_base`` at the mount, ``<joint>_link`` per
 arm joint (frame = the joint's frame of ``robot_model``), ``flange`` and
 ``tcp``. The platform's mass of Table 2 includes its wheels, so ``base_link``
 carries that mass less the four wheels. The URDF cannot express mecanum
-rollers: the wheels are plain discs there; Eq. 1 lives in ``core.mecanum``.
+rollers: the wheels are plain discs there; Eq. 1 lives in ``core.mecanum``. Nor
+has URDF a field for rotor inertia reflected through a gear (pinocchio's
+armature): that stays in robot.yaml.
 """
 from __future__ import annotations
 

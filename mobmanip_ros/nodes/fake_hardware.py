@@ -91,6 +91,7 @@ class FakeHardware(Node):
         self._heartbeat_period = 1.0 / layout.heartbeat_rate
         self._next_heartbeat = 0.0
         self._last_tick = time.monotonic()
+        self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
         self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/fake_hardware/ground_truth/tcp_pose", 10)
         self.create_timer(1.0 / p["control_rate"], self._tick)
@@ -106,6 +107,7 @@ class FakeHardware(Node):
 
     def _tick(self) -> None:
         now_mono, now = time.monotonic(), time.time()
+        self._state_stamp = now
         dt = min(now_mono - self._last_tick, MAX_CATCH_UP)
         self._last_tick = now_mono
         for bus, emulator in self._emulators.items():
@@ -155,7 +157,7 @@ class FakeHardware(Node):
                 self.get_logger().error(f"cannot send feedback on {bus}: {exc}", throttle_duration_sec=1.0)
 
     def _publish_ground_truth(self) -> None:
-        stamp = self.get_clock().now().to_msg()
+        stamp = conversions.stamp_from_seconds(self._state_stamp)
         self._odom_pub.publish(conversions.odometry("odom", "base_link", stamp, self.plant.state.base_pose,
                                                     self.plant.body_twist(self._slip_now)))
         self._tcp_pub.publish(conversions.pose_stamped("odom", stamp, self.plant.tcp_pose()))

@@ -1,0 +1,235 @@
+"""Whole-body reference from a TCP goal: null-space task arbitration (paper §3, Eq. 19-28).
+
+Each step solves the tasks twice by priority (``nullspace.prioritized_velocities``):
+
+* q_dot_1, TCP first (Eq. 24): R1 = TCP position, then R2 = platform pose,
+* q_dot_2, platform first (Eq. 25): R2, then R1,
+
+both followed by two lower tasks the paper leaves free: TCP orientation, then
+an arm posture that keeps the four redundant DOF from drifting. Eq. 26 blends
+them with psi from ``criteria.PrioritySwitch``. Task velocities are
+proportional to the errors and saturated; the blended actuator velocities are
+scaled (never clipped per joint, which would bend the direction) to the
+velocity and acceleration limits, then integrated into the reference. The
+reference is a kinematic model of the robot started from the measured state:
+it does not jump when a goal arrives or is replaced.
+
+If no platform goal is given, one is derived: stay where you are when the
+target is within the arm's reach, else face the target and stand off from it
+by ``base_standoff`` so that it ends up in front of the arm.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from mobmanip_ros.core.criteria import (
+    CriteriaReading,
+    PrioritySwitch,
+    SwitchingParameters,
+    manipulability_ratio,
+    target_distance,
+)
+from mobmanip_ros.core.errors import finite_vector
+from mobmanip_ros.core.kinematics import N_ARM, N_WHEELS, WholeBodyKinematics
+from mobmanip_ros.core.nullspace import blend, prioritized_velocities
+from mobmanip_ros.core.odometry import integrate_twist, wrap_angle
+from mobmanip_ros.core.robot_model import placement_se3
+
+
+class GoalRejected(ValueError):
+    """A goal the robot must not try; the message is the reason."""
+
+
+@dataclass(frozen=True)
+class PlannerParameters:
+    tcp_gain: float = 1.5                  # 1/s
+    tcp_max_speed: float = 0.25            # m/s
+    orientation_gain: float = 1.0          # 1/s
+    orientation_max_speed: float = 0.5     # rad/s
+    base_gain: float = 0.8                 # 1/s
+    base_max_speed: float = 0.4            # m/s
+    base_max_yaw_rate: float = 0.4         # rad/s
+    posture_gain: float = 0.3              # 1/s
+    posture: tuple[float, ...] = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)   # rad
+    wheel_max_acceleration: float = 8.0    # rad/s^2
+    joint_max_acceleration: float = 2.0    # rad/s^2
+    velocity_scale: float = 0.5            # fraction of the actuators' velocity limits the reference may use
+    position_tolerance: float = 0.003      # m, goal reached
+    orientation_tolerance: float = 0.03    # rad
+    base_standoff: float = 0.75            # m from platform centre to the target, along the platform's x
+    floor_clearance: float = 0.05          # m, lowest allowed TCP height
+    switching: SwitchingParameters = field(default_factory=SwitchingParameters)
+
+
+@dataclass(frozen=True)
+class Goal:
+    position: NDArray[np.float64]          # m, in odom
+    rotation: NDArray[np.float64]          # 3x3, in odom
+    base_pose: NDArray[np.float64]         # x, y, yaw the platform should reach
+    base_given: bool                       # True if the caller fixed the platform goal
+
+
+@dataclass(frozen=True)
+class PlannerStatus:
+    state: str                 # idle, moving, reached
+    psi: float
+    priority: str              # why psi goes where it goes
+    mu: float
+    tcp_error: float           # m
+    orientation_error: float   # rad
+    base_error: float          # m
+    tcp_distance: float        # D_TCP-M of Eq. 27
+    platform_distance: float   # D_C-M of Eq. 27 (from the arm's shoulder)
+    primary_residual_1: float  # |J_R1 q_dot_1 - R1_dot|: Eq. 24 keeps the TCP task exact
+    primary_residual_2: float  # |J_R2 q_dot_2 - R2_dot|: Eq. 25 keeps the platform task exact
+
+
+class WholeBodyPlanner:
+    """Holds the reference state (wheel angles, arm joints, platform pose and their rates)."""
+
+    def __init__(self, kinematics: WholeBodyKinematics, params: PlannerParameters, velocity_limits: NDArray,
+                 arm_position_limits: NDArray) -> None:
+        self.kin = kinematics
+        self.params = params
+        self.velocity_limits = params.velocity_scale * finite_vector("velocity_limits", velocity_limits, 10)
+        self.acceleration_limits = np.concatenate([np.full(N_WHEELS, params.wheel_max_acceleration),
+                                                   np.full(N_ARM, params.joint_max_acceleration)])
+        self.arm_position_limits = finite_vector("arm_position_limits", arm_position_limits, N_ARM)
+        self.switch = PrioritySwitch(params.switching)
+        cfg = kinematics._model.config
+        mount = placement_se3(cfg.arm.mount)
+        self._shoulder_in_base = mount.act(np.array([0.0, 0.0, cfg.arm.dh_d[0]]))
+        self._reach = float(abs(cfg.arm.dh_a[1]) + abs(cfg.arm.dh_a[2]) + cfg.arm.dh_d[4] + cfg.arm.dh_d[5])
+        self.goal: Goal | None = None
+        self.position = np.zeros(10)
+        self.velocity = np.zeros(10)
+        self.acceleration = np.zeros(10)
+        self.base_pose = np.zeros(3)
+        self._tcp_time = 0.0
+        self.status = PlannerStatus("idle", self.switch.psi, "no goal", float("nan"), 0, 0, 0, 0, 0, 0, 0)
+
+    def reset(self, wheel_angles: NDArray, q_arm: NDArray, base_pose: NDArray) -> None:
+        """Start the reference from a measured state, at rest."""
+        self.position = np.concatenate([finite_vector("wheel_angles", wheel_angles, N_WHEELS),
+                                        finite_vector("q_arm", q_arm, N_ARM)])
+        self.base_pose = finite_vector("base_pose", base_pose, 3).copy()
+        self.velocity = np.zeros(10)
+        self.acceleration = np.zeros(10)
+
+    def shoulder_position(self, base_pose: NDArray) -> NDArray[np.float64]:
+        c, s = np.cos(base_pose[2]), np.sin(base_pose[2])
+        x, y, z = self._shoulder_in_base
+        return np.array([base_pose[0] + c * x - s * y, base_pose[1] + s * x + c * y, z])
+
+    def validate(self, position: NDArray, rotation: NDArray) -> None:
+        """Raise ``GoalRejected`` for a goal no base pose can reach."""
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(rotation))):
+            raise GoalRejected("goal contains NaN or inf")
+        shoulder_z = self._shoulder_in_base[2]
+        low, high = max(self.params.floor_clearance, shoulder_z - 0.95 * self._reach), shoulder_z + 0.95 * self._reach
+        if not low <= position[2] <= high:
+            raise GoalRejected(f"goal height {position[2]:.3f} m is outside what the arm reaches from any platform "
+                               f"pose ({low:.3f} .. {high:.3f} m)")
+
+    def set_goal(self, position: NDArray, rotation: NDArray, base_pose: NDArray | None = None) -> Goal:
+        """Accept a new TCP goal (preempting any other); raises ``GoalRejected`` with the reason."""
+        position, rotation = np.asarray(position, float), np.asarray(rotation, float)
+        self.validate(position, rotation)
+        if base_pose is not None:
+            base = np.asarray(base_pose, float)
+            if not np.all(np.isfinite(base)):
+                raise GoalRejected("platform goal contains NaN or inf")
+            shoulder = self.shoulder_position(base)
+            if target_distance(shoulder, position) > 0.95 * self._reach:
+                raise GoalRejected(f"TCP goal is {target_distance(shoulder, position):.2f} m from the shoulder at the "
+                                   f"given platform goal; the arm reaches {0.95 * self._reach:.2f} m")
+            goal = Goal(position, rotation, base, True)
+        else:
+            goal = Goal(position, rotation, self._derived_base_goal(position), False)
+        self.goal = goal
+        self._tcp_time = 0.0
+        self.switch.reset()
+        return goal
+
+    def _derived_base_goal(self, target: NDArray) -> NDArray[np.float64]:
+        reach = self.params.switching.reach - self.params.switching.reach_hysteresis
+        if target_distance(self.shoulder_position(self.base_pose), target) < reach:
+            return self.base_pose.copy()
+        heading = float(np.arctan2(target[1] - self.base_pose[1], target[0] - self.base_pose[0]))
+        standoff = self.params.base_standoff
+        return np.array([target[0] - standoff * np.cos(heading), target[1] - standoff * np.sin(heading), heading])
+
+    def tcp_pose(self) -> pin.SE3:
+        """The reference's TCP in odom."""
+        return self.kin.tcp_pose(self.base_pose, self.position[N_WHEELS:])
+
+    def _task_rates(self, goal: Goal, tcp: pin.SE3) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        p = self.params
+        e1 = goal.position - tcp.translation
+        e2 = goal.base_pose - self.base_pose
+        e2[2] = wrap_angle(e2[2])
+        e3 = pin.log3(goal.rotation @ tcp.rotation.T)
+        x1 = _saturate(p.tcp_gain * e1, p.tcp_max_speed)
+        x2 = np.concatenate([_saturate(p.base_gain * e2[:2], p.base_max_speed),
+                             np.clip([p.base_gain * e2[2]], -p.base_max_yaw_rate, p.base_max_yaw_rate)])
+        x3 = _saturate(p.orientation_gain * e3, p.orientation_max_speed)
+        return x1, x2, x3, np.array([np.linalg.norm(e1), np.linalg.norm(e2[:2]), np.linalg.norm(e3)])
+
+    def step(self, dt: float) -> PlannerStatus:
+        """Advance the reference by ``dt`` seconds."""
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be finite and > 0, got {dt}")
+        q_arm = self.position[N_WHEELS:]
+        jmm = self.kin.whole_body_jacobian(self.base_pose, q_arm)
+        j1, j3 = jmm[:3], jmm[3:]
+        j2 = self.kin.platform_pose_jacobian(self.base_pose[2])
+        j4 = np.hstack([np.zeros((N_ARM, N_WHEELS)), np.eye(N_ARM)])
+        x4 = self.params.posture_gain * (np.asarray(self.params.posture) - q_arm)
+        mu = manipulability_ratio(jmm[:3, N_WHEELS:])
+        goal = self.goal
+        if goal is None:
+            wanted = np.zeros(10)
+            state, priority, errors, r1, r2, d_tcp, d_c = "idle", "no goal", np.zeros(3), 0.0, 0.0, 0.0, 0.0
+        else:
+            tcp = self.tcp_pose()
+            x1, x2, x3, errors = self._task_rates(goal, tcp)
+            q1 = prioritized_velocities([(j1, x1), (j2, x2), (j3, x3), (j4, x4)])
+            q2 = prioritized_velocities([(j2, x2), (j1, x1), (j3, x3), (j4, x4)])
+            d_tcp = target_distance(tcp.translation, goal.position)
+            d_c = target_distance(self.shoulder_position(self.base_pose), goal.position)
+            psi = self.switch.update(CriteriaReading(d_tcp, d_c, mu, self._tcp_time), dt)
+            self._tcp_time += dt if psi > 0.5 else 0.0
+            wanted = blend(psi, q1, q2)
+            r1, r2 = float(np.linalg.norm(j1 @ q1 - x1)), float(np.linalg.norm(j2 @ q2 - x2))
+            reached = (errors[0] < self.params.position_tolerance and errors[2] < self.params.orientation_tolerance
+                       and (not goal.base_given or errors[1] < 10 * self.params.position_tolerance))
+            state, priority = ("reached" if reached else "moving"), self.switch.reason
+        self._integrate(_scale_to(wanted, self.velocity_limits), dt)
+        self.status = PlannerStatus(state, self.switch.psi, priority, mu, float(errors[0]), float(errors[2]),
+                                    float(errors[1]), d_tcp, d_c, r1, r2)
+        return self.status
+
+    def _integrate(self, wanted: NDArray, dt: float) -> None:
+        change = _scale_to(wanted - self.velocity, self.acceleration_limits * dt)
+        self.acceleration = change / dt
+        self.velocity = self.velocity + change
+        self.position = self.position + self.velocity * dt
+        arm = self.position[N_WHEELS:]
+        np.clip(arm, -self.arm_position_limits, self.arm_position_limits, out=arm)
+        self.base_pose = integrate_twist(self.base_pose, self.kin.mecanum.body_twist(self.velocity[:N_WHEELS]), dt)
+
+
+def _saturate(v: NDArray, limit: float) -> NDArray[np.float64]:
+    """v scaled down to norm ``limit`` if longer."""
+    norm = float(np.linalg.norm(v))
+    return v if norm <= limit else v * (limit / norm)
+
+
+def _scale_to(v: NDArray, limits: NDArray) -> NDArray[np.float64]:
+    """v scaled uniformly so that |v_i| <= limits_i for all i (keeps its direction)."""
+    ratio = float(np.max(np.abs(v) / limits))
+    return v / ratio if ratio > 1.0 else v

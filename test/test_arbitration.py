@@ -1,0 +1,94 @@
+"""The whole-body planner: far and near goals, the null-space identities, continuity, bad goals."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobmanip_ros.core.arbitration import GoalRejected, PlannerParameters, WholeBodyPlanner
+
+POSTURE = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
+DT = 0.004
+
+
+@pytest.fixture
+def planner(kinematics, robot_config) -> WholeBodyPlanner:
+    p = robot_config.platform
+    limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
+    planner = WholeBodyPlanner(kinematics, PlannerParameters(), limits, robot_config.arm.position_limit)
+    planner.reset(np.zeros(4), POSTURE, np.zeros(3))
+    return planner
+
+
+def run(planner, t_max: float):
+    history = []
+    for _ in range(int(t_max / DT)):
+        status = planner.step(DT)
+        history.append((status, planner.velocity.copy(), planner.base_pose.copy()))
+        if status.state == "reached":
+            break
+    return history
+
+
+def test_far_goal_is_reached_with_the_platform_moving(planner, kinematics) -> None:
+    start = planner.tcp_pose()
+    goal = start.translation + np.array([1.5, 0.0, -0.2])
+    planner.set_goal(goal, start.rotation)
+    history = run(planner, 20.0)
+    assert history[-1][0].state == "reached"
+    assert np.linalg.norm(planner.tcp_pose().translation - goal) < 0.005
+    assert np.linalg.norm(planner.base_pose[:2]) > 1.0                 # the platform carried the arm
+    assert min(h[0].psi for h in history) == 0.0 and history[-1][0].psi == 1.0   # priority handed over
+    # Eq. 24/25 identities on the live run: each order keeps its primary task exact.
+    assert max(h[0].primary_residual_1 for h in history) < 1e-6
+    assert max(h[0].primary_residual_2 for h in history) < 1e-6
+    # The reference never jumps: velocity changes stay within the acceleration limits.
+    dv = np.abs(np.diff([h[1] for h in history], axis=0))
+    assert np.all(dv <= planner.acceleration_limits * DT + 1e-9)
+
+
+def test_goal_within_reach_is_reached_by_the_arm(planner) -> None:
+    start = planner.tcp_pose()
+    goal = start.translation + np.array([-0.1, -0.15, -0.1])     # 0.45 m from the shoulder
+    planner.set_goal(goal, start.rotation)
+    history = run(planner, 10.0)
+    assert history[-1][0].state == "reached"
+    assert np.linalg.norm(planner.base_pose[:2]) < 0.02                # platform holds its place
+    assert np.linalg.norm(planner.position[4:] - POSTURE) > 0.1        # the arm did the work
+
+
+def test_new_goal_preempts_without_a_jump(planner) -> None:
+    start = planner.tcp_pose()
+    planner.set_goal(start.translation + np.array([1.0, 0.5, 0.0]), start.rotation)
+    run(planner, 2.0)
+    v_before = planner.velocity.copy()
+    planner.set_goal(start.translation + np.array([-0.5, -0.5, 0.0]), start.rotation)
+    planner.step(DT)
+    assert np.all(np.abs(planner.velocity - v_before) <= planner.acceleration_limits * DT + 1e-9)
+
+
+def test_reached_goal_is_held(planner) -> None:
+    start = planner.tcp_pose()
+    goal = start.translation + np.array([-0.05, 0.0, 0.0])
+    planner.set_goal(goal, start.rotation)
+    run(planner, 10.0)
+    base = planner.base_pose.copy()
+    for _ in range(500):                     # the redundant joints may settle; the TCP and platform stay put
+        assert planner.step(DT).state == "reached"
+        assert np.linalg.norm(planner.tcp_pose().translation - goal) < planner.params.position_tolerance
+    np.testing.assert_allclose(planner.base_pose, base, atol=1e-3)
+
+
+@pytest.mark.parametrize("position, reason", [
+    ([np.nan, 0.0, 0.5], "NaN"),
+    ([1.0, 0.0, 2.5], "outside what the arm reaches"),
+    ([1.0, 0.0, 0.0], "outside what the arm reaches"),     # below the floor clearance
+])
+def test_bad_goals_rejected_with_reason(planner, position, reason) -> None:
+    with pytest.raises(GoalRejected, match=reason):
+        planner.set_goal(np.array(position), np.eye(3))
+    assert planner.goal is None
+
+
+def test_platform_goal_out_of_arm_reach_rejected(planner) -> None:
+    with pytest.raises(GoalRejected, match="from the shoulder"):
+        planner.set_goal(np.array([3.0, 0.0, 0.6]), np.eye(3), base_pose=np.zeros(3))

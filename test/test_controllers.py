@@ -1,0 +1,120 @@
+"""Hybrid / SMC / PID: feed-forward against Eq. 8, identified-model round trip, closed-loop tracking."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mobmanip_ros.core.controllers import (
+    ActuatorReference,
+    ActuatorState,
+    HybridController,
+    PidController,
+    SlidingModeController,
+    saturate,
+)
+from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
+from mobmanip_ros.core.errors import ConfigError, NonFiniteInputError
+from mobmanip_ros.core.identified_model import load_identified_arm, save_identified_arm
+from mobmanip_ros.core.robot_model import FLANGE_FRAME
+from mobmanip_ros.core.sliding_mode import SlidingModeGains
+
+Q0 = np.array([0.0, -1.2, 1.0, -1.0, -1.57, 0.0])
+
+
+@pytest.fixture
+def combined(platform_dynamics, arm_dynamics) -> CombinedDynamics:
+    return CombinedDynamics(platform_dynamics, arm_dynamics)
+
+
+def test_hybrid_on_the_reference_is_pure_inverse_dynamics(combined, arm_dynamics, platform_dynamics, rng) -> None:
+    q = np.concatenate([rng.normal(size=4), Q0])
+    v, a = rng.normal(size=10), rng.normal(size=10)
+    out = HybridController(combined).compute(ActuatorState(q, v), ActuatorReference(q, v, a), 0.004)
+    # e = 0, e_dot = 0: s = 0, the feedback vanishes and tau is Eq. 10 for the wheels and RNEA (Eq. 8) for the arm.
+    np.testing.assert_allclose(out.feedback, 0.0, atol=1e-12)
+    np.testing.assert_allclose(out.torque[4:], arm_dynamics.inverse_dynamics(Q0, v[4:], a[4:]), atol=1e-9)
+    np.testing.assert_allclose(out.torque[:4], platform_dynamics.inverse_dynamics(v[:4], a[:4]), atol=1e-12)
+
+
+def test_identified_file_round_trip_reproduces_the_true_arm(tmp_path, robot_model, robot_config, arm_dynamics,
+                                                            rng) -> None:
+    # The "true" arm: a 1.5 kg payload at the flange. Its parameters, written and read back, give its RNEA.
+    true_model = robot_model.arm.copy()
+    flange = true_model.frames[true_model.getFrameId(FLANGE_FRAME)]
+    true_model.appendBodyToJoint(flange.parentJoint, pin.Inertia(1.5, flange.placement.act(np.array([0, 0, .05])),
+                                                                 np.zeros((3, 3))), pin.SE3.Identity())
+    truth = ArmDynamics(true_model, viscous_friction=np.full(6, 0.5), coulomb_friction=np.full(6, 1.0))
+    path = tmp_path / "identified.yaml"
+    save_identified_arm(path, robot_config.arm.joint_names, truth.inertial_parameters(), truth.viscous_friction,
+                        truth.coulomb_friction)
+    loaded = load_identified_arm(path, arm_dynamics, robot_config.arm.joint_names)
+    q, v, a = Q0, rng.normal(size=6), rng.normal(size=6)
+    np.testing.assert_allclose(loaded.inverse_dynamics(q, v, a), truth.inverse_dynamics(q, v, a), atol=1e-9)
+    np.testing.assert_allclose(loaded.friction(v), truth.friction(v))
+    path.write_text("format: something_else\n")
+    with pytest.raises(ConfigError, match="not an identified-arm file"):
+        load_identified_arm(path, arm_dynamics, robot_config.arm.joint_names)
+
+
+def track(controller, arm: ArmDynamics, t_end: float = 3.0, dt: float = 0.004):
+    """Closed loop on the arm alone (exact nominal plant) following a sinusoid.
+
+    Returns the RMS position error (rad) and RMS feedback and feed-forward torques (N m) after the first second.
+    """
+    q, v = Q0.copy(), np.zeros(6)
+    errors, feedback, feedforward = [], [], []
+    for k in range(int(t_end / dt)):
+        t = k * dt
+        qd = Q0 + 0.3 * np.sin(1.5 * t) * np.array([1, 1, 1, 1, 1, 1])
+        vd = 0.45 * np.cos(1.5 * t) * np.ones(6)
+        ad = -0.675 * np.sin(1.5 * t) * np.ones(6)
+        state = ActuatorState(np.concatenate([np.zeros(4), q]), np.concatenate([np.zeros(4), v]))
+        ref = ActuatorReference(np.concatenate([np.zeros(4), qd]), np.concatenate([np.zeros(4), vd]),
+                                np.concatenate([np.zeros(4), ad]))
+        out = controller.compute(state, ref, dt)
+        tau = out.torque[4:]
+        for _ in range(4):
+            acc = arm.forward_dynamics(q, v, tau)
+            v = v + acc * dt / 4
+            q = q + v * dt / 4
+        if t > 1.0:
+            errors.append(q - qd)
+            feedback.append(out.feedback[4:])
+            feedforward.append(out.feedforward[4:])
+    rms = [float(np.sqrt(np.mean(np.square(x)))) for x in (errors, feedback, feedforward)]
+    return tuple(rms)
+
+
+def test_on_an_exact_plant_the_feedforward_carries_the_motion(combined, arm_dynamics) -> None:
+    gains = SlidingModeGains()
+    hybrid, hybrid_fb, hybrid_ff = track(HybridController(combined, gains), arm_dynamics)
+    smc, smc_fb, smc_ff = track(SlidingModeController(np.diag(combined.mass_matrix(Q0)), gains), arm_dynamics)
+    kp = np.array([0, 0, 0, 0, 400.0, 400.0, 300.0, 60.0, 60.0, 30.0])
+    pid, _, _ = track(PidController(kp, kp * 2, kp / 15, np.full(10, 50.0)), arm_dynamics)
+    assert hybrid < 2e-3 and smc < 5e-3 and hybrid < pid / 3, (hybrid, smc, pid)
+    # The sliding-mode feedback of the hybrid law only mops up the sampling error; plain SMC's does all the work.
+    assert hybrid_fb < 0.1 * hybrid_ff, (hybrid_fb, hybrid_ff)
+    assert smc_ff == 0.0 and smc_fb > 5 * hybrid_fb, (smc_fb, hybrid_fb)
+
+
+def test_pid_signs_and_anti_windup() -> None:
+    pid = PidController(np.full(10, 2.0), np.full(10, 1.0), np.full(10, 0.5), np.full(10, 3.0))
+    state = ActuatorState(np.ones(10), np.zeros(10))
+    ref = ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10))
+    first = pid.compute(state, ref, 0.1).torque
+    assert np.all(first < 0)                                  # above the reference: push back
+    for _ in range(1000):
+        out = pid.compute(state, ref, 0.1)
+    np.testing.assert_allclose(out.torque, -2.0 - 3.0)        # P term plus the clamped integral
+    pid.reset()
+    np.testing.assert_allclose(pid.compute(state, ref, 0.1).torque, first)
+
+
+def test_saturate_and_non_finite(combined) -> None:
+    clipped, n = saturate(np.array([5.0, -7.0, 1.0]), np.array([6.0, 6.0, 0.5]))
+    np.testing.assert_allclose(clipped, [5.0, -6.0, 0.5])
+    assert n == 2
+    bad = ActuatorState(np.full(10, np.nan), np.zeros(10))
+    with pytest.raises(NonFiniteInputError):
+        HybridController(combined).compute(bad, ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10)), 0.004)

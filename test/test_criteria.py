@@ -1,0 +1,51 @@
+"""Eq. 27-28 and the psi switch: hysteresis and rate limit."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobmanip_ros.core.criteria import (
+    CriteriaReading,
+    PrioritySwitch,
+    SwitchingParameters,
+    manipulability_ratio,
+    target_distance,
+)
+
+
+def test_eq27_distance() -> None:
+    assert target_distance([1, 2, 2], [0, 0, 0]) == pytest.approx(3.0)
+
+
+def test_eq28_is_squared_condition_number(rng) -> None:
+    j = rng.normal(size=(3, 6))
+    assert manipulability_ratio(j) == pytest.approx(np.linalg.cond(j) ** 2, rel=1e-9)
+    assert manipulability_ratio(np.hstack([np.eye(3), np.zeros((3, 3))])) == pytest.approx(1.0)
+    assert manipulability_ratio(np.array([[1.0, 0, 0], [2.0, 0, 0], [0, 0, 1.0]])) == float("inf")
+
+
+def reading(distance: float, mu: float = 5.0, t: float = 0.0) -> CriteriaReading:
+    return CriteriaReading(tcp_distance=distance, platform_distance=distance, mu=mu, tcp_time=t)
+
+
+def test_psi_rate_limited_and_hysteretic() -> None:
+    p = SwitchingParameters(reach=0.7, reach_hysteresis=0.1, psi_rate=1.0)
+    switch = PrioritySwitch(p, psi=0.0)
+    dt = 0.01
+    psis = [switch.update(reading(0.5), dt) for _ in range(150)]
+    assert max(np.diff([0.0] + psis)) <= 1.0 * dt + 1e-12          # never jumps
+    assert psis[-1] == 1.0
+    for d in (0.75, 0.65, 0.79, 0.61):                               # inside the band: stays TCP-first
+        assert switch.update(reading(d), dt) == 1.0
+    switch.update(reading(0.85), dt)                                 # leaves the band: platform first
+    assert switch.psi < 1.0 and "reach" in switch.reason
+
+
+def test_singularity_and_time_criteria_hand_over_to_platform() -> None:
+    p = SwitchingParameters(mu_max=400.0, mu_hysteresis=100.0, max_tcp_time=5.0, psi_rate=100.0)
+    switch = PrioritySwitch(p, psi=1.0)
+    switch.update(reading(0.3), 0.01)
+    assert switch.update(reading(0.3, mu=600.0), 0.01) == 0.0 and "singular" in switch.reason
+    assert switch.update(reading(0.3, mu=450.0), 0.01) == 0.0        # still inside the hysteresis band
+    assert switch.update(reading(0.3, mu=200.0), 0.01) == 1.0
+    assert switch.update(reading(0.3, t=6.0), 0.01) == 0.0 and "too long" in switch.reason

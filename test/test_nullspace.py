@@ -1,0 +1,82 @@
+"""Eq. 20-26: pseudo-inverse, task priority and the blend, checked numerically."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobmanip_ros.core.nullspace import blend, damped_pseudo_inverse, null_space_projector, prioritized_velocities
+
+
+def test_full_rank_pseudo_inverse_satisfies_penrose_eq20(rng) -> None:
+    j = rng.normal(size=(6, 10))
+    p = damped_pseudo_inverse(j)
+    np.testing.assert_allclose(p, j.T @ np.linalg.inv(j @ j.T), atol=1e-12)      # J^T (J J^T)^-1
+    np.testing.assert_allclose(j @ p @ j, j, atol=1e-12)
+    np.testing.assert_allclose(p @ j @ p, p, atol=1e-12)
+    np.testing.assert_allclose((p @ j).T, p @ j, atol=1e-12)
+    np.testing.assert_allclose((j @ p).T, j @ p, atol=1e-12)
+
+
+def test_damping_bounds_the_solution_near_a_singularity(rng) -> None:
+    j = rng.normal(size=(3, 10))
+    j[2] = j[1] + 1e-9 * rng.normal(size=10)       # two rows nearly equal: sigma_min ~ 1e-9
+    plain = np.linalg.pinv(j, rcond=1e-15)
+    damped = damped_pseudo_inverse(j, threshold=1e-2, max_damping=1e-2)
+    assert np.linalg.norm(plain) > 1e6
+    assert np.linalg.norm(damped, 2) <= 1 / (2 * 1e-2) * 1.0001                     # max of s/(s^2 + l^2) is 1/(2 l)
+    with pytest.raises(ValueError):
+        damped_pseudo_inverse(np.full((3, 10), np.nan))
+
+
+def test_priority_keeps_primary_exact_and_secondary_when_feasible(rng) -> None:
+    j1, j2 = rng.normal(size=(3, 10)), rng.normal(size=(3, 10))
+    x1, x2 = rng.normal(size=3), rng.normal(size=3)
+    q = prioritized_velocities([(j1, x1), (j2, x2)])
+    np.testing.assert_allclose(j1 @ q, x1, atol=1e-10)
+    np.testing.assert_allclose(j2 @ q, x2, atol=1e-10)
+    # The secondary correction lies in the null space of the primary (Eq. 23).
+    p1 = damped_pseudo_inverse(j1)
+    np.testing.assert_allclose(j1 @ null_space_projector(j1, p1), 0, atol=1e-12)
+    np.testing.assert_allclose(j1 @ (q - p1 @ x1), 0, atol=1e-10)
+
+
+def test_conflicting_secondary_never_disturbs_primary(rng) -> None:
+    j1 = rng.normal(size=(3, 10))
+    j2 = np.vstack([j1[0], rng.normal(size=(2, 10))])    # shares a row with the primary, asks for another value
+    x1, x2 = np.array([1.0, 0.0, 0.0]), np.array([-1.0, 0.5, 0.2])
+    q = prioritized_velocities([(j1, x1), (j2, x2)])
+    np.testing.assert_allclose(j1 @ q, x1, atol=1e-6)
+
+
+def test_paper_printed_eq24_misses_a_feasible_secondary(rng) -> None:
+    # Eq. 24 as printed: J1^# x1 + (I - J1^# J1) J2^# x2. Primary exact, secondary not.
+    j1, j2 = rng.normal(size=(3, 10)), rng.normal(size=(3, 10))
+    x1, x2 = rng.normal(size=3), rng.normal(size=3)
+    p1 = np.linalg.pinv(j1)
+    q_paper = p1 @ x1 + (np.eye(10) - p1 @ j1) @ np.linalg.pinv(j2) @ x2
+    np.testing.assert_allclose(j1 @ q_paper, x1, atol=1e-10)
+    assert np.linalg.norm(j2 @ q_paper - x2) > 1e-3
+
+
+def test_both_orders_coincide_when_both_tasks_are_feasible(rng) -> None:
+    # The unique minimum-norm solution of the stacked tasks: priority is moot until the tasks conflict.
+    j1, j2 = rng.normal(size=(3, 10)), rng.normal(size=(3, 10))
+    x1, x2 = rng.normal(size=3), rng.normal(size=3)
+    q1 = prioritized_velocities([(j1, x1), (j2, x2)])
+    q2 = prioritized_velocities([(j2, x2), (j1, x1)])
+    np.testing.assert_allclose(q1, q2, atol=1e-10)
+    np.testing.assert_allclose(q1, np.linalg.pinv(np.vstack([j1, j2])) @ np.concatenate([x1, x2]), atol=1e-10)
+
+
+def test_under_conflict_psi_hands_the_exact_task_over_linearly(rng) -> None:
+    j1 = rng.normal(size=(3, 10))
+    j2 = np.vstack([j1[0], rng.normal(size=(2, 10))])
+    x1, x2 = np.array([1.0, 0.0, 0.0]), np.array([-1.0, 0.5, 0.2])     # row 0 asked for +1 and -1
+    q1 = prioritized_velocities([(j1, x1), (j2, x2)])
+    q2 = prioritized_velocities([(j2, x2), (j1, x1)])
+    miss_1 = np.linalg.norm(j1 @ q2 - x1)
+    for psi in (0.0, 0.25, 0.5, 1.0):
+        q = blend(psi, q1, q2)
+        assert np.linalg.norm(j1 @ q - x1) == pytest.approx((1 - psi) * miss_1, abs=1e-6)
+    with pytest.raises(ValueError):
+        blend(1.5, q1, q2)

@@ -1,0 +1,76 @@
+"""Eq. 41-44: the surface, the law's closed loop on a double integrator, and the chattering bound."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobmanip_ros.core.sliding_mode import (
+    SlidingModeGains,
+    minimum_boundary_layer,
+    sig,
+    sliding_mode_acceleration,
+    sliding_surface,
+)
+
+PAPER = SlidingModeGains()
+
+
+def test_paper_gains_are_the_defaults() -> None:
+    g = PAPER
+    assert (g.alpha, g.beta, g.gamma, g.rho, g.k0, g.kp, g.kd) == (20, 20, 1.8, 7 / 9, 35, 39, 0.1)
+
+
+def test_surface_is_eq43_outside_epsilon() -> None:
+    e, e_dot = np.array([0.2, -0.05]), np.array([0.1, 0.3])
+    expected = e_dot + 20 * np.abs(e) ** 1.8 * np.sign(e) + 20 * np.abs(e) ** (7 / 9) * np.sign(e)
+    np.testing.assert_allclose(sliding_surface(e, e_dot, PAPER), expected)
+
+
+def test_no_singularity_at_zero_error() -> None:
+    a, s = sliding_mode_acceleration(np.zeros(3), np.array([0.0, 1.0, -1.0]), PAPER)
+    assert np.all(np.isfinite(a)) and np.all(np.isfinite(s))
+    # The unregularised Eq. 44 term beta rho |e|^(rho-1) e_dot is infinite at e = 0 with e_dot != 0.
+    with np.errstate(divide="ignore"):
+        assert np.isinf(PAPER.beta * PAPER.rho * np.abs(0.0) ** (PAPER.rho - 1.0))
+
+
+def simulate(e0: float, gains: SlidingModeGains, dt: float, t_end: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ideal double integrator e_dd = a (the law with an exact model), zero-order hold at dt."""
+    e, v = np.array([e0]), np.array([0.0])
+    es, ss = [], []
+    for _ in range(int(t_end / dt)):
+        a, s = sliding_mode_acceleration(e, v, gains)
+        for _ in range(10):                       # integrate the hold finely
+            v = v + a * dt / 10
+            e = e + v * dt / 10
+        es.append(e[0])
+        ss.append(s[0])
+    return np.array(es), np.array(ss)
+
+
+def test_closed_loop_converges_fast_and_stays(dt=0.004) -> None:
+    gains = SlidingModeGains(boundary_layer=minimum_boundary_layer(PAPER, dt) * 2)
+    errors, surfaces = simulate(0.5, gains, dt, 2.0)
+    assert abs(errors[-1]) < 1e-4
+    assert np.all(np.abs(errors[int(1.0 / dt):]) < 2e-3)     # converged within a second from 0.5 rad
+    assert abs(surfaces[-1]) < 1e-3
+
+
+def test_boundary_layer_below_the_sampling_bound_chatters(dt=0.004) -> None:
+    phi_min = minimum_boundary_layer(PAPER, dt)
+    assert phi_min == pytest.approx(35 * dt / (1 - 39 * dt))
+    # Linear layer: s_{k+1} = (1 - (K0/Phi + kp) dt) s_k. Below the bound the factor passes -1.
+    for phi, stable in ((phi_min * 2, True), (phi_min / 3, False)):
+        factor = 1 - (PAPER.k0 / phi + PAPER.kp) * dt
+        assert (abs(factor) < 1) == stable
+    _, s_thin = simulate(0.5, SlidingModeGains(boundary_layer=phi_min / 3), dt, 1.5)
+    _, s_thick = simulate(0.5, SlidingModeGains(boundary_layer=phi_min * 2), dt, 1.5)
+    tail = int(0.5 / dt)
+    assert np.count_nonzero(np.diff(np.sign(s_thin[-tail:]))) > 10 * max(
+        1, np.count_nonzero(np.diff(np.sign(s_thick[-tail:]))))
+
+
+def test_sig_and_bad_gains() -> None:
+    np.testing.assert_allclose(sig(np.array([-4.0, 4.0]), 0.5), [-2.0, 2.0])
+    with pytest.raises(ValueError):
+        SlidingModeGains(gamma=0.5)
