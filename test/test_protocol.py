@@ -103,3 +103,20 @@ def test_tracker_counts_every_rejected_frame(robot_layout, frames) -> None:
     assert health.frames == len(frames)
     accepted = health.frames - sum(health.rejected.values()) - health.ignored
     assert accepted >= 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(st.floats(allow_nan=False, allow_infinity=False, width=32), min_size=2, max_size=2),
+       node=st.integers(0, 63))
+def test_compiled_layout_agrees_with_cantools(values, node) -> None:
+    # The struct fast path and cantools's signal-by-signal packing are two implementations of the one DBC.
+    db = CODEC._db
+    for name, encode, signals in (
+        ("Get_Encoder_Estimates", CODEC.encode_encoder_estimate, ("Pos_Estimate", "Vel_Estimate")),
+        ("Get_Iq", CODEC.encode_iq, ("Iq_Setpoint", "Iq_Measured")),
+    ):
+        message = db.get_message_by_name(name)
+        _, fast = encode(node, *values)
+        assert fast == message.encode(dict(zip(signals, values, strict=True)), scaling=False)
+    _, fast = CODEC.encode_torque(node, values[0])
+    assert fast == db.get_message_by_name("Set_Input_Torque").encode({"Input_Torque": values[0]}, scaling=False)

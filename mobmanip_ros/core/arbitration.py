@@ -5,14 +5,20 @@ Each step solves the tasks twice by priority (``nullspace.prioritized_velocities
 * q_dot_1, TCP first (Eq. 24): R1 = TCP position, then R2 = platform pose,
 * q_dot_2, platform first (Eq. 25): R2, then R1,
 
-both followed by two lower tasks the paper leaves free: TCP orientation, then
-an arm posture that keeps the four redundant DOF from drifting. Eq. 26 blends
-them with psi from ``criteria.PrioritySwitch``. Task velocities are
+blended by Eq. 26 with psi from ``criteria.PrioritySwitch``, then two lower
+tasks the paper leaves free fill what remains: TCP orientation, then an arm
+posture that keeps the four redundant DOF from drifting. (Below the two top
+tasks the free space is the same for either order, so they are solved once,
+in the null space of the order psi favours.) Task velocities are
 proportional to the errors and saturated; the blended actuator velocities are
 scaled (never clipped per joint, which would bend the direction) to the
 velocity and acceleration limits, then integrated into the reference. The
 reference is a kinematic model of the robot started from the measured state:
-it does not jump when a goal arrives or is replaced.
+it does not jump when a goal arrives or is replaced. When a measurement is
+given to ``step``, the task errors are taken from the measured TCP and
+platform pose instead of the reference's, so the outer loop removes the
+steady error the torque loop leaves (a payload the model lacks, say); its
+gain is far below the torque loop's bandwidth.
 
 If no platform goal is given, one is derived: stay where you are when the
 target is within the arm's reach, else face the target and stand off from it
@@ -35,7 +41,7 @@ from mobmanip_ros.core.criteria import (
 )
 from mobmanip_ros.core.errors import finite_vector
 from mobmanip_ros.core.kinematics import N_ARM, N_WHEELS, WholeBodyKinematics
-from mobmanip_ros.core.nullspace import blend, prioritized_velocities
+from mobmanip_ros.core.nullspace import blend, prioritized_solution
 from mobmanip_ros.core.odometry import integrate_twist, wrap_angle
 from mobmanip_ros.core.robot_model import placement_se3
 
@@ -112,6 +118,11 @@ class WholeBodyPlanner:
         self._tcp_time = 0.0
         self.status = PlannerStatus("idle", self.switch.psi, "no goal", float("nan"), 0, 0, 0, 0, 0, 0, 0)
 
+    def rebase_wheels(self, wheel_angles: NDArray) -> None:
+        """Move the wheels' reference angles to ``wheel_angles``, keeping everything else (a wheel's angle
+        itself means nothing; only its tracking does)."""
+        self.position[:N_WHEELS] = finite_vector("wheel_angles", wheel_angles, N_WHEELS)
+
     def reset(self, wheel_angles: NDArray, q_arm: NDArray, base_pose: NDArray) -> None:
         """Start the reference from a measured state, at rest."""
         self.position = np.concatenate([finite_vector("wheel_angles", wheel_angles, N_WHEELS),
@@ -167,10 +178,10 @@ class WholeBodyPlanner:
         """The reference's TCP in odom."""
         return self.kin.tcp_pose(self.base_pose, self.position[N_WHEELS:])
 
-    def _task_rates(self, goal: Goal, tcp: pin.SE3) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    def _task_rates(self, goal: Goal, tcp: pin.SE3, base_pose: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         p = self.params
         e1 = goal.position - tcp.translation
-        e2 = goal.base_pose - self.base_pose
+        e2 = goal.base_pose - base_pose
         e2[2] = wrap_angle(e2[2])
         e3 = pin.log3(goal.rotation @ tcp.rotation.T)
         x1 = _saturate(p.tcp_gain * e1, p.tcp_max_speed)
@@ -179,8 +190,8 @@ class WholeBodyPlanner:
         x3 = _saturate(p.orientation_gain * e3, p.orientation_max_speed)
         return x1, x2, x3, np.array([np.linalg.norm(e1), np.linalg.norm(e2[:2]), np.linalg.norm(e3)])
 
-    def step(self, dt: float) -> PlannerStatus:
-        """Advance the reference by ``dt`` seconds."""
+    def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None) -> PlannerStatus:
+        """Advance the reference by ``dt`` seconds; ``measured`` = (platform pose, arm joints) closes the outer loop."""
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be finite and > 0, got {dt}")
         q_arm = self.position[N_WHEELS:]
@@ -195,15 +206,17 @@ class WholeBodyPlanner:
             wanted = np.zeros(10)
             state, priority, errors, r1, r2, d_tcp, d_c = "idle", "no goal", np.zeros(3), 0.0, 0.0, 0.0, 0.0
         else:
-            tcp = self.tcp_pose()
-            x1, x2, x3, errors = self._task_rates(goal, tcp)
-            q1 = prioritized_velocities([(j1, x1), (j2, x2), (j3, x3), (j4, x4)])
-            q2 = prioritized_velocities([(j2, x2), (j1, x1), (j3, x3), (j4, x4)])
+            base_now = self.base_pose if measured is None else finite_vector("measured base pose", measured[0], 3)
+            tcp = self.tcp_pose() if measured is None else self.kin.tcp_pose(base_now, measured[1])
+            x1, x2, x3, errors = self._task_rates(goal, tcp, base_now)
+            q1, n1 = prioritized_solution([(j1, x1), (j2, x2)])
+            q2, n2 = prioritized_solution([(j2, x2), (j1, x1)])
             d_tcp = target_distance(tcp.translation, goal.position)
-            d_c = target_distance(self.shoulder_position(self.base_pose), goal.position)
+            d_c = target_distance(self.shoulder_position(base_now), goal.position)
             psi = self.switch.update(CriteriaReading(d_tcp, d_c, mu, self._tcp_time), dt)
             self._tcp_time += dt if psi > 0.5 else 0.0
-            wanted = blend(psi, q1, q2)
+            top = blend(psi, q1, q2)
+            wanted, _ = prioritized_solution([(j3, x3), (j4, x4)], start=(top, n1 if psi >= 0.5 else n2))
             r1, r2 = float(np.linalg.norm(j1 @ q1 - x1)), float(np.linalg.norm(j2 @ q2 - x2))
             reached = (errors[0] < self.params.position_tolerance and errors[2] < self.params.orientation_tolerance
                        and (not goal.base_given or errors[1] < 10 * self.params.position_tolerance))

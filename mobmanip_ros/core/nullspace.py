@@ -34,6 +34,13 @@ def damped_pseudo_inverse(j: NDArray[np.float64], threshold: float = 1e-2,
     """
     if not np.all(np.isfinite(j)):
         raise ValueError("Jacobian contains NaN or inf")
+    if j.shape[0] < j.shape[1]:
+        # Wide J (the planner's tasks): J^T (J J^T + lambda^2 I)^-1 from the eigenvalues of the small J J^T.
+        gram = j @ j.T
+        smallest = float(np.sqrt(max(np.linalg.eigvalsh(gram)[0], 0.0)))
+        damping2 = max_damping**2 * (1.0 - (smallest / threshold) ** 2) if smallest < threshold else 0.0
+        if damping2 > 0 or smallest > 0:
+            return j.T @ np.linalg.inv(gram + damping2 * np.eye(j.shape[0]))
     u, sigma, vt = np.linalg.svd(j, full_matrices=False)
     smallest = sigma[-1] if sigma.size else 0.0
     damping2 = max_damping**2 * (1.0 - (smallest / threshold) ** 2) if smallest < threshold else 0.0
@@ -47,18 +54,26 @@ def null_space_projector(j: NDArray[np.float64], j_pinv: NDArray[np.float64]) ->
     return np.eye(j.shape[1]) - j_pinv @ j
 
 
-def prioritized_velocities(tasks: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
-                           threshold: float = 1e-2, max_damping: float = 1e-2) -> NDArray[np.float64]:
-    """Joint velocities achieving ``tasks`` [(J_k, x_dot_k), ...] in priority order (first = highest)."""
+def prioritized_solution(tasks: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+                         start: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+                         threshold: float = 1e-2, max_damping: float = 1e-2,
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(q_dot, N): velocities achieving ``tasks`` [(J_k, x_dot_k), ...] in priority order (first = highest)
+    and the projector onto what they leave free; ``start`` continues the recursion from an earlier (q_dot, N)."""
     n = tasks[0][0].shape[1]
-    q_dot = np.zeros(n)
-    projector = np.eye(n)
+    q_dot, projector = (np.zeros(n), np.eye(n)) if start is None else start
     for j, x_dot in tasks:
         jn = j @ projector
         jn_pinv = damped_pseudo_inverse(jn, threshold, max_damping)
         q_dot = q_dot + jn_pinv @ (np.asarray(x_dot, dtype=float) - j @ q_dot)
         projector = projector - jn_pinv @ jn
-    return q_dot
+    return q_dot, projector
+
+
+def prioritized_velocities(tasks: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+                           threshold: float = 1e-2, max_damping: float = 1e-2) -> NDArray[np.float64]:
+    """Joint velocities achieving ``tasks`` in priority order (``prioritized_solution`` without the projector)."""
+    return prioritized_solution(tasks, None, threshold, max_damping)[0]
 
 
 def blend(psi: float, q_dot_1: NDArray[np.float64], q_dot_2: NDArray[np.float64]) -> NDArray[np.float64]:

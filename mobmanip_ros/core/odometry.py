@@ -4,11 +4,14 @@ The pose is ``(x, y, yaw)`` of ``base_link`` in ``odom``. Eq. 2 is a forward
 Euler step; here a step applies the SE(2) exponential of the body
 displacement, which is exact when the body twist is constant over the step
 (the platform then drives a circular arc) and equals Eq. 2 to first order.
+The exponential is written in closed form (with its series near zero turn);
+tests check it against the analytic arc.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from mobmanip_ros.core.errors import finite_vector
@@ -17,20 +20,23 @@ from mobmanip_ros.core.mecanum import MecanumKinematics
 
 def wrap_angle(angle: float) -> float:
     """Angle wrapped to (-pi, pi]."""
-    return float(np.arctan2(np.sin(angle), np.cos(angle)))
+    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 def apply_body_displacement(pose: ArrayLike, displacement: ArrayLike) -> NDArray[np.float64]:
     """Pose after moving by body-frame displacement (dx, dy, dyaw) along a constant-twist arc.
 
     This is ``pose * exp(displacement)`` on SE(2) (Eq. 3 with the rotation the
-    right way round), computed with pinocchio's SE(3) exponential.
+    right way round): the body moves along the chord of the arc, V(dyaw) (dx, dy).
     """
     x, y, yaw = finite_vector("pose", pose, 3)
     dx, dy, dyaw = finite_vector("displacement", displacement, 3)
-    local = pin.exp6(pin.Motion(np.array([dx, dy, 0.0]), np.array([0.0, 0.0, dyaw])))
-    c, s = np.cos(yaw), np.sin(yaw)
-    tx, ty = local.translation[0], local.translation[1]
+    if abs(dyaw) < 1e-6:        # series of sin(a)/a and (1 - cos(a))/a
+        a, b = 1.0 - dyaw * dyaw / 6.0, dyaw / 2.0
+    else:
+        a, b = math.sin(dyaw) / dyaw, (1.0 - math.cos(dyaw)) / dyaw
+    tx, ty = a * dx - b * dy, b * dx + a * dy
+    c, s = math.cos(yaw), math.sin(yaw)
     return np.array([x + c * tx - s * ty, y + s * tx + c * ty, wrap_angle(yaw + dyaw)])
 
 

@@ -3,10 +3,17 @@
 Arbitration id = ``node_id << 5 | message_id`` (11-bit standard ids). Decoding
 never raises on bad input: a frame that is not ours, has the wrong length or
 carries a non-finite value comes back as a ``Rejected`` with its reason.
+
+The DBC is the one description of the frames. The hot messages (encoder
+estimates, Iq and torque commands, several hundred per control period) are
+byte-aligned little-endian floats; for them the codec compiles the DBC's
+layout into a ``struct`` format once at load, ten times faster than packing
+signal by signal; the others go through cantools.
 """
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -116,6 +123,19 @@ def split_arbitration_id(can_id: int) -> tuple[int, int]:
     return can_id >> 5, can_id & 0x1F
 
 
+def compile_float_layout(message: cantools.database.Message) -> struct.Struct | None:
+    """A struct for a message made only of byte-aligned little-endian 32-bit floats, else None."""
+    signals = sorted(message.signals, key=lambda sg: sg.start)
+    if not signals or any(sg.byte_order != "little_endian" or not sg.is_float or sg.length != 32 or sg.start % 8
+                          or sg.scale != 1 or sg.offset != 0 for sg in signals):
+        return None
+    layout, position = "<", 0
+    for sg in signals:
+        layout += "x" * (sg.start // 8 - position) + "f"
+        position = sg.start // 8 + 4
+    return struct.Struct(layout + "x" * (message.length - position))
+
+
 class CanSimpleCodec:
     """Encode and decode the CAN Simple messages this package uses."""
 
@@ -125,14 +145,19 @@ class CanSimpleCodec:
         missing = {int(m) for m in MessageId} - set(self._by_id)
         if missing:
             raise ValueError(f"DBC lacks CAN Simple messages {sorted(missing)}")
+        self._fast = {i: layout for i, m in self._by_id.items() if (layout := compile_float_layout(m)) is not None}
 
     def _encode(self, node_id: int, message: MessageId, signals: dict[str, float]) -> tuple[int, bytes]:
         return arbitration_id(node_id, message), self._by_id[int(message)].encode(signals, scaling=False)
 
+    def _encode_floats(self, node_id: int, message: MessageId, *values: float) -> tuple[int, bytes]:
+        """Hot-path encode of an all-float message (values in the DBC's signal order)."""
+        return arbitration_id(node_id, message), self._fast[int(message)].pack(*values)
+
     def encode_torque(self, node_id: int, torque: float) -> tuple[int, bytes]:
         if not math.isfinite(torque):
             raise ValueError(f"torque command for node {node_id} is not finite: {torque}")
-        return self._encode(node_id, MessageId.SET_INPUT_TORQUE, {"Input_Torque": torque})
+        return self._encode_floats(node_id, MessageId.SET_INPUT_TORQUE, torque)
 
     def encode_axis_state(self, node_id: int, state: AxisState) -> tuple[int, bytes]:
         return self._encode(node_id, MessageId.SET_AXIS_STATE, {"Axis_Requested_State": int(state)})
@@ -143,11 +168,10 @@ class CanSimpleCodec:
                             {"Control_Mode": int(control), "Input_Mode": int(input_mode)})
 
     def encode_encoder_estimate(self, node_id: int, position: float, velocity: float) -> tuple[int, bytes]:
-        return self._encode(node_id, MessageId.GET_ENCODER_ESTIMATES, {"Pos_Estimate": position,
-                                                                       "Vel_Estimate": velocity})
+        return self._encode_floats(node_id, MessageId.GET_ENCODER_ESTIMATES, position, velocity)
 
     def encode_iq(self, node_id: int, setpoint: float, measured: float) -> tuple[int, bytes]:
-        return self._encode(node_id, MessageId.GET_IQ, {"Iq_Setpoint": setpoint, "Iq_Measured": measured})
+        return self._encode_floats(node_id, MessageId.GET_IQ, setpoint, measured)
 
     def encode_heartbeat(self, node_id: int, axis_error: int, axis_state: int) -> tuple[int, bytes]:
         return self._encode(node_id, MessageId.HEARTBEAT, {
@@ -167,19 +191,23 @@ class CanSimpleCodec:
             return Rejected(can_id, "unknown_message")
         if len(data) != FRAME_LENGTH:
             return Rejected(can_id, "wrong_length")
+        fast = self._fast.get(message_id)
+        if fast is not None:
+            values = fast.unpack(bytes(data))
+            if not all(math.isfinite(v) for v in values):
+                return Rejected(can_id, "non_finite")
+            if message_id == MessageId.GET_ENCODER_ESTIMATES:
+                return EncoderEstimate(node_id, *values)
+            if message_id == MessageId.GET_IQ:
+                return IqFeedback(node_id, *values)
+            return TorqueCommand(node_id, *values)
         s = message.decode(bytes(data), scaling=False, decode_choices=False)
         if any(isinstance(v, float) and not math.isfinite(v) for v in s.values()):
             return Rejected(can_id, "non_finite")
         match MessageId(message_id):
-            case MessageId.GET_ENCODER_ESTIMATES:
-                return EncoderEstimate(node_id, float(s["Pos_Estimate"]), float(s["Vel_Estimate"]))
-            case MessageId.GET_IQ:
-                return IqFeedback(node_id, float(s["Iq_Setpoint"]), float(s["Iq_Measured"]))
             case MessageId.HEARTBEAT:
                 return Heartbeat(node_id, int(s["Axis_Error"]), int(s["Axis_State"]), bool(s["Motor_Error_Flag"]),
                                  bool(s["Encoder_Error_Flag"]), bool(s["Controller_Error_Flag"]))
-            case MessageId.SET_INPUT_TORQUE:
-                return TorqueCommand(node_id, float(s["Input_Torque"]))
             case MessageId.SET_AXIS_STATE:
                 return AxisStateRequest(node_id, int(s["Axis_Requested_State"]))
             case MessageId.SET_CONTROLLER_MODE:

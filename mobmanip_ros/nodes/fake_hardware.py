@@ -1,16 +1,19 @@
 """``fake_hardware``: the robot's ten drives on the CAN bus, backed by the simulated plant.
 
-Every control period it reads the host's frames (axis state, controller mode,
-torque commands) into the drive emulators, advances the plant by the elapsed
-wall time under the torques the powered axes apply (idle wheels: zero torque;
-idle arm joints: held by their brakes), then answers with encoder-estimate,
-Iq (current from torque by Eq. 38) and heartbeat frames, with the configured
-noise, latency and frame loss. Ground truth goes to
+Host frames (axis state, controller mode, torque commands) are handled the
+moment they arrive, on python-can's notifier thread, as a drive's current loop
+would: the plant is first advanced to that instant under the old torques, then
+the new command applies. Every control period the plant is advanced to the
+present under the torques the powered axes apply (idle wheels: zero torque;
+idle arm joints: held by their brakes) and the drives answer with
+encoder-estimate, Iq (current from torque by Eq. 38) and heartbeat frames,
+with the configured noise, latency and frame loss. Ground truth goes to
 /fake_hardware/ground_truth/{odom,tcp_pose} for tests.
 """
 from __future__ import annotations
 
 import heapq
+import threading
 import time
 
 import can
@@ -33,7 +36,7 @@ from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 
 SPECS = CAN_SPECS + [
-    ParameterSpec("physics_step", 0.002, "largest plant integration sub-step (s)", 1e-4, 0.01),
+    ParameterSpec("physics_step", 0.004, "largest plant integration sub-step (s)", 1e-4, 0.01),
     ParameterSpec("initial_arm_positions", [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
                   "arm joint positions at start (rad)", length=6),
     ParameterSpec("initial_base_pose", [0.0, 0.0, 0.0], "platform pose at start (x m, y m, yaw rad)", length=3),
@@ -57,6 +60,8 @@ SPECS = CAN_SPECS + [
 ]
 MAX_CATCH_UP = 0.05
 """s: a longer stall of the executor is not integrated in one go (the plant would jump)."""
+MIN_ADVANCE_FRACTION = 0.5
+"""A command within this fraction of a control period of the last plant step applies without a new step."""
 
 
 class FakeHardware(Node):
@@ -90,8 +95,13 @@ class FakeHardware(Node):
         self._sequence = 0
         self._heartbeat_period = 1.0 / layout.heartbeat_rate
         self._next_heartbeat = 0.0
-        self._last_tick = time.monotonic()
+        self._last_advance = time.monotonic()
+        self._min_advance = MIN_ADVANCE_FRACTION / p["control_rate"]
         self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
+        self._lock = threading.Lock()
+        self._notifiers = [can.Notifier(bus, [lambda msg, b=name: self._on_command(b, msg)])
+                           for name, bus in self._buses.items()]
+        self.context.on_shutdown(self._stop_notifiers)
         self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/fake_hardware/ground_truth/tcp_pose", 10)
         self.create_timer(1.0 / p["control_rate"], self._tick)
@@ -105,48 +115,70 @@ class FakeHardware(Node):
         tau = np.array([a.joint_torque() for a in self._axes])
         return np.clip(tau, -self._effort_limit, self._effort_limit)
 
-    def _tick(self) -> None:
-        now_mono, now = time.monotonic(), time.time()
-        self._state_stamp = now
-        dt = min(now_mono - self._last_tick, MAX_CATCH_UP)
-        self._last_tick = now_mono
-        for bus, emulator in self._emulators.items():
-            while (msg := self._buses[bus].recv(timeout=0.0)) is not None:
-                emulator.handle(msg.arbitration_id, bytes(msg.data), now, is_extended=msg.is_extended_id,
-                                is_remote=msg.is_remote_frame)
-            emulator.enforce_watchdog(now)
-        tau = self.applied_torques()
+    def _advance(self) -> None:
+        """Integrate the plant up to now under the torques applied since the last advance (lock held)."""
+        now = time.monotonic()
+        dt = min(now - self._last_advance, MAX_CATCH_UP)
+        if dt < self._min_advance:
+            return
+        self._last_advance = now
+        self._state_stamp = time.time()
         braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
-        if dt > 0:
-            self.plant.step(tau, dt, self._slip_now, braked)
-        if self._feedback_enabled:
-            self._queue_feedback(now, tau)
-        self._flush(now)
+        self.plant.step(self.applied_torques(), dt, self._slip_now, braked)
+
+    def _on_command(self, bus: str, msg: can.Message) -> None:
+        try:
+            with self._lock:
+                self._advance()
+                self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), time.time(),
+                                            is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame)
+        except Exception as exc:  # noqa: BLE001 - the notifier thread must survive any frame
+            self.get_logger().error(f"command frame 0x{msg.arbitration_id:x} failed: {exc!r}",
+                                    throttle_duration_sec=1.0)
+
+    def _tick(self) -> None:
+        with self._lock:
+            self._advance()
+            now = time.time()
+            for emulator in self._emulators.values():
+                emulator.enforce_watchdog(now)
+            tau = self.applied_torques()
+            if self._feedback_enabled:
+                self._queue_feedback(now, tau)
+            self._flush(now)
 
     def _queue_feedback(self, now: float, tau: np.ndarray) -> None:
         p, s = self.params, self.plant.state
         position = np.concatenate([s.wheel_angle, s.q])
         velocity = np.concatenate([s.wheel_rate, s.q_dot])
-        position = position + self._rng.normal(0.0, p["position_noise_std"], 10)
-        velocity = velocity + self._rng.normal(0.0, p["velocity_noise_std"], 10)
-        current_noise = self._rng.normal(0.0, p["current_noise_std"], 10)
+        position = position + self._noise("position_noise_std")
+        velocity = velocity + self._noise("velocity_noise_std")
+        current_noise = self._noise("current_noise_std")
         due = now + p["feedback_latency"]
         heartbeat = now >= self._next_heartbeat
         if heartbeat:
             self._next_heartbeat = now + self._heartbeat_period
+        encoders, others = [], []
         for i, (drive, axis) in enumerate(zip(self._drives, self._axes, strict=True)):
             current = drive.current_from_torque(tau[i]) if axis.powered else 0.0
-            frames = [self._codec.encode_encoder_estimate(drive.node_id, drive.motor_turns(position[i]),
-                                                          drive.motor_turns(velocity[i])),
-                      self._codec.encode_iq(drive.node_id, current, current + current_noise[i])]
+            measured = current + (current_noise[i] if isinstance(current_noise, np.ndarray) else 0.0)
+            encoders.append((drive, self._codec.encode_encoder_estimate(drive.node_id, drive.motor_turns(position[i]),
+                                                                        drive.motor_turns(velocity[i]))))
+            others.append((drive, self._codec.encode_iq(drive.node_id, current, measured)))
             if heartbeat:
-                frames.append(self._codec.encode_heartbeat(drive.node_id, axis.error, axis.state))
-            for can_id, data in frames:
-                if p["drop_probability"] > 0 and self._rng.random() < p["drop_probability"]:
-                    continue
-                self._sequence += 1
-                heapq.heappush(self._outbox, (due, self._sequence, drive.bus, can_id, data))
+                others.append((drive, self._codec.encode_heartbeat(drive.node_id, axis.error, axis.state)))
+        # The arm's encoder estimates first: they complete the controller's sample, the rest can follow.
+        encoders.sort(key=lambda item: item[0].bus != "arm")
+        for drive, (can_id, data) in encoders + others:
+            if p["drop_probability"] > 0 and self._rng.random() < p["drop_probability"]:
+                continue
+            self._sequence += 1
+            heapq.heappush(self._outbox, (due, self._sequence, drive.bus, can_id, data))
+
+    def _noise(self, name: str) -> np.ndarray | float:
+        std = self.params[name]
+        return self._rng.normal(0.0, std, 10) if std > 0 else 0.0
 
     def _flush(self, now: float) -> None:
         while self._outbox and self._outbox[0][0] <= now:
@@ -157,10 +189,13 @@ class FakeHardware(Node):
                 self.get_logger().error(f"cannot send feedback on {bus}: {exc}", throttle_duration_sec=1.0)
 
     def _publish_ground_truth(self) -> None:
-        stamp = conversions.stamp_from_seconds(self._state_stamp)
-        self._odom_pub.publish(conversions.odometry("odom", "base_link", stamp, self.plant.state.base_pose,
-                                                    self.plant.body_twist(self._slip_now)))
-        self._tcp_pub.publish(conversions.pose_stamped("odom", stamp, self.plant.tcp_pose()))
+        with self._lock:
+            stamp = conversions.stamp_from_seconds(self._state_stamp)
+            odom = conversions.odometry("odom", "base_link", stamp, self.plant.state.base_pose,
+                                        self.plant.body_twist(self._slip_now))
+            tcp = conversions.pose_stamped("odom", stamp, self.plant.tcp_pose())
+        self._odom_pub.publish(odom)
+        self._tcp_pub.publish(tcp)
         self._publish_diagnostics(stamp)
 
     def _publish_diagnostics(self, stamp) -> None:
@@ -179,10 +214,15 @@ class FakeHardware(Node):
         self.get_logger().warning(response.message)
         return response
 
+    def _stop_notifiers(self) -> None:
+        for notifier in self._notifiers:
+            notifier.stop()
+
     def destroy_node(self) -> None:
+        self._stop_notifiers()
+        super().destroy_node()
         for bus in self._buses.values():
             bus.shutdown()
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -79,3 +79,31 @@ def joint_state(stamp: Time, names: tuple[str, ...], position=None, velocity=Non
     msg.velocity = [] if velocity is None else [float(x) for x in velocity]
     msg.effort = [] if effort is None else [float(x) for x in effort]
     return msg
+
+
+def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, velocity, acceleration):
+    """A one-point JointTrajectory: the reference of every actuator now."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    msg = JointTrajectory()
+    msg.header.stamp = stamp
+    msg.joint_names = list(names)
+    point = JointTrajectoryPoint()
+    point.positions = [float(x) for x in position]
+    point.velocities = [float(x) for x in velocity]
+    point.accelerations = [float(x) for x in acceleration]
+    point.time_from_start = Duration(sec=0, nanosec=0)
+    msg.points = [point]
+    return msg
+
+
+def ordered(msg_names, values, wanted: tuple[str, ...]) -> np.ndarray | None:
+    """``values`` (named by ``msg_names``) in the order of ``wanted``; None if a name is missing or sizes differ."""
+    if len(values) != len(msg_names):
+        return None
+    index = {n: i for i, n in enumerate(msg_names)}
+    try:
+        return np.array([values[index[n]] for n in wanted], dtype=float)
+    except KeyError:
+        return None

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 import threading
 import time
 from collections import defaultdict
@@ -22,6 +23,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+GIL_SWITCH_INTERVAL = 2e-4
+"""s. CPython hands the GIL to a waiting thread after 5 ms by default; with the CAN notifier threads and the
+executor in one process that alone adds milliseconds to the feedback-to-torque path (measured: 9.4 -> 7.1 ms)."""
 _domains = itertools.count((os.getpid() % 40) * 2 + 10)
 _channels = itertools.count()
 
@@ -89,6 +93,7 @@ class RosGraph:
         self.nodes: dict[str, Node] = {}
 
     def __enter__(self) -> RosGraph:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=next(_domains) % 200)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -117,15 +122,15 @@ class RosGraph:
             pass
 
     def __exit__(self, *exc: object) -> None:
-        for node in self.nodes.values():
-            node.destroy_node()
-        if hasattr(self, "probe"):
-            self.probe.destroy_node()
-        self.context.try_shutdown()
         if hasattr(self, "executor"):
             self.executor.shutdown(timeout_sec=2.0)
         if hasattr(self, "_thread"):
             self._thread.join(timeout=5.0)
+        for node in reversed(list(self.nodes.values())):
+            node.destroy_node()
+        if hasattr(self, "probe"):
+            self.probe.destroy_node()
+        self.context.try_shutdown()
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout

@@ -22,12 +22,12 @@ class SlipSchedule:
         if np.any(pairs[:, 1] <= pairs[:, 0]):
             raise ValueError(f"every slip window must end after it starts, got {pairs.tolist()}")
         self.ratio = np.asarray(ratio, dtype=float)
-        self.windows = pairs
+        self.windows = [(float(a), float(b)) for a, b in pairs]
         self.noise_std = noise_std
         self._rng = rng or np.random.default_rng()
 
     def active(self, t: float) -> bool:
-        return bool(np.any((self.windows[:, 0] <= t) & (t < self.windows[:, 1])))
+        return any(start <= t < end for start, end in self.windows)
 
     def at(self, t: float) -> np.ndarray:
         slip = self.ratio.copy() if self.active(t) else np.zeros_like(self.ratio)

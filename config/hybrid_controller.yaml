@@ -1,0 +1,21 @@
+# hybrid_controller: dynamic feed-forward + double-power NTSM (paper §4.2), or plain SMC / PID.
+hybrid_controller:
+  ros__parameters:
+    can_interface: socketcan
+    wheel_bus_channel: can0
+    arm_bus_channel: can1
+    control_rate: 250.0
+    mode: hybrid                 # hybrid | smc | pid
+    identified_parameters: ""    # identify's output file; empty: nominal model
+    alpha: 20.0                  # paper §5
+    beta: 20.0
+    gamma: 1.8
+    rho: 0.7777777777777778      # 7/9
+    k0: 35.0
+    kp: 39.0
+    kd: 0.1
+    boundary_layer: 0.5          # rad/s; >= K0 dt / (1 - kp dt) = 0.167 at 250 Hz
+    epsilon: 0.001               # rad
+    max_state_age: 0.05          # s
+    max_reference_age: 0.05      # s
+    safe_mode: hold              # hold | brake
