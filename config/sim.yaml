@@ -22,3 +22,7 @@ hybrid_controller:
     kp: 15.0
     boundary_layer: 1.0
     epsilon: 0.01
+    max_reference_age: 0.1       # s: the shared executor can stall a 10 ms timer for tens of ms
+task_arbitration:
+  ros__parameters:
+    max_state_age: 0.15

@@ -1,0 +1,167 @@
+"""Closed loop on the fake hardware: goals to motion through every node, safety, slip (issue 4)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from mobmanip_ros.hardware.protocol import AxisState
+from mobmanip_ros.nodes.fake_hardware import FakeHardware
+from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
+from mobmanip_ros.nodes.sim import STACK
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.graph import RosGraph, params_from_file
+
+STATUS = "/whole_body/status"
+
+
+def sim_graph(stack=STACK, **overrides) -> RosGraph:
+    common, per_node = params_from_file(str(config_file("sim.yaml")))
+    common.update(overrides)
+    g = RosGraph(list(stack), common, per_node)
+    return g
+
+
+def status_value(g: RosGraph, key: str) -> str | None:
+    arr = g.probe.latest(STATUS)
+    return None if arr is None else diagnostics.value(arr.status[0], key)
+
+
+def start(g: RosGraph):
+    g.probe.record(STATUS, DiagnosticArray)
+    g.probe.record("/whole_body/reference", JointTrajectory)
+    g.wait_for(lambda: g.nodes["hybrid_controller"].mode == "active" and status_value(g, "state") == "idle", 10.0,
+               "the stack to come up")
+    return g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+
+
+def send_goal(g: RosGraph, publisher, position, frame: str = "odom", stamp=None) -> None:
+    rotation = g.nodes["fake_hardware"].plant.tcp_pose().rotation
+    msg = conversions.pose_stamped(frame, stamp or g.probe.get_clock().now().to_msg(),
+                                   pin.SE3(rotation, np.asarray(position, float)))
+    publisher.publish(msg)
+
+
+def true_tcp(g: RosGraph) -> np.ndarray:
+    return g.nodes["fake_hardware"].plant.tcp_pose().translation
+
+
+def wait_reached(g: RosGraph, timeout: float) -> None:
+    time.sleep(0.5)
+    g.wait_for(lambda: status_value(g, "state") == "reached", timeout, "the goal to be reached")
+    time.sleep(1.0)
+
+
+def test_far_goal_is_reached_by_platform_and_arm() -> None:
+    with sim_graph() as g:
+        publisher = start(g)
+        start_tcp, base0 = true_tcp(g), g.nodes["fake_hardware"].plant.state.base_pose.copy()
+        goal = start_tcp + np.array([1.5, 0.0, -0.1])
+        send_goal(g, publisher, goal)
+        wait_reached(g, 30.0)
+        assert np.linalg.norm(true_tcp(g) - goal) < 0.005, "TCP must settle within 5 mm (ground truth)"
+        travel = np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2])
+        assert travel > 1.0, f"the platform must carry the arm (moved {travel:.2f} m)"
+        # Null-space identities on the live run: each priority order kept its primary task exact.
+        residuals = [float(diagnostics.value(a.status[0], k)) for _, a in g.probe.messages[STATUS]
+                     for k in ("primary_residual_1", "primary_residual_2")]
+        assert max(residuals) < 1e-6
+        # The reference never jumped: velocity steps within the acceleration limits.
+        refs = [m for _, m in g.probe.messages["/whole_body/reference"]]
+        v = np.array([r.points[0].velocities for r in refs])
+        limits = g.nodes["task_arbitration"].planner.acceleration_limits
+        dt_max = 1.0 / g.nodes["task_arbitration"].params["control_rate"]
+        assert np.all(np.abs(np.diff(v, axis=0)) <= limits * dt_max * 1.001 + 1e-9)
+
+
+def test_goal_within_reach_is_reached_mostly_by_the_arm() -> None:
+    with sim_graph() as g:
+        publisher = start(g)
+        base0 = g.nodes["fake_hardware"].plant.state.base_pose.copy()
+        goal = true_tcp(g) + np.array([-0.1, -0.15, -0.1])
+        send_goal(g, publisher, goal)
+        wait_reached(g, 20.0)
+        assert np.linalg.norm(true_tcp(g) - goal) < 0.005
+        assert np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2]) < 0.03
+
+
+@pytest.mark.parametrize("make_goal, reason", [
+    (lambda g, tcp: dict(position=[np.nan, 0.0, 0.8]), "NaN"),
+    (lambda g, tcp: dict(position=tcp, frame="map"), "frame 'map'"),
+    (lambda g, tcp: dict(position=tcp + [0.1, 0, 0], stamp=conversions.stamp_from_seconds(
+        g.probe.get_clock().now().nanoseconds * 1e-9 - 60.0)), "stamped"),
+    (lambda g, tcp: dict(position=[1.0, 0.0, 2.5]), "outside what the arm reaches"),
+], ids=["nan", "unknown-frame", "old-stamp", "unreachable-height"])
+def test_bad_goals_are_rejected_and_the_robot_holds(make_goal, reason) -> None:
+    with sim_graph() as g:
+        publisher = start(g)
+        time.sleep(2.0)                      # the arm settles under the payload the model lacks
+        tcp = true_tcp(g)
+        send_goal(g, publisher, **make_goal(g, tcp))
+        g.wait_for(lambda: status_value(g, "rejected_goals") == "1", 3.0, "the rejection in the status")
+        assert reason in g.probe.latest(STATUS).status[0].message
+        time.sleep(1.0)
+        assert status_value(g, "state") == "idle"
+        assert np.linalg.norm(true_tcp(g) - tcp) < 0.003
+
+
+def test_stop_brakes_at_once_and_enable_resumes() -> None:
+    with sim_graph() as g:
+        start(g)
+        fake = g.nodes["fake_hardware"]
+        assert g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request()).success
+        assert g.nodes["hybrid_controller"].mode == "brake"       # the safe command went out with the reply
+        g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes), 0.1, "every drive idle")
+        held = fake.plant.state.q.copy()
+        time.sleep(0.5)
+        np.testing.assert_allclose(fake.plant.state.q, held, atol=2e-3)
+        assert g.nodes["hybrid_controller"].mode == "brake"       # latched: fresh data alone does not resume
+        assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
+        g.wait_for(lambda: g.nodes["hybrid_controller"].mode == "active", 1.0, "active again after ~/enable")
+
+
+def test_stale_feedback_brakes_and_fresh_feedback_resumes() -> None:
+    with sim_graph() as g:
+        start(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
+        t_cut = time.monotonic()
+        g.wait_for(lambda: controller.mode == "brake", 0.5, "brake on stale state")
+        assert time.monotonic() - t_cut < controller.params["max_state_age"] + 0.1
+        g.wait_for(lambda: all(not a.powered for a in fake._axes), 0.5, "drives idle")
+        g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
+        g.wait_for(lambda: controller.mode == "active", 2.0, "active on fresh state")
+
+
+def test_no_reference_holds_the_arm_where_it_is() -> None:
+    with sim_graph(stack=(FakeHardware, HybridControllerNode)) as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        g.wait_for(lambda: controller.mode == "hold", 5.0, "hold without a reference")
+        q0 = fake.plant.state.q.copy()
+        time.sleep(2.0)
+        assert controller.mode == "hold" and all(a.powered for a in fake._axes[4:])
+        assert np.abs(fake.plant.state.q - q0).max() < 0.02, "gravity + PD hold keeps the arm in place"
+
+
+def test_slip_windows_keep_the_error_bounded_and_it_recovers() -> None:
+    with sim_graph(slip_windows=[2.0, 4.0], slip_ratio=[0.8] * 4) as g:
+        publisher = start(g)
+        goal = true_tcp(g) + np.array([1.5, 0.0, -0.1])
+        send_goal(g, publisher, goal)
+        wait_reached(g, 40.0)
+        fake = g.nodes["fake_hardware"]
+        assert fake.plant.state.time > 4.0
+        # Against odometry the goal is met; the slip's drift is invisible to the encoders and stays as a bounded
+        # offset of the true TCP (what an external localisation would have to correct).
+        odom = g.nodes["wheel_odometry"].pose
+        drift = float(np.linalg.norm(odom[:2] - fake.plant.state.base_pose[:2]))
+        error = float(np.linalg.norm(true_tcp(g) - goal))
+        assert drift > 0.01, "the slip window must have cost the odometry something"
+        assert error < drift + 0.01, (error, drift)
