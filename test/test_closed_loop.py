@@ -74,11 +74,15 @@ def test_far_goal_is_reached_by_platform_and_arm() -> None:
                      for k in ("primary_residual_1", "primary_residual_2")]
         assert max(residuals) < 1e-6
         # The reference never jumped: velocity steps within the acceleration limits.
+        # (consecutive messages only: under load the probe may drop some)
         refs = [m for _, m in g.probe.messages["/whole_body/reference"]]
+        stamps = np.array([conversions.seconds_from_stamp(r.header.stamp) for r in refs])
         v = np.array([r.points[0].velocities for r in refs])
         limits = g.nodes["task_arbitration"].planner.acceleration_limits
-        dt_max = 1.0 / g.nodes["task_arbitration"].params["control_rate"]
-        assert np.all(np.abs(np.diff(v, axis=0)) <= limits * dt_max * 1.001 + 1e-9)
+        dt = 1.0 / g.nodes["task_arbitration"].params["control_rate"]
+        consecutive = np.diff(stamps) < 1.5 * dt
+        assert consecutive.sum() > 100
+        assert np.all(np.abs(np.diff(v, axis=0))[consecutive] <= limits * dt * 1.001 + 1e-9)
 
 
 def test_goal_within_reach_is_reached_mostly_by_the_arm() -> None:
@@ -158,10 +162,13 @@ def test_slip_windows_keep_the_error_bounded_and_it_recovers() -> None:
         wait_reached(g, 40.0)
         fake = g.nodes["fake_hardware"]
         assert fake.plant.state.time > 4.0
-        # Against odometry the goal is met; the slip's drift is invisible to the encoders and stays as a bounded
-        # offset of the true TCP (what an external localisation would have to correct).
+        # Against odometry the goal is met; the slip's drift is invisible to the encoders and stays as the
+        # offset of the true TCP from where odometry puts it (what an external localisation would correct).
         odom = g.nodes["wheel_odometry"].pose
+        kinematics = g.nodes["task_arbitration"].kinematics
+        tcp_by_odometry = kinematics.tcp_pose(odom, fake.plant.state.q).translation
         drift = float(np.linalg.norm(odom[:2] - fake.plant.state.base_pose[:2]))
-        error = float(np.linalg.norm(true_tcp(g) - goal))
         assert drift > 0.01, "the slip window must have cost the odometry something"
-        assert error < drift + 0.01, (error, drift)
+        assert np.linalg.norm(tcp_by_odometry - goal) < 0.005
+        offset = np.linalg.norm(true_tcp(g) - tcp_by_odometry)
+        assert abs(np.linalg.norm(true_tcp(g) - goal) - offset) < 0.005

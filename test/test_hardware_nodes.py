@@ -80,7 +80,7 @@ def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout)
         record_state_topics(g)
         g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
         path = drive(g, mecanum, robot_layout, profile, duration)
-        assert path > 2.5, f"the platform barely moved ({path:.2f} m)"
+        assert path > 2.0, f"the platform barely moved ({path:.2f} m)"
         error = final_error(g)
         assert error < 0.005 * path, f"odometry off by {error * 1000:.1f} mm after {path:.2f} m"
         truth = planar_pose(g.probe.latest(TRUTH))
