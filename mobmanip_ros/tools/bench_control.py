@@ -16,12 +16,15 @@ import sys
 import time
 
 import numpy as np
+import pinocchio as pin
+from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros import conversions
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
 
@@ -61,13 +64,15 @@ def composed_loop(rates: list[float], seconds: float) -> None:
     for rate in rates:
         common, per_node = params_from_file(str(config_file("sim.yaml")),
                                             {"control_rate": rate, "physics_step": min(0.005, 1.0 / rate)})
-        with RosGraph(list(STACK), common, per_node) as g:
+        g = RosGraph(list(STACK), common, per_node)
+        try:
+            g.__enter__()
+        except ValueError as exc:      # the bus-load rule refuses this rate
+            print(f"   {rate:8.0f}  refused: {exc}")
+            continue
+        try:
             g.probe.record("/effort_command", JointState)
             time.sleep(2.0)
-            import pinocchio as pin
-            from geometry_msgs.msg import PoseStamped
-
-            from mobmanip_ros.ros import conversions
             pub = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
             time.sleep(0.3)
             rotation = g.nodes["fake_hardware"].plant.tcp_pose().rotation
@@ -76,6 +81,8 @@ def composed_loop(rates: list[float], seconds: float) -> None:
             t0 = time.monotonic()
             time.sleep(seconds)
             stamps = np.array([t for t, _ in g.probe.messages["/effort_command"] if t >= t0])
+        finally:
+            g.__exit__(None, None, None)
         gaps = np.diff(stamps)
         print(f"   {rate:8.0f} {stamps.size / seconds:11.1f} {100 * np.mean(gaps > 1.5 / rate):9.1f} "
               f"{1e3 * gaps.max():12.1f}")
