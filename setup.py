@@ -30,6 +30,8 @@ setup(
             "export_urdf = mobmanip_ros.tools.export_urdf:main",
             "bench_hardware = mobmanip_ros.tools.bench_hardware:main",
             "mission = mobmanip_ros.tools.mission:main",
+            "bag_recorder = mobmanip_ros.nodes.bag_recorder:main",
+            "bag_recover = mobmanip_ros.tools.bag_recover:main",
             "bench_control = mobmanip_ros.tools.bench_control:main",
             "task_arbitration = mobmanip_ros.nodes.task_arbitration:main",
             "hybrid_controller = mobmanip_ros.nodes.hybrid_controller:main",

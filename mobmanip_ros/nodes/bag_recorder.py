@@ -1,0 +1,138 @@
+"""``bag_recorder``: record topics to a rosbag2-compatible MCAP bag folder (``recording.bag_writer``).
+
+Subscriptions are raw (the CDR bytes as DDS delivered them, as rosbag2 records them), with a QoS
+that matches every publisher (reliable and transient-local only when all publishers are); each
+topic's offered QoS goes into the metadata. With ``topics`` empty every topic is recorded, new ones
+picked up every ``discovery_period``. SIGINT/SIGTERM close the bag and write metadata.yaml; after a
+SIGKILL, ``bag_recover`` rebuilds it from the complete chunks (at most ``max_chunk_interval`` lost).
+"""
+from __future__ import annotations
+
+import datetime
+import importlib
+import threading
+from pathlib import Path
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from mobmanip_ros.recording.bag_writer import BagWriter, RecordingError, StorageOptions
+from mobmanip_ros.ros import diagnostics
+from mobmanip_ros.ros.parameters import ParameterSpec, declare
+
+DEFAULTS = StorageOptions()
+SPECS = [
+    ParameterSpec("topics", [], "topics to record; empty: every topic", array_of=str),
+    ParameterSpec("exclude", ["/rosout", "/parameter_events"], "topics never recorded", array_of=str),
+    ParameterSpec("output", "", "bag folder; empty: bags/rosbag2_<UTC time> in the working directory"),
+    ParameterSpec("chunk_size", DEFAULTS.chunk_size, "largest chunk (bytes)", 1024, 1 << 30),
+    ParameterSpec("max_chunk_interval", DEFAULTS.max_chunk_interval, "oldest data a chunk may hold before it is "
+                  "written (s): the loss window if the recorder is killed", 0.01, 60.0),
+    ParameterSpec("compression", DEFAULTS.compression, "chunk compression: zstd, lz4 or none"),
+    ParameterSpec("split_size", DEFAULTS.split_size, "start a new file at this size (bytes); 0 = never", 0, 1 << 40),
+    ParameterSpec("split_duration", DEFAULTS.split_duration, "start a new file after this long (s); 0 = never",
+                  0.0, 1e6),
+    ParameterSpec("fsync", DEFAULTS.fsync, "fsync after every chunk (survives power loss)"),
+    ParameterSpec("discovery_period", 1.0, "how often new topics are looked for (s)", 0.05, 60.0),
+]
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of 'pkg/msg/Type'."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def qos_yaml(infos) -> str:
+    """rosbag2's offered_qos_profiles: one entry per publisher."""
+    return yaml.safe_dump([{
+        "history": int(i.qos_profile.history.value), "depth": int(i.qos_profile.depth),
+        "reliability": int(i.qos_profile.reliability.value), "durability": int(i.qos_profile.durability.value),
+        "deadline": {"sec": 0, "nsec": 0}, "lifespan": {"sec": 0, "nsec": 0},
+        "liveliness": int(i.qos_profile.liveliness.value), "liveliness_lease_duration": {"sec": 0, "nsec": 0},
+        "avoid_ros_namespace_conventions": False} for i in infos])
+
+
+def subscription_qos(infos) -> QoSProfile:
+    """A QoS every offered profile is compatible with."""
+    reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable else
+                      ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class BagRecorder(Node):
+    NODE_NAME = "bag_recorder"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        p = self.params = declare(self, SPECS)
+        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y_%m_%d-%H_%M_%S")
+        self.folder = Path(p["output"] or f"bags/rosbag2_{stamp}")
+        self.writer = BagWriter(self.folder, StorageOptions(p["chunk_size"], p["max_chunk_interval"],
+                                                            p["compression"], p["split_size"],
+                                                            p["split_duration"], p["fsync"]))
+        self._lock = threading.Lock()
+        self._recorded: dict[str, object] = {}
+        self._error: str | None = None
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(p["discovery_period"], self._discover)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._discover()
+        self.get_logger().info(f"recording to {self.folder}")
+
+    def _discover(self) -> None:
+        wanted = set(self.params["topics"])
+        for name, types in self.get_topic_names_and_types():
+            if name in self._recorded or name in self.params["exclude"] or (wanted and name not in wanted):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            type_name = types[0]
+            try:
+                msg_type = message_class(type_name)
+            except (AttributeError, ModuleNotFoundError, ValueError) as exc:
+                self.get_logger().warning(f"cannot record {name} ({type_name}): {exc}")
+                self._recorded[name] = None
+                continue
+            self.writer.add_topic(name, type_name, qos_yaml(infos))
+            self._recorded[name] = self.create_subscription(
+                msg_type, name, lambda data, topic=name: self._on_message(topic, data), subscription_qos(infos),
+                raw=True)
+            self.get_logger().info(f"recording {name} ({type_name})")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        now = self.get_clock().now().nanoseconds
+        with self._lock:
+            try:
+                self.writer.write(topic, data, now)
+            except RecordingError as exc:
+                self._error = str(exc)
+                self.get_logger().error(self._error)
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            counts = {t.name: t.count for t in self.writer.topics.values()}
+        level = diagnostics.ERROR if self._error else diagnostics.OK
+        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
+            "bag_recorder", level, self._error or f"recording {len(counts)} topics to {self.folder}",
+            messages=sum(counts.values()), files=len(self.writer.files) + 1, folder=str(self.folder))))
+
+    def destroy_node(self) -> None:
+        with self._lock:
+            self.writer.close()
+        self.get_logger().info(f"bag closed: {self.folder}")
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    from mobmanip_ros.ros.spin import spin_nodes
+    raise SystemExit(spin_nodes(args, BagRecorder))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""rosbag2-compatible MCAP recording on the mcap library (no rclpy in here: bytes in, files out)."""

@@ -1,0 +1,191 @@
+"""A rosbag2 bag folder: ``metadata.yaml`` plus ``<name>_<n>.mcap`` files (ros2msg schemas, CDR messages).
+
+Loss window: besides closing a chunk when it reaches ``chunk_size`` bytes, the writer closes it and
+flushes the file when it is ``max_chunk_interval`` seconds old (``mcap.Writer.flush``), so a process
+killed without warning loses at most that much; ``fsync`` also survives power loss. Files split by
+size or duration. A write error (disk full) is raised once as ``RecordingError``; what was written
+stays readable and the metadata is still written.
+"""
+from __future__ import annotations
+
+import datetime
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from mobmanip_ros.recording.msg_definitions import full_definition
+
+COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+ROSBAG2_VERSION = 9
+
+
+class RecordingError(RuntimeError):
+    """The bag could not be written (disk full, permissions); the message says which file."""
+
+
+@dataclass(frozen=True)
+class StorageOptions:
+    chunk_size: int = 1 << 20              # bytes
+    max_chunk_interval: float = 0.5        # s: the most data a killed recorder can lose
+    compression: str = "zstd"
+    split_size: int = 0                    # bytes per file; 0 = never
+    split_duration: float = 0.0            # s per file; 0 = never
+    fsync: bool = False                    # fsync after every chunk (power-loss safe, slower)
+
+    def __post_init__(self) -> None:
+        if self.compression not in COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(COMPRESSION)}, got {self.compression!r}")
+        if self.chunk_size <= 0 or self.max_chunk_interval <= 0:
+            raise ValueError("chunk_size and max_chunk_interval must be > 0")
+
+
+@dataclass
+class TopicRecord:
+    name: str
+    type: str
+    qos_profiles: str = ""
+    count: int = 0
+
+
+@dataclass
+class _File:
+    path: Path
+    stream: object
+    writer: Writer
+    channels: dict[str, int] = field(default_factory=dict)
+    first_ns: int | None = None
+    last_ns: int = 0
+    count: int = 0
+
+
+class BagWriter:
+    """Writes messages given as (topic, type, CDR bytes, receive time ns)."""
+
+    def __init__(self, folder: str | Path, options: StorageOptions | None = None) -> None:
+        self.folder = Path(folder)
+        if self.folder.exists() and any(self.folder.iterdir()):
+            raise RecordingError(f"{self.folder}: bag folder exists and is not empty")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.options = options or StorageOptions()
+        self.topics: dict[str, TopicRecord] = {}
+        self.files: list[dict] = []
+        self._schemas: dict[str, int] = {}
+        self._file: _File | None = None
+        self._chunk_started_ns: int | None = None
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self.failed: str | None = None
+        self._open_file()
+
+    def _open_file(self) -> None:
+        path = self.folder / f"{self.folder.name}_{len(self.files)}.mcap"
+        stream = open(path, "wb")
+        writer = Writer(stream, chunk_size=self.options.chunk_size,
+                        compression=COMPRESSION[self.options.compression])
+        writer.start(profile="ros2", library="mobmanip_ros")
+        self._file = _File(path, stream, writer)
+        self._schemas = {}
+        self._chunk_started_ns = None
+
+    def add_topic(self, name: str, type_name: str, qos_profiles: str = "") -> None:
+        """Declare a topic (before its first message)."""
+        self.topics.setdefault(name, TopicRecord(name, type_name, qos_profiles))
+
+    def _channel(self, topic: TopicRecord) -> int:
+        f = self._file
+        if topic.name not in f.channels:
+            if topic.type not in self._schemas:
+                self._schemas[topic.type] = f.writer.register_schema(
+                    name=topic.type, encoding="ros2msg", data=full_definition(topic.type).encode())
+            f.channels[topic.name] = f.writer.register_channel(
+                topic=topic.name, message_encoding="cdr", schema_id=self._schemas[topic.type],
+                metadata={"offered_qos_profiles": topic.qos_profiles})
+        return f.channels[topic.name]
+
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Append one serialized message; raises ``RecordingError`` once if the disk refuses it."""
+        if self.failed:
+            return
+        record = self.topics[topic]
+        try:
+            self._maybe_split(log_time_ns)
+            f = self._file
+            f.writer.add_message(self._channel(record), log_time=log_time_ns, data=data,
+                                 publish_time=publish_time_ns or log_time_ns, sequence=record.count)
+            record.count += 1
+            f.count += 1
+            f.first_ns = log_time_ns if f.first_ns is None else min(f.first_ns, log_time_ns)
+            f.last_ns = max(f.last_ns, log_time_ns)
+            self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+            self._end_ns = max(self._end_ns, log_time_ns)
+            if self._chunk_started_ns is None:
+                self._chunk_started_ns = log_time_ns
+            elif (log_time_ns - self._chunk_started_ns) * 1e-9 >= self.options.max_chunk_interval:
+                self.flush()
+        except OSError as exc:
+            self.failed = f"{self._file.path}: {exc.strerror or exc}"
+            raise RecordingError(f"recording stopped, {self.failed}; what was written is kept") from exc
+
+    def flush(self) -> None:
+        """Close the open chunk and push it to the file (and the disk, with ``fsync``)."""
+        self._file.writer.flush()
+        if self.options.fsync:
+            os.fsync(self._file.stream.fileno())
+        self._chunk_started_ns = None
+
+    def _maybe_split(self, now_ns: int) -> None:
+        f, o = self._file, self.options
+        too_big = o.split_size and f.stream.tell() >= o.split_size
+        too_long = o.split_duration and f.first_ns is not None and (now_ns - f.first_ns) * 1e-9 >= o.split_duration
+        if f.count and (too_big or too_long):
+            self._close_file()
+            self._open_file()
+
+    def _close_file(self) -> None:
+        f = self._file
+        try:
+            f.writer.finish()
+        finally:
+            f.stream.close()
+        self.files.append({"path": f.path.name, "starting_time": {"nanoseconds_since_epoch": f.first_ns or 0},
+                           "duration": {"nanoseconds": f.last_ns - (f.first_ns or f.last_ns)},
+                           "message_count": f.count})
+
+    def close(self) -> Path:
+        """Finish the open file and write metadata.yaml; returns the folder."""
+        if self._file is not None:
+            try:
+                self._close_file()
+            except OSError as exc:
+                self.failed = self.failed or f"{self._file.path}: {exc.strerror or exc}"
+            self._file = None
+        write_metadata(self.folder, list(self.topics.values()), self.files, self._start_ns or 0,
+                       self._end_ns - (self._start_ns or self._end_ns))
+        return self.folder
+
+
+def write_metadata(folder: Path, topics: list[TopicRecord], files: list[dict], start_ns: int,
+                   duration_ns: int) -> None:
+    """rosbag2's metadata.yaml (version 9, storage mcap)."""
+    info = {"rosbag2_bagfile_information": {
+        "version": ROSBAG2_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": int(duration_ns)},
+        "starting_time": {"nanoseconds_since_epoch": int(start_ns)},
+        "message_count": sum(t.count for t in topics),
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
+                                "offered_qos_profiles": t.qos_profiles, "type_description_hash": ""},
+             "message_count": t.count} for t in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [f["path"] for f in files],
+        "files": files,
+        "custom_data": {"recorded_by": "mobmanip_ros bag_recorder",
+                        "closed_at": datetime.datetime.now(datetime.UTC).isoformat()},
+        "ros_distro": "jazzy",
+    }}
+    (folder / "metadata.yaml").write_text(yaml.safe_dump(info, sort_keys=False))

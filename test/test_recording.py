@@ -1,0 +1,185 @@
+"""bag_recorder: rosbag2-compatible MCAP read back by two independent readers; crash and disk-full safety."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from mcap_ros2.reader import read_ros2_messages
+from nav_msgs.msg import Odometry
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+
+from mobmanip_ros.nodes.bag_recorder import BagRecorder
+from mobmanip_ros.recording.bag_writer import BagWriter, RecordingError
+from mobmanip_ros.recording.msg_definitions import full_definition
+from mobmanip_ros.recording.recover import recover_bag, surviving_messages
+from mobmanip_ros.ros.graph import RosGraph
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def joint_state(i: int) -> JointState:
+    return JointState(name=["a", "b"], position=[float(i), -0.5 * i], velocity=[0.1 * i, 0.0], effort=[])
+
+
+def published_messages(i: int) -> dict[str, object]:
+    odom = Odometry()
+    odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+    odom.pose.pose.position.x = 0.01 * i
+    pose = PoseStamped()
+    pose.header.frame_id = "odom"
+    pose.pose.position.z = 1.0 + i
+    diag = DiagnosticArray(status=[DiagnosticStatus(name="x", message=f"n{i}", values=[KeyValue(key="k", value="v")])])
+    return {"/t/joints": joint_state(i), "/t/odom": odom, "/t/pose": pose, "/t/diag": diag}
+
+
+def read_with_rosbags(folder: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    with Reader(folder) as reader:
+        for connection, _, raw in reader.messages():
+            out.setdefault(connection.topic, []).append(TYPESTORE.deserialize_cdr(raw, connection.msgtype))
+    return out
+
+
+def read_with_mcap_ros2(folder: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for path in sorted(folder.glob("*.mcap")):
+        for m in read_ros2_messages(str(path)):
+            out.setdefault(m.channel.topic, []).append(m.ros_msg)
+    return out
+
+
+def test_schema_is_the_full_definition_with_dependencies() -> None:
+    text = full_definition("nav_msgs/msg/Odometry")
+    assert text.startswith("# This represents an estimate") or "std_msgs/Header header" in text
+    for dep in ("std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/PoseWithCovariance",
+                "geometry_msgs/Quaternion", "geometry_msgs/Vector3"):
+        assert f"MSG: {dep}\n" in text
+    assert text.count("MSG: std_msgs/Header") == 1
+
+
+def test_every_message_read_back_by_both_readers(tmp_path) -> None:
+    folder = tmp_path / "bag"
+    with RosGraph([BagRecorder], {"output": str(folder), "topics": list(published_messages(0)),
+                                  "discovery_period": 0.1, "max_chunk_interval": 0.1}) as g:
+        publishers = {t: g.probe.create_publisher(type(m), t, 10) for t, m in published_messages(0).items()}
+        g.wait_for(lambda: len(g.nodes["bag_recorder"]._recorded) == 4, 5.0, "the recorder to subscribe")
+        time.sleep(0.5)
+        for i in range(50):
+            for topic, msg in published_messages(i).items():
+                publishers[topic].publish(msg)
+            time.sleep(0.005)
+        time.sleep(0.5)
+    metadata = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert metadata["storage_identifier"] == "mcap" and metadata["message_count"] == 200
+    assert all("reliability" in t["topic_metadata"]["offered_qos_profiles"]
+               for t in metadata["topics_with_message_count"])
+    for read in (read_with_rosbags, read_with_mcap_ros2):
+        got = read(folder)
+        assert [m.position[0] for m in got["/t/joints"]] == [float(i) for i in range(50)]
+        assert [m.pose.pose.position.x for m in got["/t/odom"]] == pytest.approx([0.01 * i for i in range(50)])
+        assert [m.pose.position.z for m in got["/t/pose"]] == [1.0 + i for i in range(50)]
+        assert [m.status[0].message for m in got["/t/diag"]] == [f"n{i}" for i in range(50)]
+        assert got["/t/odom"][0].child_frame_id == "base_link"
+
+
+def write_cdr(writer: BagWriter, n: int, t0: int = 1_000_000_000, dt_ns: int = 4_000_000) -> None:
+    writer.add_topic("/j", "sensor_msgs/msg/JointState")
+    T = TYPESTORE.types
+    for i in range(n):
+        msg = T["sensor_msgs/msg/JointState"](
+            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
+            name=["a"], position=np.array([float(i)]), velocity=np.array([], float), effort=np.array([], float))
+        writer.write("/j", bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState")), t0 + i * dt_ns)
+
+
+def test_split_by_size_keeps_every_message(tmp_path) -> None:
+    from mobmanip_ros.recording.bag_writer import StorageOptions
+    writer = BagWriter(tmp_path / "bag", StorageOptions(chunk_size=4096, split_size=20_000))
+    write_cdr(writer, 2000)
+    folder = writer.close()
+    assert len(list(folder.glob("*.mcap"))) > 2
+    got = read_with_rosbags(folder)["/j"]
+    assert [m.position[0] for m in got] == [float(i) for i in range(2000)]
+
+
+def test_disk_full_is_reported_and_what_was_written_kept(tmp_path, monkeypatch) -> None:
+    writer = BagWriter(tmp_path / "bag")
+    write_cdr(writer, 300)
+    writer.flush()
+    stream = writer._file.stream
+
+    def full(*_args):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(stream, "write", full)
+    with pytest.raises(RecordingError, match="No space left on device"):
+        write_cdr(writer, 300, t0=3_000_000_000)
+    assert writer.failed
+    monkeypatch.undo()
+    writer.close()
+    _, _, messages = surviving_messages(next((tmp_path / "bag").glob("*.mcap")))
+    assert len(messages) >= 300
+
+
+def run_recorder(folder: Path, domain: str, interval: float) -> subprocess.Popen:
+    env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    return subprocess.Popen([sys.executable, "-m", "mobmanip_ros.nodes.bag_recorder", "--ros-args",
+                             "-p", f"output:={folder}", "-p", "topics:=[/crash/joints]",
+                             "-p", f"max_chunk_interval:={interval}", "-p", "discovery_period:=0.1"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGINT"])
+def test_killed_recorder_loses_at_most_the_chunk_interval(tmp_path, how) -> None:
+    import rclpy
+    from rclpy.node import Node
+
+    folder, interval, domain = tmp_path / "bag", 0.25, str(120 + (os.getpid() + (how == "SIGINT")) % 60)
+    recorder = run_recorder(folder, domain, interval)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(domain))
+    node = Node("crash_publisher", context=context)
+    pub = node.create_publisher(JointState, "/crash/joints", 100)
+    try:
+        deadline = time.monotonic() + 15
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the recorder never subscribed"
+            time.sleep(0.05)
+        time.sleep(0.5)
+        sent = []
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            pub.publish(joint_state(len(sent)))
+            sent.append(time.time())
+            time.sleep(0.004)                              # ~250 Hz
+        t_kill = time.time()
+        recorder.send_signal(signal.SIGKILL if how == "SIGKILL" else signal.SIGINT)
+        recorder.wait(timeout=15)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    _, _, messages = surviving_messages(next(folder.glob("*.mcap")))
+    assert len(messages) > 0.5 * len(sent)
+    last = max(m.log_time for m in messages) * 1e-9
+    if how == "SIGKILL":
+        assert not (folder / "metadata.yaml").exists()
+        assert t_kill - last < interval + 0.3, f"lost {t_kill - last:.2f} s, more than the chunk interval"
+        recovered = recover_bag(folder)
+        got = read_with_rosbags(recovered)["/crash/joints"]
+    else:
+        assert (folder / "metadata.yaml").exists(), recorder.stderr.read().decode()[-2000:]
+        got = read_with_rosbags(folder)["/crash/joints"]
+        assert len(got) >= len(sent) - 5
+    # Nothing lost before the end, nothing reordered: message i carries position i.
+    assert len(got) == len(messages)
+    assert [m.position[0] for m in got] == [float(i) for i in range(len(got))]
