@@ -1,0 +1,118 @@
+"""Identification core (§4.1): Eq. 33-34 excitation, Eq. 32 base parameters, least squares, NMSE."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mobmanip_ros.core.dynamics import ArmDynamics
+from mobmanip_ros.core.identification.estimation import (
+    base_parameters,
+    consistent_full_parameters,
+    full_parameters,
+    identification_regressor,
+    least_squares,
+    nmse,
+    stacked_regressor,
+)
+from mobmanip_ros.core.identification.excitation import FourierExcitation, optimise_excitation, scaled_to_limits
+from mobmanip_ros.core.robot_model import FLANGE_FRAME
+from mobmanip_ros.sim.closed_loop import HOME, fake_hardware_plant
+
+POS, VEL, ACC = np.array([1.2, 0.6, 0.9, 1.2, 1.2, 1.5]), np.full(6, 1.5), np.full(6, 6.0)
+
+
+@pytest.fixture(scope="module")
+def base(arm_dynamics):
+    return base_parameters(arm_dynamics)
+
+
+@pytest.fixture(scope="module")
+def true_arm(robot_model):
+    """The fake hardware's arm: nominal links plus the payload, with its joint friction."""
+    model = robot_model.arm.copy()
+    flange = model.frames[model.getFrameId(FLANGE_FRAME)]
+    p = fake_hardware_plant()
+    model.appendBodyToJoint(flange.parentJoint, pin.Inertia(p.payload_mass, flange.placement.act(p.payload_com),
+                                                            np.zeros((3, 3))), pin.SE3.Identity())
+    return ArmDynamics(model, p.arm_viscous_friction, p.arm_coulomb_friction)
+
+
+def random_excitation(rng) -> FourierExcitation:
+    return scaled_to_limits(FourierExcitation.from_free(rng.normal(size=2 * 6 * 4), 6, 5, 0.2 * np.pi, HOME),
+                            POS, VEL, ACC)
+
+
+def test_eq33_boundary_conditions_and_eq34_derivatives(rng) -> None:
+    traj = random_excitation(rng)
+    for t in (0.0, traj.period):
+        q, qd, qdd = (x[0] for x in traj.sample(t))
+        np.testing.assert_allclose(q, HOME, atol=1e-9)
+        np.testing.assert_allclose(qd, 0.0, atol=1e-9)
+        np.testing.assert_allclose(qdd, 0.0, atol=1e-9)
+    t, h = np.linspace(0.5, 9.5, 7), 1e-5
+    q_plus, qd_plus, _ = traj.sample(t + h)
+    q_minus, qd_minus, _ = traj.sample(t - h)
+    _, qd, qdd = traj.sample(t)
+    np.testing.assert_allclose((q_plus - q_minus) / (2 * h), qd, atol=1e-6)
+    np.testing.assert_allclose((qd_plus - qd_minus) / (2 * h), qdd, atol=1e-5)
+
+
+def test_scaled_trajectory_touches_the_tightest_limit(rng) -> None:
+    traj = random_excitation(rng)
+    q, qd, qdd = traj.sample(np.linspace(0, traj.period, 400))
+    ratios = [np.max(np.abs(q - HOME), 0) / POS, np.max(np.abs(qd), 0) / VEL, np.max(np.abs(qdd), 0) / ACC]
+    assert max(r.max() for r in ratios) == pytest.approx(0.95, rel=1e-6)
+
+
+def test_base_parameters_reproduce_the_full_model(arm_dynamics, true_arm, base, rng) -> None:
+    assert 0 < base.rank < base.n_full
+    p_full = full_parameters(true_arm)
+    p_base = base.matrix() @ p_full
+    for _ in range(10):
+        q, v, a = rng.uniform(-np.pi, np.pi, 6), rng.normal(size=6), rng.normal(size=6)
+        y = identification_regressor(arm_dynamics, q, v, a)
+        # tau = Y P = W_min P_base (Eq. 31 -> 32), and both equal the true model's RNEA plus friction.
+        expected = true_arm.inverse_dynamics(q, v, a) + true_arm.friction(v)
+        np.testing.assert_allclose(y @ p_full, expected, atol=1e-9)
+        np.testing.assert_allclose(base.reduce(y[None, :][0]) @ p_base, expected, atol=1e-8)
+
+
+def test_least_squares_recovers_the_base_parameters(arm_dynamics, true_arm, base, rng) -> None:
+    traj = random_excitation(rng)
+    q, v, a = traj.sample(np.arange(0, traj.period, 0.02))
+    tau = np.array([true_arm.inverse_dynamics(*x) + true_arm.friction(x[1]) for x in zip(q, v, a, strict=True)])
+    w = base.reduce(stacked_regressor(arm_dynamics, q, v, a))
+    truth = base.matrix() @ full_parameters(true_arm)
+    exact = least_squares(w, tau, 6, weighted=False)
+    np.testing.assert_allclose(exact.parameters, truth, rtol=1e-6, atol=1e-8)
+    noise = 0.05
+    noisy = least_squares(w, tau + rng.normal(0, noise, tau.shape), 6)
+    # Well excited: the noise predicts a relative standard deviation under 1 % (sigma^2 (W^T W)^-1).
+    std = noise * np.sqrt(np.diag(np.linalg.inv(w.T @ w)))
+    well = std < 0.01 * np.abs(truth)
+    assert well.sum() >= 10
+    assert np.all(np.abs(noisy.parameters - truth)[well] / np.abs(truth[well]) < 0.05)
+    assert np.all(nmse(tau, (w @ noisy.parameters).reshape(-1, 6)) < 1e-2)
+    # A full parameter set with these base values gives the same torques through ArmDynamics (the feed-forward).
+    full = consistent_full_parameters(base, exact.parameters, full_parameters(arm_dynamics))
+    loaded = arm_dynamics.with_parameters(full[:66], full[66:72], full[72:])
+    np.testing.assert_allclose(loaded.inverse_dynamics(q[5], v[5], a[5]) + loaded.friction(v[5]), tau[5], atol=1e-6)
+
+
+def test_optimised_excitation_is_better_conditioned_than_random(arm_dynamics, base, rng) -> None:
+    grid = np.linspace(0, 10, 40)
+
+    def cond(traj):
+        return np.linalg.cond(base.reduce(stacked_regressor(arm_dynamics, *traj.sample(grid))))
+
+    optimised, c = optimise_excitation(cond, 6, HOME, POS, VEL, ACC, candidates=10, iterations=60)
+    assert optimised.limit_violation(np.abs(HOME) + POS, VEL, ACC) == 0.0
+    random = [cond(random_excitation(rng)) for _ in range(5)]
+    assert c < np.median(random)
+
+
+def test_nmse_is_one_for_a_zero_prediction() -> None:
+    tau = np.array([[1.0, -2.0], [3.0, 0.5]])
+    np.testing.assert_allclose(nmse(tau, np.zeros_like(tau)), [1.0, 1.0])
+    np.testing.assert_allclose(nmse(tau, tau), [0.0, 0.0])
