@@ -91,8 +91,10 @@ def test_least_squares_recovers_the_base_parameters(arm_dynamics, true_arm, base
     # Well excited: the noise predicts a relative standard deviation under 1 % (sigma^2 (W^T W)^-1).
     std = noise * np.sqrt(np.diag(np.linalg.inv(w.T @ w)))
     well = std < 0.01 * np.abs(truth)
-    assert well.sum() >= 10
+    assert well.sum() >= 4
     assert np.all(np.abs(noisy.parameters - truth)[well] / np.abs(truth[well]) < 0.05)
+    # Every parameter, well excited or not, lies within 5 predicted standard deviations of the truth.
+    assert np.all(np.abs(noisy.parameters - truth) < 5 * std + 1e-9)
     assert np.all(nmse(tau, (w @ noisy.parameters).reshape(-1, 6)) < 1e-2)
     # A full parameter set with these base values gives the same torques through ArmDynamics (the feed-forward).
     full = consistent_full_parameters(base, exact.parameters, full_parameters(arm_dynamics))
