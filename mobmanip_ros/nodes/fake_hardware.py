@@ -97,6 +97,7 @@ class FakeHardware(Node):
         self._next_heartbeat = 0.0
         self._last_advance = time.monotonic()
         self._min_advance = MIN_ADVANCE_FRACTION / p["control_rate"]
+        self._torque_integral, self._torque_time = np.zeros(10), 0.0
         self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
         self._lock = threading.Lock()
         self._notifiers = [can.Notifier(bus, [lambda msg, b=name: self._on_command(b, msg)])
@@ -125,7 +126,10 @@ class FakeHardware(Node):
         self._state_stamp = time.time()
         braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
-        self.plant.step(self.applied_torques(), dt, self._slip_now, braked)
+        tau = self.applied_torques()
+        self.plant.step(tau, dt, self._slip_now, braked)
+        self._torque_integral += tau * dt
+        self._torque_time += dt
 
     def _on_command(self, bus: str, msg: can.Message) -> None:
         try:
@@ -143,7 +147,10 @@ class FakeHardware(Node):
             now = time.time()
             for emulator in self._emulators.values():
                 emulator.enforce_watchdog(now)
-            tau = self.applied_torques()
+            # The drives' measured current: the mean torque since the last feedback (a filtered Iq, as drives
+            # report it), so every sample lines up with the motion the same way.
+            tau = self._torque_integral / self._torque_time if self._torque_time > 0 else self.applied_torques()
+            self._torque_integral, self._torque_time = np.zeros(10), 0.0
             if self._feedback_enabled:
                 self._queue_feedback(now, tau)
             self._flush(now)

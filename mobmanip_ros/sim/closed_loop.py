@@ -97,6 +97,7 @@ class OfflineLoop:
         self.planner.reset(np.zeros(4), HOME, np.zeros(3))
         self._pending: list[tuple[float, np.ndarray]] = []
         self._applied = np.zeros(10)
+        self._applied_integral = np.zeros(10)
         self.time = 0.0
 
     def _measured(self) -> ActuatorState:
@@ -111,6 +112,7 @@ class OfflineLoop:
             if self._pending:
                 step = min(step, max(self._pending[0][0] - self.time, 1e-6))
             self.plant.step(self._applied, step, self.slip(self.time))
+            self._applied_integral += self._applied * step
             self.time += step
 
     def control_step(self, log: LoopLog) -> None:
@@ -132,6 +134,23 @@ class OfflineLoop:
         log.joint_error.append(state.position - reference.position)
         log.state.append(status.state)
         self._advance_plant(self.time + self.dt)
+
+    def track(self, reference: Callable[[float], ActuatorReference], duration: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Follow ``reference(t)`` for ``duration`` s with the controller; returns (times, arm positions, the mean
+        arm torque over each period) at the control rate, as the fake drives report them."""
+        times, positions, torques = [], [], []
+        t0 = self.time
+        while self.time - t0 < duration:
+            out = self.controller.compute(self._measured(), reference(self.time - t0), self.dt)
+            torque, _ = saturate(out.torque, self.effort_limits)
+            self._pending.append((self.time + self.delay, torque))
+            times.append(self.time)
+            positions.append(self.plant.state.q.copy())
+            start, before = self.time, self._applied_integral.copy()
+            self._advance_plant(self.time + self.dt)
+            torques.append((self._applied_integral - before)[4:] / (self.time - start))
+        return np.array(times), np.array(positions), np.array(torques)
 
     def run(self, goals: Sequence[np.ndarray], duration_per_goal: float, settle: float = 1.0,
             log: LoopLog | None = None) -> LoopLog:
