@@ -1,8 +1,15 @@
 """Exceptions and input guards shared by the core."""
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
 import numpy as np
+import yaml
 from numpy.typing import ArrayLike, NDArray
+
+T = TypeVar("T")
 
 
 class ConfigError(ValueError):
@@ -21,3 +28,16 @@ def finite_vector(name: str, value: ArrayLike, size: int | None = None) -> NDArr
     if not np.all(np.isfinite(array)):
         raise NonFiniteInputError(f"{name} contains NaN or inf: {array.tolist()}")
     return array
+
+
+def load_yaml_config(path: str | Path, what: str, parse: Callable[[Any], T]) -> T:
+    """Read a YAML file and ``parse`` it; every failure is a ``ConfigError`` that names the file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read {what}: {exc}") from exc
+    try:
+        return parse(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc

@@ -12,9 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.core.errors import ConfigError, load_yaml_config
 
 ARM_DOF = 6
 WHEEL_COUNT = 4
@@ -207,12 +206,4 @@ def robot_config_from_dict(data: Mapping[str, Any]) -> RobotConfig:
 
 def load_robot_config(path: str | Path) -> RobotConfig:
     """Read and validate a robot.yaml file."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: cannot read robot config: {exc}") from exc
-    try:
-        return robot_config_from_dict(data)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc
+    return load_yaml_config(path, "robot config", robot_config_from_dict)

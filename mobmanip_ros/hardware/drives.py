@@ -10,9 +10,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
-from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.core.errors import ConfigError, load_yaml_config
 
 BUS_NAMES = ("wheels", "arm")
 TWO_PI = 2.0 * math.pi
@@ -112,12 +110,5 @@ def drive_layout_from_dict(data: dict, actuator_names: tuple[str, ...]) -> Drive
 
 
 def load_drive_layout(path: str | Path, actuator_names: tuple[str, ...]) -> DriveLayout:
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: cannot read drives config: {exc}") from exc
-    try:
-        return drive_layout_from_dict(data, actuator_names)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc
+    """Read and validate drives.yaml against the robot's actuators."""
+    return load_yaml_config(path, "drives config", lambda data: drive_layout_from_dict(data, actuator_names))
