@@ -106,7 +106,7 @@ class WholeBodyPlanner:
                                                    np.full(N_ARM, params.joint_max_acceleration)])
         self.arm_position_limits = finite_vector("arm_position_limits", arm_position_limits, N_ARM)
         self.switch = PrioritySwitch(params.switching)
-        cfg = kinematics._model.config
+        cfg = kinematics.model.config
         mount = placement_se3(cfg.arm.mount)
         self._shoulder_in_base = mount.act(np.array([0.0, 0.0, cfg.arm.dh_d[0]]))
         self._reach = float(abs(cfg.arm.dh_a[1]) + abs(cfg.arm.dh_a[2]) + cfg.arm.dh_d[4] + cfg.arm.dh_d[5])

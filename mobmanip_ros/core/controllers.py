@@ -47,7 +47,6 @@ class ActuatorReference:
 class ControlOutput:
     feedforward: NDArray[np.float64]
     feedback: NDArray[np.float64]
-    sliding_variable: NDArray[np.float64] | None = None
 
     @property
     def torque(self) -> NDArray[np.float64]:
@@ -85,9 +84,10 @@ class HybridController:
             self.dynamics.platform.inverse_dynamics(v_d[:4], a_d[:4]),
             h @ a_d[4:] + arm.coriolis_matrix(q_arm, v_arm) @ v_d[4:] + arm.gravity(q_arm) + arm.friction(v_d[4:]),
         ])
-        a_smc, s = sliding_mode_acceleration(e, e_dot, self.gains)
+        a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
+        # The law's inertia is the nominal one; with the nominal feed-forward its H is reused.
         inertia = self.dynamics.mass_matrix(q_arm) if arm is not self.dynamics.arm else self._block(h)
-        return ControlOutput(feedforward, inertia @ a_smc, s)
+        return ControlOutput(feedforward, inertia @ a_smc)
 
     def _block(self, arm_inertia: NDArray[np.float64]) -> NDArray[np.float64]:
         out = np.zeros((N, N))
@@ -113,8 +113,8 @@ class SlidingModeController:
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)
-        a_smc, s = sliding_mode_acceleration(e, e_dot, self.gains)
-        return ControlOutput(np.zeros(N), self.inertia_diagonal * a_smc, s)
+        a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
+        return ControlOutput(np.zeros(N), self.inertia_diagonal * a_smc)
 
     def reset(self) -> None:
         """Stateless."""

@@ -36,6 +36,10 @@ class WholeBodyKinematics:
         self._arm_data = model.arm_data
         self.mecanum = mecanum
 
+    @property
+    def model(self) -> RobotModel:
+        return self._model
+
     def _configuration(self, base_pose: ArrayLike, q_arm: ArrayLike) -> NDArray[np.float64]:
         return np.concatenate([finite_vector("base_pose", base_pose, 3), finite_vector("q_arm", q_arm, N_ARM)])
 

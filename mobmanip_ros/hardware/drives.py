@@ -63,12 +63,6 @@ class DriveLayout:
     def on_bus(self, bus: str) -> tuple[DriveSpec, ...]:
         return tuple(d for d in self.drives if d.bus == bus)
 
-    def by_joint(self, joint: str) -> DriveSpec:
-        for d in self.drives:
-            if d.joint == joint:
-                return d
-        raise KeyError(f"no drive for joint {joint!r}")
-
 
 def _number(entry: dict, key: str, where: str, positive: bool = False) -> float:
     value = entry.get(key)

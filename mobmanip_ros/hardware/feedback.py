@@ -26,7 +26,6 @@ class DriveFeedback:
     encoder_stamp: float = float("nan")
     axis_state: int = 0
     axis_error: int = 0
-    heartbeat_stamp: float = float("nan")
     fresh: bool = False
 
 
@@ -81,8 +80,7 @@ class FeedbackTracker:
             if isinstance(decoded, IqFeedback):
                 state.effort = drive.torque_from_current(decoded.measured)
             elif isinstance(decoded, Heartbeat):
-                state.axis_state, state.axis_error, state.heartbeat_stamp = (
-                    decoded.axis_state, decoded.axis_error, stamp)
+                state.axis_state, state.axis_error = decoded.axis_state, decoded.axis_error
             else:
                 self._health.ignored += 1
             return False

@@ -203,6 +203,7 @@ class TaskArbitration(Node):
             base_error=f"{s.base_error:.4f}", tcp_distance=f"{s.tcp_distance:.4f}",
             platform_distance=f"{s.platform_distance:.4f}", primary_residual_1=f"{s.primary_residual_1:.3e}",
             primary_residual_2=f"{s.primary_residual_2:.3e}", rejected_goals=self._rejections,
+            malformed_state_messages=self.state.malformed,
             goal="none" if goal is None else " ".join(f"{x:.4f}" for x in goal.position))))
 
 
