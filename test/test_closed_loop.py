@@ -53,10 +53,27 @@ def true_tcp(g: RosGraph) -> np.ndarray:
     return g.nodes["fake_hardware"].plant.tcp_pose().translation
 
 
-def wait_reached(g: RosGraph, timeout: float) -> None:
+def settled_tcp(g: RosGraph, seconds: float = 0.5) -> np.ndarray:
+    """The true TCP's median position over ``seconds`` (what "settled" means, ripple aside)."""
+    samples = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        samples.append(true_tcp(g))
+        time.sleep(0.02)
+    return np.median(samples, axis=0)
+
+
+def wait_reached(g: RosGraph, timeout: float, hold: float = 1.0) -> None:
+    """Until the status has said "reached" for ``hold`` s without a break."""
     time.sleep(0.5)
-    g.wait_for(lambda: status_value(g, "state") == "reached", timeout, "the goal to be reached")
-    time.sleep(1.0)
+    deadline, since = time.monotonic() + timeout, None
+    while True:
+        reached = status_value(g, "state") == "reached"
+        since = (since or time.monotonic()) if reached else None
+        if since is not None and time.monotonic() - since >= hold:
+            return
+        assert time.monotonic() < deadline, f"the goal was not reached and held within {timeout} s"
+        time.sleep(0.05)
 
 
 def test_far_goal_is_reached_by_platform_and_arm() -> None:
@@ -66,7 +83,7 @@ def test_far_goal_is_reached_by_platform_and_arm() -> None:
         goal = start_tcp + np.array([1.5, 0.0, -0.1])
         send_goal(g, publisher, goal)
         wait_reached(g, 30.0)
-        assert np.linalg.norm(true_tcp(g) - goal) < 0.005, "TCP must settle within 5 mm (ground truth)"
+        assert np.linalg.norm(settled_tcp(g) - goal) < 0.005, "TCP must settle within 5 mm (ground truth)"
         travel = np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2])
         assert travel > 1.0, f"the platform must carry the arm (moved {travel:.2f} m)"
         # Null-space identities on the live run: each priority order kept its primary task exact.
@@ -92,7 +109,7 @@ def test_goal_within_reach_is_reached_mostly_by_the_arm() -> None:
         goal = true_tcp(g) + np.array([-0.1, -0.15, -0.1])
         send_goal(g, publisher, goal)
         wait_reached(g, 20.0)
-        assert np.linalg.norm(true_tcp(g) - goal) < 0.005
+        assert np.linalg.norm(settled_tcp(g) - goal) < 0.005
         assert np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2]) < 0.03
 
 
