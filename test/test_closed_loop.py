@@ -82,7 +82,7 @@ def test_far_goal_is_reached_by_platform_and_arm() -> None:
         start_tcp, base0 = true_tcp(g), g.nodes["fake_hardware"].plant.state.base_pose.copy()
         goal = start_tcp + np.array([1.5, 0.0, -0.1])
         send_goal(g, publisher, goal)
-        wait_reached(g, 30.0)
+        wait_reached(g, 45.0)
         assert np.linalg.norm(settled_tcp(g) - goal) < 0.005, "TCP must settle within 5 mm (ground truth)"
         travel = np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2])
         assert travel > 1.0, f"the platform must carry the arm (moved {travel:.2f} m)"

@@ -26,7 +26,7 @@ by ``base_standoff`` so that it ends up in front of the arm.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -44,6 +44,9 @@ from mobmanip_ros.core.kinematics import N_ARM, N_WHEELS, WholeBodyKinematics
 from mobmanip_ros.core.nullspace import blend, prioritized_solution
 from mobmanip_ros.core.odometry import integrate_twist, wrap_angle
 from mobmanip_ros.core.robot_model import placement_se3
+
+REACHED_HYSTERESIS = 2.0
+"""A reached goal counts as reached until its errors exceed this many tolerances."""
 
 
 class GoalRejected(ValueError):
@@ -164,6 +167,7 @@ class WholeBodyPlanner:
         self.goal = goal
         self._tcp_time = 0.0
         self.switch.reset()
+        self.status = replace(self.status, state="moving")
         return goal
 
     def _derived_base_goal(self, target: NDArray) -> NDArray[np.float64]:
@@ -218,8 +222,10 @@ class WholeBodyPlanner:
             top = blend(psi, q1, q2)
             wanted, _ = prioritized_solution([(j3, x3), (j4, x4)], start=(top, n1 if psi >= 0.5 else n2))
             r1, r2 = float(np.linalg.norm(j1 @ q1 - x1)), float(np.linalg.norm(j2 @ q2 - x2))
-            reached = (errors[0] < self.params.position_tolerance and errors[2] < self.params.orientation_tolerance
-                       and (not goal.base_given or errors[1] < 10 * self.params.position_tolerance))
+            # Hysteresis: a reached goal stays reached until its error doubles, so the state does not flicker.
+            scale = REACHED_HYSTERESIS if self.status.state == "reached" else 1.0
+            tol, tol_o = scale * self.params.position_tolerance, scale * self.params.orientation_tolerance
+            reached = (errors[0] < tol and errors[2] < tol_o and (not goal.base_given or errors[1] < 10 * tol))
             state, priority = ("reached" if reached else "moving"), self.switch.reason
         self._integrate(_scale_to(wanted, self.velocity_limits), dt)
         self.status = PlannerStatus(state, self.switch.psi, priority, mu, float(errors[0]), float(errors[2]),
