@@ -97,8 +97,11 @@ def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> No
         reports: dict[str, list[bool]] = {"before": [], "inside": [], "after": []}
         with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
                        wheel_twist_tracker(mecanum, lambda t: np.array([0.4, 0.0, 0.0]))):
-            while (t := fake.plant.state.time) < 3.0:
+            while fake.plant.state.time < 3.0:
                 time.sleep(0.05)
+                t = fake.plant.state.time
+                if min(abs(t - 1.0), abs(t - 2.0)) < 0.1:
+                    continue                  # too close to a window edge to say which side the sample is on
                 phase = "before" if t < 1.0 else "inside" if t < 2.0 else "after"
                 errors[phase].append(aligned_error(g))
                 status = [s for a in [g.probe.latest(DIAG)] if a for s in a.status if s.name == "fake_hardware: plant"]
