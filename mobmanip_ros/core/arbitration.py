@@ -1,6 +1,6 @@
 """Whole-body reference from a TCP goal: null-space task arbitration (paper §3, Eq. 19-28).
 
-Each step solves the tasks twice by priority (``nullspace.prioritized_velocities``):
+Each step solves the tasks twice by priority (``nullspace.prioritized_solution``):
 
 * q_dot_1, TCP first (Eq. 24): R1 = TCP position, then R2 = platform pose,
 * q_dot_2, platform first (Eq. 25): R2, then R1,
