@@ -22,4 +22,10 @@ fake_hardware:
     payload_com: [0.0, 0.0, 0.05]       # m, flange frame
     arm_viscous_friction: [0.8, 0.8, 0.6, 0.2, 0.2, 0.2]    # N*m*s/rad
     arm_coulomb_friction: [1.5, 1.5, 1.0, 0.4, 0.4, 0.4]    # N*m
+    calibration_mass: 0.0               # kg, known extra flange mass for a current calibration run
+    calibration_com: [0.08, 0.0, 0.05]  # m, flange frame
+    # The drives' true Eq. 38, relative to drives.yaml (wheels A-D, then the arm): the datasheet K_id is a
+    # few % off and there is a small offset, as on real drives; identify --payload-bag recovers them.
+    torque_constant_scale: [1.0, 1.0, 1.0, 1.0, 1.06, 0.95, 1.04, 0.93, 1.05, 0.97]
+    torque_offset_error: [0.0, 0.0, 0.0, 0.0, 0.8, -0.6, 0.5, 0.1, -0.15, 0.1]   # N*m
     ground_truth_rate: 50.0             # Hz

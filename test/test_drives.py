@@ -47,6 +47,16 @@ def test_eq38_and_unit_round_trips(robot_layout) -> None:
     assert d.joint_position(1.0) == pytest.approx(2 * math.pi / d.gear_ratio)
 
 
+def test_calibrated_layout_round_trips_through_its_yaml_mapping(robot_layout, robot_config) -> None:
+    arm = robot_layout.on_bus("arm")
+    joints = tuple(d.joint for d in arm)
+    calibrated = robot_layout.with_torque_calibration(joints[:2], [10.0, 12.0], [0.5, -0.5])
+    assert drive_layout_from_dict(calibrated.to_dict(), robot_config.actuator_names) == calibrated
+    changed = calibrated.on_bus("arm")
+    assert (changed[0].torque_constant, changed[1].torque_offset) == (10.0, -0.5)
+    assert changed[2:] == arm[2:] and calibrated.on_bus("wheels") == robot_layout.on_bus("wheels")
+
+
 def test_frame_bits_from_the_can_frame_format() -> None:
     # SOF 1 + id 11 + RTR/IDE/r0 3 + DLC 4 + data 64 + CRC 15 + delimiters/ACK 4 + EOF 7 + IFS 3 = 111;
     # the 98 stuffable bits (SOF..CRC) add at most (98 - 1) // 4 = 24 stuff bits.

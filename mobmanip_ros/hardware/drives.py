@@ -7,7 +7,8 @@ implements Eq. 38 (joint torque = K_id * I + B_id).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from mobmanip_ros.core.errors import ConfigError, load_yaml_config
@@ -50,6 +51,11 @@ class DriveSpec:
         """Inverse of Eq. 38."""
         return (torque - self.torque_offset) / self.torque_constant
 
+    def with_torque_sensing(self, constant_scale: float, offset_error: float) -> DriveSpec:
+        """This drive as it really senses torque when its datasheet Eq. 38 is off: K_id scaled, B_id shifted."""
+        return replace(self, torque_constant=self.torque_constant * constant_scale,
+                       torque_offset=self.torque_offset + offset_error)
+
 
 @dataclass(frozen=True)
 class DriveLayout:
@@ -62,6 +68,21 @@ class DriveLayout:
 
     def on_bus(self, bus: str) -> tuple[DriveSpec, ...]:
         return tuple(d for d in self.drives if d.bus == bus)
+
+    def with_torque_calibration(self, joints: tuple[str, ...], constants: Sequence[float],
+                                offsets: Sequence[float]) -> DriveLayout:
+        """These drives with Eq. 38's K_id and B_id of ``joints`` replaced (a calibration's result)."""
+        new = dict(zip(joints, zip(constants, offsets, strict=True), strict=True))
+        drives = tuple(replace(d, torque_constant=float(new[d.joint][0]), torque_offset=float(new[d.joint][1]))
+                       if d.joint in new else d for d in self.drives)
+        return replace(self, drives=drives)
+
+    def to_dict(self) -> dict:
+        """The drives.yaml mapping ``drive_layout_from_dict`` reads back."""
+        return {"bitrate": self.bitrate, "heartbeat_rate": self.heartbeat_rate, "command_timeout": self.command_timeout,
+                "drives": [{"bus": d.bus, "node_id": d.node_id, "gear_ratio": d.gear_ratio,
+                            "torque_constant": d.torque_constant, "torque_offset": d.torque_offset}
+                           for d in self.drives]}
 
 
 def _number(entry: dict, key: str, where: str, positive: bool = False) -> float:

@@ -6,7 +6,7 @@ would: the plant is first advanced to that instant under the old torques, then
 the new command applies. Every control period the plant is advanced to the
 present under the torques the powered axes apply (idle wheels: zero torque;
 idle arm joints: held by their brakes) and the drives answer with
-encoder-estimate, Iq (current from torque by Eq. 38) and heartbeat frames,
+encoder-estimate, Iq (current from torque by the drives' true Eq. 38) and heartbeat frames,
 with the configured noise, latency and frame loss. Ground truth goes to
 /fake_hardware/ground_truth/{odom,tcp_pose} for tests.
 """
@@ -52,10 +52,17 @@ SPECS = CAN_SPECS + [
     ParameterSpec("seed", 1, "random seed of noise, slip and frame loss", 0, 2**31 - 1),
     ParameterSpec("payload_mass", 1.5, "payload at the flange the nominal model lacks (kg)", 0.0, 10.0),
     ParameterSpec("payload_com", [0.0, 0.0, 0.05], "payload centre of mass in the flange frame (m)", length=3),
+    ParameterSpec("calibration_mass", 0.0, "known extra mass at the flange for a current calibration run (kg)",
+                  0.0, 10.0),
+    ParameterSpec("calibration_com", [0.08, 0.0, 0.05], "its centre of mass in the flange frame (m)", length=3),
     ParameterSpec("arm_viscous_friction", [0.8, 0.8, 0.6, 0.2, 0.2, 0.2], "joint viscous friction (N m s/rad)",
                   0.0, 100.0, length=6),
     ParameterSpec("arm_coulomb_friction", [1.5, 1.5, 1.0, 0.4, 0.4, 0.4], "joint Coulomb friction (N m)",
                   0.0, 100.0, length=6),
+    ParameterSpec("torque_constant_scale", [1.0] * 10, "true K_id of Eq. 38 per drive, relative to drives.yaml",
+                  0.5, 2.0, length=10),
+    ParameterSpec("torque_offset_error", [0.0] * 10, "true B_id of Eq. 38 per drive minus drives.yaml's (N m)",
+                  -10.0, 10.0, length=10),
     ParameterSpec("ground_truth_rate", 50.0, "rate of the ground-truth topics (Hz)", 0.1, 1000.0),
 ]
 MAX_CATCH_UP = 0.05
@@ -75,9 +82,14 @@ class FakeHardware(Node):
         for warning in check_bus_load(layout, p["control_rate"]):
             self.get_logger().warning(warning)
         self._drives = layout.drives
+        # What the drives' current sensors really obey (Eq. 38); the stack converts with drives.yaml's values.
+        self._sensing = tuple(d.with_torque_sensing(k, b) for d, k, b in zip(
+            layout.drives, p["torque_constant_scale"], p["torque_offset_error"], strict=True))
         self._effort_limit = np.concatenate([np.full(4, robot.platform.wheel_effort_limit), robot.arm.effort_limit])
         self.plant = MobileManipulatorPlant(
             robot, PlantParameters(payload_mass=p["payload_mass"], payload_com=np.array(p["payload_com"]),
+                                   calibration_mass=p["calibration_mass"],
+                                   calibration_com=np.array(p["calibration_com"]),
                                    arm_viscous_friction=np.array(p["arm_viscous_friction"]),
                                    arm_coulomb_friction=np.array(p["arm_coulomb_friction"])),
             np.array(p["initial_base_pose"]), np.array(p["initial_arm_positions"]), max_step=p["physics_step"])
@@ -168,7 +180,7 @@ class FakeHardware(Node):
             self._next_heartbeat = now + self._heartbeat_period
         encoders, others = [], []
         for i, (drive, axis) in enumerate(zip(self._drives, self._axes, strict=True)):
-            current = drive.current_from_torque(tau[i]) if axis.powered else 0.0
+            current = self._sensing[i].current_from_torque(tau[i]) if axis.powered else 0.0
             measured = current + (current_noise[i] if isinstance(current_noise, np.ndarray) else 0.0)
             encoders.append((drive, self._codec.encode_encoder_estimate(drive.node_id, drive.motor_turns(position[i]),
                                                                         drive.motor_turns(velocity[i]))))

@@ -39,6 +39,8 @@ class PlantParameters:
 
     payload_mass: float = 0.0                                  # kg, at the flange
     payload_com: np.ndarray = field(default_factory=lambda: np.zeros(3))   # m, in the flange frame
+    calibration_mass: float = 0.0                              # kg, a known mass added for Eq. 38's calibration
+    calibration_com: np.ndarray = field(default_factory=lambda: np.zeros(3))   # m, in the flange frame
     arm_viscous_friction: np.ndarray = field(default_factory=lambda: np.zeros(N_ARM))   # N*m*s/rad
     arm_coulomb_friction: np.ndarray = field(default_factory=lambda: np.zeros(N_ARM))   # N*m
     wheel_viscous_friction: np.ndarray | None = None           # N*m*s/rad; None: the robot config's
@@ -65,11 +67,11 @@ class MobileManipulatorPlant:
         self.params = params
         self.mecanum = MecanumKinematics(p.wheel_radius, p.half_wheelbase, p.half_track)
         self.model = build_whole_body_model(cfg)
-        if params.payload_mass > 0:
-            flange = self.model.frames[self.model.getFrameId(FLANGE_FRAME)]
-            payload = pin.Inertia(params.payload_mass, flange.placement.act(np.asarray(params.payload_com, float)),
-                                  np.zeros((3, 3)))
-            self.model.appendBodyToJoint(flange.parentJoint, payload, pin.SE3.Identity())
+        flange = self.model.frames[self.model.getFrameId(FLANGE_FRAME)]
+        for mass, com in ((params.payload_mass, params.payload_com), (params.calibration_mass, params.calibration_com)):
+            if mass > 0:      # point masses fixed to the flange
+                payload = pin.Inertia(mass, flange.placement.act(np.asarray(com, float)), np.zeros((3, 3)))
+                self.model.appendBodyToJoint(flange.parentJoint, payload, pin.SE3.Identity())
         self.data = self.model.createData()
         self.tcp_frame = self.model.getFrameId(TCP_FRAME)
         self.wheel_inertia = p.wheel_inertia
