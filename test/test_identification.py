@@ -6,6 +6,7 @@ import pinocchio as pin
 import pytest
 
 from mobmanip_ros.core.dynamics import ArmDynamics
+from mobmanip_ros.core.identification.current_calibration import calibrate_drives, payload_parameter_change
 from mobmanip_ros.core.identification.estimation import (
     base_parameters,
     consistent_full_parameters,
@@ -118,3 +119,37 @@ def test_nmse_is_one_for_a_zero_prediction() -> None:
     tau = np.array([[1.0, -2.0], [3.0, 0.5]])
     np.testing.assert_allclose(nmse(tau, np.zeros_like(tau)), [1.0, 1.0])
     np.testing.assert_allclose(nmse(tau, tau), [0.0, 0.0])
+
+
+def test_payload_parameters_match_pinocchio_with_the_body_appended(robot_model, arm_dynamics, rng) -> None:
+    # Independent reference: the payload appended as a body, its torque = RNEA(with) - RNEA(without).
+    mass, com = 2.0, np.array([0.08, -0.03, 0.05])
+    model = robot_model.arm.copy()
+    flange = model.frames[model.getFrameId(FLANGE_FRAME)]
+    model.appendBodyToJoint(flange.parentJoint, pin.Inertia(mass, flange.placement.act(com), np.zeros((3, 3))),
+                            pin.SE3.Identity())
+    loaded = ArmDynamics(model)
+    delta = payload_parameter_change(arm_dynamics, mass, com)
+    for _ in range(5):
+        q, v, a = rng.uniform(-2, 2, 6), rng.normal(0, 1, 6), rng.normal(0, 3, 6)
+        expected = loaded.inverse_dynamics(q, v, a) - arm_dynamics.inverse_dynamics(q, v, a)
+        np.testing.assert_allclose(identification_regressor(arm_dynamics, q, v, a) @ delta, expected, atol=1e-9)
+
+
+def test_eq38_gains_and_offsets_recovered_exactly_from_noise_free_runs(arm_dynamics, true_arm, base, rng) -> None:
+    k, b = np.array([10.4, 11.5, 11.2, 3.5, 4.0, 3.7]), np.array([0.5, -0.6, 0.3, 0.1, -0.15, 0.1])
+    theta = base.matrix() @ full_parameters(true_arm)
+    delta = payload_parameter_change(arm_dynamics, 2.0, [0.08, 0.0, 0.05])
+    runs = []
+    for _ in range(2):
+        q, v, a = rng.uniform(-2, 2, (300, 6)), rng.normal(0, 1, (300, 6)), rng.normal(0, 3, (300, 6))
+        runs.append(stacked_regressor(arm_dynamics, q, v, a))
+    payload = (runs[1] @ delta).reshape(-1, 6)
+    w_a, w_b = base.reduce(runs[0]), base.reduce(runs[1])
+    current_a = ((w_a @ theta).reshape(-1, 6) - b) / k
+    current_b = ((w_b @ theta).reshape(-1, 6) + payload - b) / k
+    cal = calibrate_drives(w_a, current_a, w_b, current_b, payload)
+    np.testing.assert_allclose(cal.torque_constant, k, rtol=1e-6)
+    np.testing.assert_allclose(cal.torque_offset, b, atol=1e-6)
+    np.testing.assert_allclose(cal.base_parameters, theta, rtol=1e-5, atol=1e-8)
+    assert np.all(cal.reliable(0.001))

@@ -1,6 +1,8 @@
 """Record -> identify -> control on the fake hardware (issue 5), and identify's refusals."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -14,6 +16,7 @@ from mobmanip_ros.core.identification.estimation import base_parameters, full_pa
 from mobmanip_ros.core.identification.excitation import optimise_excitation
 from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.robot_model import FLANGE_FRAME
+from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.recording.bag_writer import BagWriter
 from mobmanip_ros.sim.closed_loop import HOME, OfflineLoop, fake_hardware_plant, make_controller
 from mobmanip_ros.tools import excite, identify
@@ -25,20 +28,26 @@ JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_j
           "wrist_3_joint")
 
 
-def record_offline_excitation(folder, robot_config, arm_dynamics) -> None:
-    """The excitation tracked smoothly (PID) on the fake hardware's plant, written as a /joint_states bag.
-
-    The same plant, excitation, controller law and reported current as ``excite`` runs over ROS, stepped
-    deterministically (the real-time run's accuracy depends on the machine's load: see the issue notes).
-    """
+@pytest.fixture(scope="module")
+def excitation(robot_config, arm_dynamics):
     base = base_parameters(arm_dynamics)
     grid = np.linspace(0, 10, 60)
     traj, _ = optimise_excitation(lambda tr: np.linalg.cond(base.reduce(stacked_regressor(arm_dynamics,
                                                                                            *tr.sample(grid)))),
                                   6, HOME, excite.RANGE, 0.5 * robot_config.arm.velocity_limit, excite.ACCELERATION,
                                   candidates=20)
+    return traj
+
+
+def record_offline_excitation(folder, robot_config, traj, plant=None, effort=None) -> None:
+    """The excitation tracked smoothly (PID) on the fake hardware's plant, written as a /joint_states bag.
+
+    The same plant, excitation, controller law and reported current as ``excite`` runs over ROS, stepped
+    deterministically (the real-time run's accuracy depends on the machine's load: see the issue notes).
+    ``effort`` maps the applied torques to what the drives report (default: exactly them).
+    """
     controller, _ = make_controller("pid", robot_config)
-    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=100.0, delay=0.003)
+    loop = OfflineLoop(robot_config, controller, plant or fake_hardware_plant(), rate=100.0, delay=0.003)
 
     def reference(t):
         q, qd, qdd = (x[0] for x in traj.sample(min(t, traj.period)))
@@ -46,6 +55,8 @@ def record_offline_excitation(folder, robot_config, arm_dynamics) -> None:
                                  np.concatenate([np.zeros(4), qdd]))
 
     times, positions, torques = loop.track(reference, traj.period)
+    if effort is not None:
+        torques = effort(torques)
     writer = BagWriter(folder)
     writer.add_topic("/joint_states", "sensor_msgs/msg/JointState")
     for t, q, tau in zip(times, positions, torques, strict=True):
@@ -57,9 +68,9 @@ def record_offline_excitation(folder, robot_config, arm_dynamics) -> None:
 
 
 @pytest.fixture(scope="module")
-def identified(tmp_path_factory, robot_config, arm_dynamics):
+def identified(tmp_path_factory, robot_config, excitation):
     out = tmp_path_factory.mktemp("excitation")
-    record_offline_excitation(out / "bag", robot_config, arm_dynamics)
+    record_offline_excitation(out / "bag", robot_config, excitation)
     assert identify.main([str(out / "bag"), "-o", str(out / "params.yaml")]) == 0
     return out
 
@@ -72,6 +83,7 @@ def test_excite_records_a_bag_identify_accepts(tmp_path) -> None:
 
 
 def true_base(robot_model, arm_dynamics):
+    """The fake arm's base parameters, built independently: the payload appended as a pinocchio body."""
     model = robot_model.arm.copy()
     flange = model.frames[model.getFrameId(FLANGE_FRAME)]
     p = fake_hardware_plant()
@@ -81,22 +93,81 @@ def true_base(robot_model, arm_dynamics):
     return base, base.matrix() @ full_parameters(ArmDynamics(model, p.arm_viscous_friction, p.arm_coulomb_friction))
 
 
-def test_identification_recovers_the_fake_arms_gravity_terms(identified, robot_model, arm_dynamics) -> None:
-    data = yaml.safe_load((identified / "params.yaml").read_text())
+def relative_errors(params_file, robot_model, arm_dynamics):
+    """(names, |estimate - truth| / |truth| per base parameter, truth) of an identified parameter file."""
+    data = yaml.safe_load(params_file.read_text())
     assert data["condition_number"] < 1e4
     base, truth = true_base(robot_model, arm_dynamics)
     full = np.array(data["inertial_parameters"] + data["viscous_friction"] + data["coulomb_friction"])
     estimate = base.matrix() @ full
-    names = base.names(robot_model.config.arm.joint_names)
+    names = np.array(base.names(robot_model.config.arm.joint_names))
+    return names, np.abs(estimate - truth) / np.maximum(np.abs(truth), 1e-12), truth
+
+
+def assert_gravity_terms_recovered(params_file, robot_model, arm_dynamics) -> None:
     # First moments (m c): what gravity makes observable; the payload the nominal model lacks is in them.
+    names, relative, truth = relative_errors(params_file, robot_model, arm_dynamics)
     gravity = [i for i, n in enumerate(names) if n.startswith("mc_") and abs(truth[i]) > 0.1]
-    relative = np.abs(estimate - truth) / np.maximum(np.abs(truth), 1e-12)
     assert len(gravity) >= 4
-    assert np.all(relative[gravity] < 0.05), dict(zip(np.array(names)[gravity], relative[gravity], strict=True))
-    significant = np.abs(truth) > 0.05 * np.abs(truth).max()
-    assert np.median(relative[significant]) < 0.05
+    assert np.all(relative[gravity] < 0.05), dict(zip(names[gravity], relative[gravity], strict=True))
+
+
+def test_identification_recovers_the_fake_arms_gravity_terms(identified, robot_model, arm_dynamics) -> None:
+    assert_gravity_terms_recovered(identified / "params.yaml", robot_model, arm_dynamics)
+    _, relative, truth = relative_errors(identified / "params.yaml", robot_model, arm_dynamics)
+    assert np.median(relative[np.abs(truth) > 0.05 * np.abs(truth).max()]) < 0.05
+    data = yaml.safe_load((identified / "params.yaml").read_text())
     assert sorted(data["nmse_held_out"])[2] < 0.01          # at least four joints predicted to within 1 %
     assert (identified / "params.png").stat().st_size > 10_000 and (identified / "params.md").exists()
+
+
+SENSING_SCALE = np.array([1.06, 0.95, 1.04, 0.93, 1.05, 0.97])
+SENSING_OFFSET = np.array([0.8, -0.6, 0.5, 0.1, -0.15, 0.1])
+
+
+def test_eq38_calibrated_from_a_known_payload(tmp_path, robot_config, robot_model, arm_dynamics, robot_layout,
+                                               excitation) -> None:
+    # Drives whose true K_id, B_id differ from drives.yaml report current I = (tau - B_true) / K_true, which
+    # the stack turns into effort with drives.yaml's values; a second run carries a known 2 kg mass.
+    arm = robot_layout.on_bus("arm")
+    configured = np.array([d.torque_constant for d in arm])
+    true_k, true_b = configured * SENSING_SCALE, SENSING_OFFSET
+    rng = np.random.default_rng(3)
+
+    def reported(tau):
+        current = (tau - true_b) / true_k + rng.normal(0.0, 0.01, tau.shape)     # 10 mA of sensor noise
+        return configured * current
+
+    mass, com = 2.0, np.array([0.08, 0.0, 0.05])
+    record_offline_excitation(tmp_path / "bag", robot_config, excitation, effort=reported)
+    record_offline_excitation(tmp_path / "payload", robot_config, excitation, effort=reported,
+                              plant=dataclasses.replace(fake_hardware_plant(), calibration_mass=mass,
+                                                        calibration_com=com))
+    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "p.yaml"), "--payload-bag",
+                          str(tmp_path / "payload"), "--payload-mass", str(mass), "--payload-com", *map(str, com)]) == 0
+    calibrated = load_drive_layout(tmp_path / "p_drives.yaml", robot_config.actuator_names).on_bus("arm")
+    k = np.array([d.torque_constant for d in calibrated])
+    b = np.array([d.torque_offset for d in calibrated])
+    used = k != configured
+    assert used.sum() >= 4, k                       # the rest are reported too uncertain and keep drives.yaml's
+    np.testing.assert_allclose(k[used], true_k[used], rtol=0.01)
+    # The offsets are as good as the reported uncertainty says (B_2 competes with gravity on the shoulder).
+    report = yaml.safe_load((tmp_path / "p.yaml").read_text())["eq38_calibration"]
+    assert report["used"] == used.tolist()
+    assert np.all(np.abs(b[used] - true_b[used]) < 3.0 * np.array(report["torque_offset_std"])[used] + 0.02)
+    # With the calibration the gravity terms come back; without it, the same bag gives them scaled by the
+    # K_id errors, and the base parameters overall are further off.
+    assert_gravity_terms_recovered(tmp_path / "p.yaml", robot_model, arm_dynamics)
+    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "raw.yaml")]) == 0
+    with pytest.raises(AssertionError):
+        assert_gravity_terms_recovered(tmp_path / "raw.yaml", robot_model, arm_dynamics)
+    _, calibrated_error, truth = relative_errors(tmp_path / "p.yaml", robot_model, arm_dynamics)
+    _, raw_error, _ = relative_errors(tmp_path / "raw.yaml", robot_model, arm_dynamics)
+    significant = np.abs(truth) > 0.05 * np.abs(truth).max()
+    print("median relative error of significant base parameters: calibrated",
+          np.median(calibrated_error[significant]), "raw", np.median(raw_error[significant]))
+    assert np.median(calibrated_error[significant]) < np.median(raw_error[significant])
+    assert "Eq. 38 current calibration" in (tmp_path / "p.md").read_text()
 
 
 def test_identified_feedforward_tracks_better_than_nominal(identified, robot_config, arm_dynamics) -> None:
