@@ -131,6 +131,39 @@ def test_disk_full_is_reported_and_what_was_written_kept(tmp_path, monkeypatch) 
     assert len(messages) >= 300
 
 
+def test_recorder_node_reports_a_full_disk_and_keeps_what_it_wrote(tmp_path, monkeypatch) -> None:
+    folder = tmp_path / "bag"
+    with RosGraph([BagRecorder], {"output": str(folder), "topics": ["/t/joints"], "discovery_period": 0.1,
+                                  "max_chunk_interval": 0.1}) as g:
+        g.probe.record("/diagnostics", DiagnosticArray)
+        publisher = g.probe.create_publisher(JointState, "/t/joints", 10)
+        recorder = g.nodes["bag_recorder"]
+        g.wait_for(lambda: "/t/joints" in recorder._recorded, 5.0, "the recorder to subscribe")
+        time.sleep(0.5)
+        for i in range(40):
+            publisher.publish(joint_state(i))
+            time.sleep(0.005)
+        g.wait_for(lambda: recorder.writer.topics["/t/joints"].count == 40, 5.0, "40 messages recorded")
+        with recorder._lock:
+            recorder.writer.flush()
+
+        def full(*_args):
+            raise OSError(28, "No space left on device")
+        monkeypatch.setattr(recorder.writer._file.stream, "write", full)
+        for i in range(40, 100):
+            publisher.publish(joint_state(i))
+            time.sleep(0.005)
+
+        def reported() -> bool:
+            msg = g.probe.latest("/diagnostics")
+            return msg is not None and any(s.level == DiagnosticStatus.ERROR and "No space left" in s.message
+                                           for s in msg.status)
+        g.wait_for(reported, 5.0, "an ERROR diagnostic naming the full disk")
+        monkeypatch.undo()
+    _, _, messages = surviving_messages(next(folder.glob("*.mcap")))
+    assert len(messages) >= 40
+
+
 def run_recorder(folder: Path, domain: str, interval: float) -> subprocess.Popen:
     env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     return subprocess.Popen([sys.executable, "-m", "mobmanip_ros.nodes.bag_recorder", "--ros-args",
