@@ -118,3 +118,15 @@ def test_saturate_and_non_finite(combined) -> None:
     bad = ActuatorState(np.full(10, np.nan), np.zeros(10))
     with pytest.raises(NonFiniteInputError):
         HybridController(combined).compute(bad, ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10)), 0.004)
+
+
+def test_controller_settings_round_trip_through_node_parameters() -> None:
+    from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
+    from mobmanip_ros.core.sliding_mode import SlidingModeGains
+    settings = ControllerSettings("smc", SlidingModeGains(alpha=7.0, kp=12.0), PidGains().scaled(2.0, 0.5, 1.5))
+    params = settings.to_parameters()
+    assert params["alpha"] == 7.0 and params["pid_kp"][4] == 1200.0
+    assert ControllerSettings.from_parameters(params) == settings
+    assert ControllerSettings.from_parameters({"mode": "pid"}) == ControllerSettings("pid")
+    with pytest.raises(ValueError, match="mode"):
+        ControllerSettings.from_parameters({"mode": "lqr"})

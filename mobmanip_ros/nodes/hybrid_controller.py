@@ -35,13 +35,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller
 from mobmanip_ros.core.controllers import (
     MODES,
     ActuatorReference,
     ActuatorState,
-    HybridController,
-    PidController,
-    SlidingModeController,
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
@@ -49,7 +47,7 @@ from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
-from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
+from mobmanip_ros.core.sliding_mode import minimum_boundary_layer
 from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
@@ -58,7 +56,8 @@ from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, MessageId
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
-G = SlidingModeGains()
+DEFAULT = ControllerSettings()
+G = DEFAULT.sliding
 SPECS = CAN_SPECS + [
     ParameterSpec("mode", "hybrid", f"control law, one of {MODES}"),
     ParameterSpec("identified_parameters", "", "identified-arm YAML for the feed-forward; empty: nominal model"),
@@ -71,16 +70,13 @@ SPECS = CAN_SPECS + [
     ParameterSpec("kd", G.kd, "damping k_D (1/s)", 0.0, 1e4),
     ParameterSpec("boundary_layer", G.boundary_layer, "sat(s/Phi) boundary layer Phi (rad/s)", 1e-6, 100.0),
     ParameterSpec("epsilon", G.epsilon, "error below which sig(e)^rho turns linear (rad)", 1e-9, 1.0),
-    ParameterSpec("smc_inertia_posture", [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
+    ParameterSpec("smc_inertia_posture", list(DEFAULT.smc_inertia_posture),
                   "arm posture whose inertia diagonal scales plain SMC (rad)", length=6),
-    ParameterSpec("pid_kp", [20.0] * 4 + [600.0, 600.0, 400.0, 80.0, 80.0, 60.0], "PID K_p (N m/rad)", 0.0, 1e5,
+    ParameterSpec("pid_kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10),
+    ParameterSpec("pid_ki", list(DEFAULT.pid.ki), "PID K_i (N m/(rad s))", 0.0, 1e5, length=10),
+    ParameterSpec("pid_kd", list(DEFAULT.pid.kd), "PID K_d (N m s/rad)", 0.0, 1e5, length=10),
+    ParameterSpec("pid_integral_limit", list(DEFAULT.pid.integral_limit), "PID integral clamp (N m)", 0.0, 1e5,
                   length=10),
-    ParameterSpec("pid_ki", [5.0] * 4 + [300.0, 300.0, 200.0, 40.0, 40.0, 30.0], "PID K_i (N m/(rad s))", 0.0, 1e5,
-                  length=10),
-    ParameterSpec("pid_kd", [2.0] * 4 + [60.0, 60.0, 40.0, 8.0, 8.0, 6.0], "PID K_d (N m s/rad)", 0.0, 1e5,
-                  length=10),
-    ParameterSpec("pid_integral_limit", [2.0] * 4 + [40.0, 40.0, 30.0, 8.0, 8.0, 8.0],
-                  "PID integral torque bound (N m)", 0.0, 1e4, length=10),
     ParameterSpec("max_state_age", 0.05, "state older than this (s) brakes the robot", 0.001, 10.0),
     ParameterSpec("max_reference_age", 0.05, "reference older than this (s) triggers the safe command", 0.001, 10.0),
     ParameterSpec("safe_mode", "hold", "on a stale reference: hold (PD to the last pose) or brake"),
@@ -147,22 +143,17 @@ class HybridControllerNode(Node):
 
     def _make_controller(self, robot, combined: CombinedDynamics):
         p = self.params
-        gains = SlidingModeGains(p["alpha"], p["beta"], p["gamma"], p["rho"], p["k0"], p["kp"], p["kd"],
-                                 p["boundary_layer"], p["epsilon"])
+        settings = ControllerSettings.from_parameters(p)
+        gains = settings.sliding
         if p["mode"] != "pid" and gains.boundary_layer < minimum_boundary_layer(gains, self.dt):
             self.get_logger().warning(f"boundary_layer {gains.boundary_layer} is below "
                                       f"{minimum_boundary_layer(gains, self.dt):.3f} for {1 / self.dt:.0f} Hz: "
                                       "the sampled sliding mode will chatter")
-        if p["mode"] == "pid":
-            return PidController(np.array(p["pid_kp"]), np.array(p["pid_ki"]), np.array(p["pid_kd"]),
-                                 np.array(p["pid_integral_limit"]))
-        if p["mode"] == "smc":
-            return SlidingModeController(np.diag(combined.mass_matrix(np.array(p["smc_inertia_posture"]))), gains)
         identified = (load_identified_arm(p["identified_parameters"], self.arm, robot.arm.joint_names)
-                      if p["identified_parameters"] else None)
+                      if p["identified_parameters"] and p["mode"] == "hybrid" else None)
         if identified is not None:
             self.get_logger().info(f"feed-forward from identified parameters {p['identified_parameters']}")
-        return HybridController(combined, gains, identified)
+        return build_controller(settings, combined, identified)
 
     # -- inputs ------------------------------------------------------------------------------------------------
     def _on_reference(self, msg: JointTrajectory) -> None:

@@ -14,32 +14,25 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mobmanip_ros.core.arbitration import PlannerParameters, WholeBodyPlanner
+from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller
 from mobmanip_ros.core.controllers import (
     ActuatorReference,
     ActuatorState,
     Controller,
-    HybridController,
-    PidController,
-    SlidingModeController,
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
 from mobmanip_ros.core.kinematics import WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.odometry import integrate_wheel_increments
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
+from mobmanip_ros.core.trajectories import WholeBodyTrajectory
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 
 HOME = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
 """The arm posture the fake hardware starts in (config/fake_hardware.yaml)."""
-
-DEFAULT_PID = dict(kp=[20.0] * 4 + [600.0, 600.0, 400.0, 80.0, 80.0, 60.0],
-                   ki=[5.0] * 4 + [300.0, 300.0, 200.0, 40.0, 40.0, 30.0],
-                   kd=[2.0] * 4 + [60.0, 60.0, 40.0, 8.0, 8.0, 6.0],
-                   integral_limit=[2.0] * 4 + [40.0, 40.0, 30.0, 8.0, 8.0, 8.0])
-"""config/hybrid_controller.yaml's PID defaults."""
-
 
 @dataclass
 class LoopLog:
@@ -54,26 +47,27 @@ class LoopLog:
     feedback: list[np.ndarray] = field(default_factory=list)
     joint_error: list[np.ndarray] = field(default_factory=list)
     state: list[str] = field(default_factory=list)
+    velocity: list[np.ndarray] = field(default_factory=list)            # measured actuator rates
+    reference_velocity: list[np.ndarray] = field(default_factory=list)  # the planner's actuator rates
+    base_estimate: list[np.ndarray] = field(default_factory=list)       # the pose the planner was given
+    tcp_desired: list[np.ndarray] = field(default_factory=list)         # the trajectory's TCP (``follow``)
+    base_desired: list[np.ndarray] = field(default_factory=list)
+    slip: list[np.ndarray] = field(default_factory=list)                # slip ratio applied, per wheel
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in vars(self).items()}
 
 
-def make_controller(mode: str, robot: RobotConfig, gains: SlidingModeGains | None = None,
+def make_controller(mode: str | ControllerSettings, robot: RobotConfig, gains: SlidingModeGains | None = None,
                     identified_arm: ArmDynamics | None = None) -> tuple[Controller, CombinedDynamics]:
-    """The controller of ``mode`` on the nominal model (as hybrid_controller builds it)."""
+    """The controller of ``mode`` (a mode name with optional sliding-mode ``gains``, or full settings) on the
+    nominal model, as hybrid_controller builds it."""
     p = robot.platform
     arm = ArmDynamics(RobotModel.from_config(robot).arm)
     combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(p.wheel_radius, p.half_wheelbase,
                                                                           p.half_track)), arm)
-    gains = gains or SlidingModeGains()
-    if mode == "hybrid":
-        return HybridController(combined, gains, identified_arm), combined
-    if mode == "smc":
-        return SlidingModeController(np.diag(combined.mass_matrix(HOME)), gains), combined
-    if mode == "pid":
-        return PidController(*(np.array(DEFAULT_PID[k]) for k in ("kp", "ki", "kd", "integral_limit"))), combined
-    raise ValueError(f"unknown controller mode {mode!r}")
+    settings = mode if isinstance(mode, ControllerSettings) else ControllerSettings(mode, gains or SlidingModeGains())
+    return build_controller(settings, combined, identified_arm), combined
 
 
 class OfflineLoop:
@@ -81,7 +75,14 @@ class OfflineLoop:
 
     def __init__(self, robot: RobotConfig, controller: Controller, plant_params: PlantParameters,
                  rate: float = 250.0, delay: float = 0.002, planner_params: PlannerParameters | None = None,
-                 slip: Callable[[float], np.ndarray] | None = None, physics_step: float = 1e-3) -> None:
+                 slip: Callable[[float], np.ndarray] | None = None, physics_step: float = 1e-3,
+                 localisation: str = "external", wheel_velocity_noise: float = 0.0, seed: int = 0) -> None:
+        """``localisation``: the platform pose the planner closes its outer loop on, "external" (the true pose,
+        as from a motion-capture or vision system) or "odometry" (dead reckoning of the measured wheel angles,
+        as the wheel_odometry node does: slip is invisible to it). ``wheel_velocity_noise``: std of the noise on
+        the measured hub speeds (rad/s)."""
+        if localisation not in ("external", "odometry"):
+            raise ValueError(f"localisation must be 'external' or 'odometry', got {localisation!r}")
         p = robot.platform
         model = RobotModel.from_config(robot)
         self.kinematics = WholeBodyKinematics(model, MecanumKinematics(p.wheel_radius, p.half_wheelbase,
@@ -95,6 +96,11 @@ class OfflineLoop:
         self.dt, self.delay, self.physics_step = 1.0 / rate, delay, physics_step
         self.slip = slip or (lambda t: np.zeros(4))
         self.planner.reset(np.zeros(4), HOME, np.zeros(3))
+        self.localisation, self.wheel_velocity_noise = localisation, wheel_velocity_noise
+        self._rng = np.random.default_rng(seed)
+        self._odometry = np.zeros(3)
+        self._last_wheels = np.zeros(4)
+        self.last_slip = np.zeros(4)
         self._pending: list[tuple[float, np.ndarray]] = []
         self._applied = np.zeros(10)
         self._applied_integral = np.zeros(10)
@@ -102,7 +108,20 @@ class OfflineLoop:
 
     def _measured(self) -> ActuatorState:
         s = self.plant.state
-        return ActuatorState(np.concatenate([s.wheel_angle, s.q]), np.concatenate([s.wheel_rate, s.q_dot]))
+        wheel_rate = s.wheel_rate
+        if self.wheel_velocity_noise > 0:
+            wheel_rate = wheel_rate + self._rng.normal(0.0, self.wheel_velocity_noise, 4)
+        return ActuatorState(np.concatenate([s.wheel_angle, s.q]), np.concatenate([wheel_rate, s.q_dot]))
+
+    def _base_estimate(self) -> np.ndarray:
+        """The platform pose the planner is given (see ``localisation``)."""
+        s = self.plant.state
+        if self.localisation == "external":
+            return s.base_pose
+        self._odometry = integrate_wheel_increments(self._odometry, s.wheel_angle - self._last_wheels,
+                                                    self.kinematics.mecanum)
+        self._last_wheels = s.wheel_angle.copy()
+        return self._odometry
 
     def _advance_plant(self, until: float) -> None:
         while self.time < until - 1e-12:
@@ -111,14 +130,16 @@ class OfflineLoop:
             step = min(self.physics_step, until - self.time)
             if self._pending:
                 step = min(step, max(self._pending[0][0] - self.time, 1e-6))
-            self.plant.step(self._applied, step, self.slip(self.time))
+            self.last_slip = self.slip(self.time)
+            self.plant.step(self._applied, step, self.last_slip)
             self._applied_integral += self._applied * step
             self.time += step
 
     def control_step(self, log: LoopLog) -> None:
         """One control period: plan, control from the measured state, send with ``delay``, integrate."""
         s = self.plant.state
-        status = self.planner.step(self.dt, measured=(s.base_pose, s.q))
+        base = self._base_estimate()
+        status = self.planner.step(self.dt, measured=(base, s.q))
         state = self._measured()
         reference = ActuatorReference(self.planner.position, self.planner.velocity, self.planner.acceleration)
         out = self.controller.compute(state, reference, self.dt)
@@ -133,6 +154,10 @@ class OfflineLoop:
         log.feedback.append(out.feedback)
         log.joint_error.append(state.position - reference.position)
         log.state.append(status.state)
+        log.velocity.append(state.velocity)
+        log.reference_velocity.append(reference.velocity)
+        log.base_estimate.append(base.copy())
+        log.slip.append(self.last_slip)
         self._advance_plant(self.time + self.dt)
 
     def track(self, reference: Callable[[float], ActuatorReference], duration: float
@@ -163,6 +188,21 @@ class OfflineLoop:
             while self.time - start < duration_per_goal and reached_for < settle:
                 self.control_step(log)
                 reached_for = reached_for + self.dt if log.state[-1] == "reached" else 0.0
+        return log
+
+
+    def follow(self, trajectory: WholeBodyTrajectory, duration: float | None = None,
+               log: LoopLog | None = None) -> LoopLog:
+        """Track ``trajectory`` (time measured from now) for ``duration`` s (default: the trajectory's)."""
+        log = log or LoopLog()
+        start = self.time
+        end = start + (trajectory.duration if duration is None else duration)
+        while self.time < end - 1e-9:
+            sample = trajectory.sample(self.time - start)
+            self.planner.track(sample)
+            log.tcp_desired.append(sample.tcp_position)
+            log.base_desired.append(sample.base_pose)
+            self.control_step(log)
         return log
 
 

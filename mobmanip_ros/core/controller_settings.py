@@ -1,0 +1,86 @@
+"""A torque controller's mode and gains, in the ``hybrid_controller`` node's parameter names.
+
+The node, the offline loop, the experiments and the ``tune`` tool all build their controller through
+``build_controller``, so a tuned file is a ROS parameters file the node loads unchanged. PID gains are
+per actuator (wheels A-D, then arm joints 1-6).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from mobmanip_ros.core.controllers import (
+    MODES,
+    Controller,
+    HybridController,
+    PidController,
+    SlidingModeController,
+)
+from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
+from mobmanip_ros.core.sliding_mode import SlidingModeGains
+
+HOME_POSTURE = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
+"""rad: the arm posture whose inertia diagonal scales plain SMC."""
+
+
+@dataclass(frozen=True)
+class PidGains:
+    kp: tuple[float, ...] = (20.0,) * 4 + (600.0, 600.0, 400.0, 80.0, 80.0, 60.0)    # N m/rad
+    ki: tuple[float, ...] = (5.0,) * 4 + (300.0, 300.0, 200.0, 40.0, 40.0, 30.0)     # N m/(rad s)
+    kd: tuple[float, ...] = (2.0,) * 4 + (60.0, 60.0, 40.0, 8.0, 8.0, 6.0)           # N m s/rad
+    integral_limit: tuple[float, ...] = (2.0,) * 4 + (40.0, 40.0, 30.0, 8.0, 8.0, 8.0)   # N m
+
+    def scaled(self, kp: float, ki: float, kd: float) -> PidGains:
+        """All actuators' gains multiplied by one factor per term (the PID tuning's search space)."""
+        return PidGains(tuple(kp * g for g in self.kp), tuple(ki * g for g in self.ki), tuple(kd * g for g in self.kd),
+                        self.integral_limit)
+
+
+SLIDING_KEYS = tuple(f.name for f in fields(SlidingModeGains))
+PID_KEYS = {"pid_kp": "kp", "pid_ki": "ki", "pid_kd": "kd", "pid_integral_limit": "integral_limit"}
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    mode: str = "hybrid"
+    sliding: SlidingModeGains = field(default_factory=SlidingModeGains)
+    pid: PidGains = field(default_factory=PidGains)
+    smc_inertia_posture: tuple[float, ...] = HOME_POSTURE
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"controller mode must be one of {MODES}, got {self.mode!r}")
+
+    @classmethod
+    def from_parameters(cls, p: Mapping[str, Any]) -> ControllerSettings:
+        """From hybrid_controller parameters (a node's, or a params file's section); missing keys keep defaults."""
+        default = cls()
+        sliding = replace(default.sliding, **{k: float(p[k]) for k in SLIDING_KEYS if k in p})
+        pid = replace(default.pid, **{name: tuple(float(x) for x in p[key]) for key, name in PID_KEYS.items()
+                                      if key in p})
+        posture = tuple(float(x) for x in p.get("smc_inertia_posture", default.smc_inertia_posture))
+        return cls(str(p.get("mode", default.mode)), sliding, pid, posture)
+
+    def to_parameters(self) -> dict[str, Any]:
+        """The hybrid_controller parameters that reproduce these settings."""
+        out: dict[str, Any] = {"mode": self.mode}
+        out.update({k: float(getattr(self.sliding, k)) for k in SLIDING_KEYS})
+        out.update({key: [float(x) for x in getattr(self.pid, name)] for key, name in PID_KEYS.items()})
+        out["smc_inertia_posture"] = list(self.smc_inertia_posture)
+        return out
+
+
+def build_controller(settings: ControllerSettings, combined: CombinedDynamics,
+                     identified_arm: ArmDynamics | None = None) -> Controller:
+    """The controller ``settings`` describe, on the nominal model ``combined`` (feed-forward: ``identified_arm``
+    when given)."""
+    if settings.mode == "pid":
+        g = settings.pid
+        return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
+    if settings.mode == "smc":
+        return SlidingModeController(np.diag(combined.mass_matrix(np.array(settings.smc_inertia_posture))),
+                                     settings.sliding)
+    return HybridController(combined, settings.sliding, identified_arm)
