@@ -92,3 +92,45 @@ def test_bad_goals_rejected_with_reason(planner, position, reason) -> None:
 def test_platform_goal_out_of_arm_reach_rejected(planner) -> None:
     with pytest.raises(GoalRejected, match="from the shoulder"):
         planner.set_goal(np.array([3.0, 0.0, 0.6]), np.eye(3), base_pose=np.zeros(3))
+
+
+def straight_line(planner, speed: float):
+    """A TCP and platform moving together along +x at ``speed`` (a trajectory with no ramp)."""
+    from mobmanip_ros.core.trajectories import TrajectorySample
+    tcp0 = planner.tcp_pose()
+
+    def sample(t: float) -> TrajectorySample:
+        shift = np.array([speed * t, 0.0, 0.0])
+        return TrajectorySample(tcp0.translation + shift, np.array([speed, 0.0, 0.0]), tcp0.rotation, np.zeros(3),
+                                shift.copy(), np.array([speed, 0.0, 0.0]))
+    return sample
+
+
+def test_moving_goal_is_followed_without_lag_thanks_to_the_feed_forward(planner) -> None:
+    # Proportional task rates alone would trail a goal moving at v by v / K (0.2 / 1.5 = 133 mm); with the
+    # trajectory's velocity fed forward, only the acceleration-limited start leaves an error, which decays.
+    speed = 0.2
+    sample = straight_line(planner, speed)
+    errors, psis = [], []
+    for k in range(int(10.0 / DT)):
+        s = sample(k * DT)
+        planner.track(s)
+        status = planner.step(DT)
+        errors.append(np.linalg.norm(planner.tcp_pose().translation - sample((k + 1) * DT).tcp_position))
+        psis.append(status.psi)
+    assert max(errors[int(5.0 / DT):]) < 1e-3, max(errors[int(5.0 / DT):])
+    assert max(errors) > 0.01                          # the start really was a step in velocity
+    assert np.linalg.norm(planner.base_pose[:2] - sample(10.0).base_pose[:2]) < 2e-3
+    # The priority switch carries on from period to period: psi moves by at most its rate limit per step.
+    steps = np.abs(np.diff(psis))
+    assert steps.max() <= planner.params.switching.psi_rate * DT + 1e-12
+
+
+def test_track_rejects_a_bad_sample_and_keeps_the_goal(planner) -> None:
+    sample = straight_line(planner, 0.1)(0.0)
+    goal = planner.track(sample)
+    bad = type(sample)(sample.tcp_position, np.array([np.nan, 0.0, 0.0]), sample.tcp_rotation, np.zeros(3),
+                       sample.base_pose, sample.base_velocity)
+    with pytest.raises(ValueError, match="tcp velocity"):
+        planner.track(bad)
+    assert planner.goal is goal

@@ -20,6 +20,10 @@ platform pose instead of the reference's, so the outer loop removes the
 steady error the torque loop leaves (a payload the model lacks, say); its
 gain is far below the torque loop's bandwidth.
 
+A moving goal (``track``, a trajectory sampled every period) adds its velocities to the task rates
+(x_dot = x_dot_d + sat(K e), the usual closed-loop inverse kinematics), so it is followed without lag;
+the speed limits bound the error correction only, the trajectory's own rates are its own.
+
 If no platform goal is given, one is derived: stay where you are when the
 target is within the arm's reach, else face the target and stand off from it
 by ``base_standoff`` so that it ends up in front of the arm.
@@ -44,6 +48,7 @@ from mobmanip_ros.core.kinematics import N_ARM, N_WHEELS, WholeBodyKinematics
 from mobmanip_ros.core.nullspace import blend, prioritized_solution
 from mobmanip_ros.core.odometry import integrate_twist, wrap_angle
 from mobmanip_ros.core.robot_model import placement_se3
+from mobmanip_ros.core.trajectories import TrajectorySample
 
 REACHED_HYSTERESIS = 2.0
 """A reached goal counts as reached until its errors exceed this many tolerances."""
@@ -80,6 +85,10 @@ class Goal:
     rotation: NDArray[np.float64]          # 3x3, in odom
     base_pose: NDArray[np.float64]         # x, y, yaw the platform should reach
     base_given: bool                       # True if the caller fixed the platform goal
+    # A moving goal's rates (``WholeBodyPlanner.track``), fed forward into the task velocities:
+    velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))           # m/s
+    angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))   # rad/s
+    base_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))      # x_dot, y_dot, yaw_dot
 
 
 @dataclass(frozen=True)
@@ -151,24 +160,38 @@ class WholeBodyPlanner:
 
     def set_goal(self, position: NDArray, rotation: NDArray, base_pose: NDArray | None = None) -> Goal:
         """Accept a new TCP goal (preempting any other); raises ``GoalRejected`` with the reason."""
-        position, rotation = np.asarray(position, float), np.asarray(rotation, float)
-        self.validate(position, rotation)
-        if base_pose is not None:
-            base = np.asarray(base_pose, float)
-            if not np.all(np.isfinite(base)):
-                raise GoalRejected("platform goal contains NaN or inf")
-            shoulder = self.shoulder_position(base)
-            if target_distance(shoulder, position) > 0.95 * self._reach:
-                raise GoalRejected(f"TCP goal is {target_distance(shoulder, position):.2f} m from the shoulder at the "
-                                   f"given platform goal; the arm reaches {0.95 * self._reach:.2f} m")
-            goal = Goal(position, rotation, base, True)
-        else:
-            goal = Goal(position, rotation, self._derived_base_goal(position), False)
+        goal = self._checked_goal(position, rotation, base_pose)
         self.goal = goal
         self._tcp_time = 0.0
         self.switch.reset()
         self.status = replace(self.status, state="moving")
         return goal
+
+    def track(self, sample: TrajectorySample) -> Goal:
+        """Follow a moving goal: the trajectory's pose now, its rates fed forward. Unlike ``set_goal`` the
+        priority switch and the motion time carry on (one continuing task, not a new goal each period)."""
+        goal = replace(self._checked_goal(sample.tcp_position, sample.tcp_rotation, sample.base_pose),
+                       velocity=finite_vector("tcp velocity", sample.tcp_velocity, 3),
+                       angular_velocity=finite_vector("tcp angular velocity", sample.tcp_angular_velocity, 3),
+                       base_velocity=finite_vector("base velocity", sample.base_velocity, 3))
+        if self.goal is None:
+            self.status = replace(self.status, state="moving")
+        self.goal = goal
+        return goal
+
+    def _checked_goal(self, position: NDArray, rotation: NDArray, base_pose: NDArray | None) -> Goal:
+        position, rotation = np.asarray(position, float), np.asarray(rotation, float)
+        self.validate(position, rotation)
+        if base_pose is None:
+            return Goal(position, rotation, self._derived_base_goal(position), False)
+        base = np.asarray(base_pose, float)
+        if not np.all(np.isfinite(base)):
+            raise GoalRejected("platform goal contains NaN or inf")
+        shoulder = self.shoulder_position(base)
+        if target_distance(shoulder, position) > 0.95 * self._reach:
+            raise GoalRejected(f"TCP goal is {target_distance(shoulder, position):.2f} m from the shoulder at the "
+                               f"given platform goal; the arm reaches {0.95 * self._reach:.2f} m")
+        return Goal(position, rotation, base, True)
 
     def _derived_base_goal(self, target: NDArray) -> NDArray[np.float64]:
         reach = self.params.switching.reach - self.params.switching.reach_hysteresis
@@ -188,10 +211,12 @@ class WholeBodyPlanner:
         e2 = goal.base_pose - base_pose
         e2[2] = wrap_angle(e2[2])
         e3 = pin.log3(goal.rotation @ tcp.rotation.T)
-        x1 = _saturate(p.tcp_gain * e1, p.tcp_max_speed)
-        x2 = np.concatenate([_saturate(p.base_gain * e2[:2], p.base_max_speed),
-                             np.clip([p.base_gain * e2[2]], -p.base_max_yaw_rate, p.base_max_yaw_rate)])
-        x3 = _saturate(p.orientation_gain * e3, p.orientation_max_speed)
+        # The limits bound how fast errors are corrected; a moving goal's own rates come on top.
+        x1 = goal.velocity + _saturate(p.tcp_gain * e1, p.tcp_max_speed)
+        x2 = goal.base_velocity + np.concatenate([
+            _saturate(p.base_gain * e2[:2], p.base_max_speed),
+            np.clip([p.base_gain * e2[2]], -p.base_max_yaw_rate, p.base_max_yaw_rate)])
+        x3 = goal.angular_velocity + _saturate(p.orientation_gain * e3, p.orientation_max_speed)
         return x1, x2, x3, np.array([np.linalg.norm(e1), np.linalg.norm(e2[:2]), np.linalg.norm(e3)])
 
     def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None) -> PlannerStatus:

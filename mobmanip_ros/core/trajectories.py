@@ -1,0 +1,170 @@
+"""Whole-body reference trajectories for the §5 experiments: a platform path and the TCP carried on it.
+
+A trajectory gives, at time t, the platform's pose (x, y, yaw in odom; yaw along the path's tangent)
+and the TCP's pose, which is the platform pose composed with a TCP offset in the platform frame (the
+offset may move: the arc experiment draws a circle with it). Velocities are the exact time
+derivatives, taken by a central difference of the analytic positions (step ``DIFF_STEP``; the
+truncation error is ~1e-9 of the path's speed).
+
+Paths start and end at rest: the speed along the path ramps up and down with a raised cosine over
+``ramp`` seconds, so the reference has no velocity jump.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+DIFF_STEP = 1e-4
+"""s, central-difference step for the trajectory's velocities."""
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """The desired whole-body state at one instant (odom frame)."""
+
+    tcp_position: NDArray[np.float64]          # m
+    tcp_velocity: NDArray[np.float64]          # m/s
+    tcp_rotation: NDArray[np.float64]          # 3x3
+    tcp_angular_velocity: NDArray[np.float64]  # rad/s
+    base_pose: NDArray[np.float64]             # x m, y m, yaw rad
+    base_velocity: NDArray[np.float64]         # x_dot, y_dot m/s, yaw_dot rad/s (odom frame)
+
+
+def rotation_z(yaw: float) -> NDArray[np.float64]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    """Arc length s(t) at cruise speed ``speed`` (m/s), raised-cosine ramps of ``ramp`` s at both ends."""
+
+    speed: float
+    duration: float
+    ramp: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not (self.speed >= 0 and self.duration > 0 and 0 < self.ramp <= self.duration / 2):
+            raise ValueError(f"need speed >= 0, duration > 0 and 0 < ramp <= duration / 2, got {self}")
+
+    def _ramp_distance(self, t: float) -> float:
+        """Distance covered t s into a ramp-up (the integral of speed (1 - cos(pi t / ramp)) / 2)."""
+        return 0.5 * self.speed * (t - self.ramp / math.pi * math.sin(math.pi * t / self.ramp))
+
+    def distance(self, t: float) -> float:
+        t = min(max(t, 0.0), self.duration)
+        full_ramp = self._ramp_distance(self.ramp)
+        if t <= self.ramp:
+            return self._ramp_distance(t)
+        cruise_end = self.duration - self.ramp
+        if t <= cruise_end:
+            return full_ramp + self.speed * (t - self.ramp)
+        return full_ramp + self.speed * (cruise_end - self.ramp) + full_ramp - self._ramp_distance(self.duration - t)
+
+
+class StadiumPath:
+    """Two straights of ``length`` joined by half circles of ``radius``, counter-clockwise from the origin,
+    heading +x. The half circles are the large-curvature part where the platform turns."""
+
+    def __init__(self, length: float, radius: float) -> None:
+        if not (length >= 0 and radius > 0):
+            raise ValueError(f"need length >= 0 and radius > 0, got {length}, {radius}")
+        self.length, self.radius = float(length), float(radius)
+        self.perimeter = 2.0 * self.length + 2.0 * math.pi * self.radius
+
+    def pose(self, s: float) -> NDArray[np.float64]:
+        """(x, y, heading) at arc length ``s`` (wraps around)."""
+        s = s % self.perimeter
+        straight, r = self.length, self.radius
+        half = math.pi * r
+        if s < straight:
+            return np.array([s, 0.0, 0.0])
+        s -= straight
+        if s < half:
+            a = s / r
+            return np.array([straight + r * math.sin(a), r * (1.0 - math.cos(a)), a])
+        s -= half
+        if s < straight:
+            return np.array([straight - s, 2.0 * r, math.pi])
+        a = (s - straight) / r
+        return np.array([-r * math.sin(a), r * (1.0 + math.cos(a)), math.pi + a])
+
+    def curvature(self, s: float) -> float:
+        s = s % self.perimeter
+        on_straight = s < self.length or self.length + math.pi * self.radius <= s < 2 * self.length + math.pi * \
+            self.radius
+        return 0.0 if on_straight else 1.0 / self.radius
+
+
+class CirclePath:
+    """A circle of ``radius`` through the origin, counter-clockwise, heading +x at the start."""
+
+    def __init__(self, radius: float) -> None:
+        if radius <= 0:
+            raise ValueError(f"need radius > 0, got {radius}")
+        self.radius = float(radius)
+        self.perimeter = 2.0 * math.pi * self.radius
+
+    def pose(self, s: float) -> NDArray[np.float64]:
+        a = s / self.radius
+        return np.array([self.radius * math.sin(a), self.radius * (1.0 - math.cos(a)), a])
+
+    def curvature(self, s: float) -> float:
+        return 1.0 / self.radius
+
+
+class WholeBodyTrajectory:
+    """A platform path run at a speed profile, with the TCP at ``tcp_offset(t)`` in the platform frame and the
+    tool's orientation ``tool_rotation`` relative to the platform."""
+
+    def __init__(self, path: StadiumPath | CirclePath, profile: SpeedProfile,
+                 tcp_offset: Callable[[float], NDArray[np.float64]], tool_rotation: NDArray[np.float64],
+                 start_pose: NDArray[np.float64] | None = None) -> None:
+        self.path, self.profile, self.tcp_offset = path, profile, tcp_offset
+        self.tool_rotation = np.asarray(tool_rotation, float)
+        self.start = np.zeros(3) if start_pose is None else np.asarray(start_pose, float)
+        self.duration = profile.duration
+
+    def base_pose(self, t: float) -> NDArray[np.float64]:
+        local = self.path.pose(self.profile.distance(t))
+        c, s = math.cos(self.start[2]), math.sin(self.start[2])
+        return np.array([self.start[0] + c * local[0] - s * local[1], self.start[1] + s * local[0] + c * local[1],
+                         self.start[2] + local[2]])
+
+    def tcp_position(self, t: float) -> NDArray[np.float64]:
+        base = self.base_pose(t)
+        return np.array([base[0], base[1], 0.0]) + rotation_z(base[2]) @ self.tcp_offset(t)
+
+    def curvature(self, t: float) -> float:
+        return self.path.curvature(self.profile.distance(t)) if self.profile.distance(t) > 0 else 0.0
+
+    def sample(self, t: float) -> TrajectorySample:
+        h = DIFF_STEP
+        base = self.base_pose(t)
+        base_velocity = (self.base_pose(t + h) - self.base_pose(t - h)) / (2 * h)
+        tcp_velocity = (self.tcp_position(t + h) - self.tcp_position(t - h)) / (2 * h)
+        return TrajectorySample(self.tcp_position(t), tcp_velocity, rotation_z(base[2]) @ self.tool_rotation,
+                                np.array([0.0, 0.0, base_velocity[2]]), base, base_velocity)
+
+
+def fixed_offset(offset: NDArray[np.float64]) -> Callable[[float], NDArray[np.float64]]:
+    """A TCP held still in the platform frame."""
+    offset = np.asarray(offset, float).copy()
+    return lambda t: offset
+
+
+def circle_offset(centre: NDArray[np.float64], radius: float, period: float, duration: float, ramp: float = 3.0
+                  ) -> Callable[[float], NDArray[np.float64]]:
+    """A TCP that draws a circle of ``radius`` in the platform's vertical x-z plane around ``centre``, one turn
+    per ``period`` s at cruise, from rest at the circle's lowest point to rest after ``duration`` s."""
+    centre = np.asarray(centre, float).copy()
+    profile = SpeedProfile(2 * math.pi * radius / period, duration, ramp)
+
+    def offset(t: float) -> NDArray[np.float64]:
+        a = profile.distance(t) / radius
+        return centre + radius * np.array([math.sin(a), 0.0, 1.0 - math.cos(a)]) - np.array([0.0, 0.0, radius])
+    return offset
