@@ -39,6 +39,8 @@ setup(
             "bench_identification = mobmanip_ros.tools.bench_identification:main",
             "task_arbitration = mobmanip_ros.nodes.task_arbitration:main",
             "hybrid_controller = mobmanip_ros.nodes.hybrid_controller:main",
+            "experiments = mobmanip_ros.tools.experiments:main",
+            "tune = mobmanip_ros.tools.tune:main",
         ],
     },
 )

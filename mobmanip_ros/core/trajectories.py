@@ -100,6 +100,18 @@ class StadiumPath:
         return 0.0 if on_straight else 1.0 / self.radius
 
 
+class StraightPath:
+    """Straight ahead along +x from the origin."""
+
+    perimeter = math.inf
+
+    def pose(self, s: float) -> NDArray[np.float64]:
+        return np.array([s, 0.0, 0.0])
+
+    def curvature(self, s: float) -> float:
+        return 0.0
+
+
 class CirclePath:
     """A circle of ``radius`` through the origin, counter-clockwise, heading +x at the start."""
 
@@ -121,7 +133,7 @@ class WholeBodyTrajectory:
     """A platform path run at a speed profile, with the TCP at ``tcp_offset(t)`` in the platform frame and the
     tool's orientation ``tool_rotation`` relative to the platform."""
 
-    def __init__(self, path: StadiumPath | CirclePath, profile: SpeedProfile,
+    def __init__(self, path: StadiumPath | CirclePath | StraightPath, profile: SpeedProfile,
                  tcp_offset: Callable[[float], NDArray[np.float64]], tool_rotation: NDArray[np.float64],
                  start_pose: NDArray[np.float64] | None = None) -> None:
         self.path, self.profile, self.tcp_offset = path, profile, tcp_offset

@@ -47,6 +47,7 @@ class LoopLog:
     feedback: list[np.ndarray] = field(default_factory=list)
     joint_error: list[np.ndarray] = field(default_factory=list)
     state: list[str] = field(default_factory=list)
+    position: list[np.ndarray] = field(default_factory=list)            # measured actuator positions
     velocity: list[np.ndarray] = field(default_factory=list)            # measured actuator rates
     reference_velocity: list[np.ndarray] = field(default_factory=list)  # the planner's actuator rates
     base_estimate: list[np.ndarray] = field(default_factory=list)       # the pose the planner was given
@@ -154,6 +155,7 @@ class OfflineLoop:
         log.feedback.append(out.feedback)
         log.joint_error.append(state.position - reference.position)
         log.state.append(status.state)
+        log.position.append(state.position)
         log.velocity.append(state.velocity)
         log.reference_velocity.append(reference.velocity)
         log.base_estimate.append(base.copy())
@@ -191,18 +193,23 @@ class OfflineLoop:
         return log
 
 
-    def follow(self, trajectory: WholeBodyTrajectory, duration: float | None = None,
-               log: LoopLog | None = None) -> LoopLog:
-        """Track ``trajectory`` (time measured from now) for ``duration`` s (default: the trajectory's)."""
+    def follow(self, trajectory: WholeBodyTrajectory, duration: float | None = None, log: LoopLog | None = None,
+               progress: Callable[[float], None] | None = None) -> LoopLog:
+        """Track ``trajectory`` (time measured from now) for ``duration`` s (default: the trajectory's);
+        ``progress(seconds done)`` is called once per simulated second."""
         log = log or LoopLog()
         start = self.time
         end = start + (trajectory.duration if duration is None else duration)
+        next_report = start + 1.0
         while self.time < end - 1e-9:
             sample = trajectory.sample(self.time - start)
             self.planner.track(sample)
             log.tcp_desired.append(sample.tcp_position)
             log.base_desired.append(sample.base_pose)
             self.control_step(log)
+            if progress is not None and self.time >= next_report:
+                progress(self.time - start)
+                next_report += 1.0
         return log
 
 

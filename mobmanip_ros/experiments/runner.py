@@ -1,0 +1,110 @@
+"""Run experiment cases, in parallel over the machine's cores, with one progress bar over simulated time."""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mobmanip_ros.core.identified_model import load_identified_arm
+from mobmanip_ros.core.robot_config import RobotConfig
+from mobmanip_ros.experiments.metrics import run_metrics
+from mobmanip_ros.experiments.scenarios import (
+    CONTROL_RATE,
+    LATENCY,
+    PHYSICS_STEP,
+    Case,
+    slip_windows,
+)
+from mobmanip_ros.sim.closed_loop import LoopLog, OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.disturbances import SlipSchedule
+
+
+@dataclass
+class CaseResult:
+    case: Case
+    log: dict[str, NDArray]
+    metrics: dict[str, float]
+    wall_time: float            # s spent simulating
+    step_time_median: float     # s per control period, median over the run's one-second chunks
+
+
+def simulate(case: Case, robot: RobotConfig, identified: str | None = None, progress=None) -> CaseResult:
+    """One case, start to end, seeded by ``case.seed`` (noise, slip)."""
+    scenario = case.scenario
+    arm = None
+    if identified and case.variant.mode == "hybrid":
+        from mobmanip_ros.core.dynamics import ArmDynamics
+        from mobmanip_ros.core.robot_model import RobotModel
+        arm = load_identified_arm(identified, ArmDynamics(RobotModel.from_config(robot).arm), robot.arm.joint_names)
+    controller, _ = make_controller(case.settings, robot, identified_arm=arm)
+    rng = np.random.default_rng(case.seed)
+    slip = SlipSchedule(np.full(4, scenario.slip_ratio), slip_windows(scenario, case.duration), scenario.slip_noise,
+                        rng)
+    loop = OfflineLoop(robot, controller, fake_hardware_plant(), rate=CONTROL_RATE, delay=LATENCY, slip=slip.at,
+                       physics_step=PHYSICS_STEP, localisation=case.variant.localisation,
+                       wheel_velocity_noise=scenario.hub_speed_noise, seed=case.seed + 1)
+    trajectory = scenario.trajectory(case.duration, loop.plant.tcp_pose())
+    chunk_times: list[float] = []
+    last = [time.perf_counter()]
+
+    def report(done: float) -> None:
+        now = time.perf_counter()
+        chunk_times.append((now - last[0]) / CONTROL_RATE)
+        last[0] = now
+        if progress is not None:
+            progress(done)
+
+    start = time.perf_counter()
+    log = loop.follow(trajectory, case.duration, LoopLog(), report).arrays()
+    wall = time.perf_counter() - start
+    return CaseResult(case, log, run_metrics(log), wall, float(np.median(chunk_times)) if chunk_times else wall)
+
+
+_PROGRESS = None
+
+
+def _init_worker(progress) -> None:
+    global _PROGRESS
+    _PROGRESS = progress
+
+
+def _run_indexed(args: tuple[int, Case, RobotConfig, str | None, bool]) -> CaseResult | None:
+    index, case, robot, identified, tolerate = args
+
+    def progress(done: float) -> None:
+        _PROGRESS[index] = done
+    try:
+        return simulate(case, robot, identified, progress)
+    except (ValueError, ArithmeticError, RuntimeError):
+        if tolerate:       # a candidate gain set that drives the plant to a non-finite state
+            return None
+        raise
+
+
+def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None = None, jobs: int | None = None,
+              show_progress: bool = True, failures_as_none: bool = False) -> list[CaseResult | None]:
+    """Every case, ``jobs`` at a time (default: one per core), in the order given; with ``failures_as_none``
+    a run that fails numerically gives None instead of raising."""
+    from tqdm import tqdm
+
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(cases)))
+    context = multiprocessing.get_context("fork")
+    progress = context.Array("d", len(cases), lock=False)
+    total = sum(c.duration for c in cases)
+    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_init_worker, initargs=(progress,)) as pool:
+        futures = [pool.submit(_run_indexed, (i, c, robot, identified, failures_as_none))
+                   for i, c in enumerate(cases)]
+        with tqdm(total=round(total), unit="sim s", disable=not show_progress, desc="experiments") as bar:
+            while not all(f.done() for f in futures):
+                time.sleep(0.5)
+                done = sum(c.duration if f.done() else progress[i]
+                           for i, (c, f) in enumerate(zip(cases, futures, strict=True)))
+                bar.update(round(done) - bar.n)
+            bar.update(round(total) - bar.n)
+        return [f.result() for f in futures]

@@ -1,0 +1,160 @@
+"""The paper's §5 experiments as runnable cases: trajectory, disturbances and the controllers compared.
+
+Every case runs the offline loop (planner, controller and the fake hardware's plant, ``sim/closed_loop``)
+at the deployment's 250 Hz with 2 ms feedback-to-torque latency and the fake hardware's 4 ms physics
+step. Full-length runs use the paper's times; ``short`` runs (CI) shrink every duration and slip window
+by the same factor.
+
+* ``slip``: a stadium path (0.15 m/s, half-circle turns of 1 m radius) for 300 s with slip ratio 0.8 on
+  all four wheels over 50-100 s and 200-250 s, and noise on the measured hub speeds. The hybrid
+  controller runs twice: with the planner's outer loop on an external localisation (true pose), and on
+  wheel odometry alone, which cannot see slip.
+* ``arc``: the platform drives a circle of 1.5 m radius, so the TCP draws a circle in space, with random
+  slip noise (|N(0, 0.1)| per wheel; Fig. 7-11).
+* ``feedforward``: the TCP draws a vertical circle (0.15 m radius) while the platform creeps forward: the
+  feed-forward and the sliding-mode torques side by side (Fig. 12-13).
+* ``comparison``: Hybrid, plain SMC and PID on a stadium path with tight turns (0.5 m radius at 0.2 m/s:
+  the large-curvature part, Fig. 14-15), same plant, limits, noise and latency.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.core.trajectories import (
+    CirclePath,
+    SpeedProfile,
+    StadiumPath,
+    StraightPath,
+    WholeBodyTrajectory,
+    circle_offset,
+    fixed_offset,
+)
+
+CONTROL_RATE = 250.0     # Hz, the deployment's (config/hybrid_controller.yaml)
+LATENCY = 0.002          # s, feedback to torque, separate processes on socketcan (docs/performance.md)
+PHYSICS_STEP = 0.004     # s, the fake hardware's at 250 Hz (config/fake_hardware.yaml)
+HUB_SPEED_NOISE = 0.05   # rad/s, std of the noise on the measured wheel speeds
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One run of an experiment: a label, the controller and where the planner's platform pose comes from."""
+
+    label: str
+    mode: str
+    localisation: str = "external"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    title: str
+    duration: float                                   # s, full length
+    trajectory: StadiumRun | CircleRun | VerticalCircleRun     # (duration, start TCP pose) -> trajectory
+    variants: tuple[Variant, ...]
+    slip_ratio: float = 0.0                           # inside the windows, all wheels (Eq. 14)
+    slip_windows: tuple[float, ...] = ()              # s, [start, end, ...] at full length
+    slip_noise: float = 0.0                           # std of |N(0, std)| extra slip per wheel and physics step
+    hub_speed_noise: float = HUB_SPEED_NOISE
+    figures: tuple[str, ...] = field(default=("path", "error", "wheels", "arm"))
+
+
+def _ramp(duration: float) -> float:
+    return min(3.0, duration / 4)
+
+
+@dataclass(frozen=True)
+class StadiumRun:
+    """The platform around a stadium path, the TCP held where it starts relative to the platform."""
+
+    length: float     # m, straights
+    radius: float     # m, turns
+    speed: float      # m/s, cruise
+
+    def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
+        return WholeBodyTrajectory(StadiumPath(self.length, self.radius),
+                                   SpeedProfile(self.speed, duration, _ramp(duration)),
+                                   fixed_offset(tcp.translation), tcp.rotation)
+
+
+@dataclass(frozen=True)
+class CircleRun:
+    """The platform around a circle, so the TCP draws a circle in space."""
+
+    radius: float
+    speed: float
+
+    def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
+        return WholeBodyTrajectory(CirclePath(self.radius), SpeedProfile(self.speed, duration, _ramp(duration)),
+                                   fixed_offset(tcp.translation), tcp.rotation)
+
+
+@dataclass(frozen=True)
+class VerticalCircleRun:
+    """The TCP draws a vertical circle in front of a platform creeping forward."""
+
+    radius: float
+    period: float     # s per turn
+    creep: float      # m/s, platform
+
+    def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
+        ramp = _ramp(duration)
+        centre = tcp.translation + np.array([0.0, 0.0, self.radius])
+        return WholeBodyTrajectory(StraightPath(), SpeedProfile(self.creep, duration, ramp),
+                                   circle_offset(centre, self.radius, self.period, duration, ramp), tcp.rotation)
+
+
+HYBRID, SMC, PID = Variant("Hybrid", "hybrid"), Variant("SMC", "smc"), Variant("PID", "pid")
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
+    Scenario("slip", "Slip rejection: ratio 0.8 on all wheels over 50-100 s and 200-250 s", 300.0,
+             StadiumRun(3.0, 1.0, 0.15),
+             (Variant("Hybrid, external localisation", "hybrid", "external"),
+              Variant("Hybrid, wheel odometry only", "hybrid", "odometry")),
+             slip_ratio=0.8, slip_windows=(50.0, 100.0, 200.0, 250.0)),
+    Scenario("arc", "Arc: the TCP draws a circle in space under random slip noise 0.1", 60.0,
+             CircleRun(1.5, 0.12), (HYBRID,), slip_noise=0.1),
+    Scenario("feedforward", "Feed-forward and sliding-mode torque (vertical TCP circle)", 30.0,
+             VerticalCircleRun(0.15, 10.0, 0.03), (HYBRID,), figures=("path", "error", "feedforward", "arm")),
+    Scenario("comparison", "Hybrid vs SMC vs PID on a path with tight turns", 60.0,
+             StadiumRun(2.0, 0.5, 0.2), (HYBRID, SMC, PID)),
+)}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One simulation to run (picklable, for the worker processes)."""
+
+    scenario: Scenario
+    variant: Variant
+    duration: float
+    seed: int
+    settings: ControllerSettings
+
+    @property
+    def slug(self) -> str:
+        return f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}_{self.variant.localisation}"
+
+
+def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
+    """The scenario's windows scaled to a run of ``duration`` s."""
+    scale = duration / scenario.duration
+    return tuple(w * scale for w in scenario.slip_windows)
+
+
+def cases(names: list[str], short: float | None, seed: int, settings: dict[str, ControllerSettings]) -> list[Case]:
+    """The runs of the named experiments; ``short`` = the fraction of full length (None: full)."""
+    out = []
+    for name in names:
+        scenario = SCENARIOS[name]
+        duration = scenario.duration * (short or 1.0)
+        duration = math.ceil(duration * CONTROL_RATE) / CONTROL_RATE
+        for variant in scenario.variants:
+            chosen = settings.get(variant.mode, ControllerSettings(variant.mode))
+            out.append(Case(scenario, variant, duration, seed, chosen))
+    return out

@@ -1,0 +1,109 @@
+"""``ros2 run mobmanip_ros experiments [name ...] -o OUT``: the paper's §5 experiments on the simulated robot.
+
+Experiments (all by default): slip, arc, feedforward, comparison (``experiments/scenarios.py`` says
+what each runs). They use the same core and plant code as the nodes, stepped faster than real time
+without a ROS graph, in parallel over the machine's cores. Each writes PNG figures and a table
+(CSV and Markdown) into OUT, and OUT/summary.md collects them; ``--bag`` also writes every run as
+an MCAP bag. Runs are seeded: the same seed gives the same numbers. ``--short 0.1`` runs every
+experiment at a tenth of its length (CI). ``--controller-params`` takes the files ``tune`` writes.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.experiments import plots
+from mobmanip_ros.experiments.report import write_table
+from mobmanip_ros.experiments.runner import CaseResult, run_cases
+from mobmanip_ros.experiments.scenarios import SCENARIOS, Scenario, cases
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros.graph import params_from_file
+
+
+def load_controller_params(paths: list[str]) -> dict[str, ControllerSettings]:
+    """Controller settings per mode from hybrid_controller parameter files."""
+    out = {}
+    for path in paths:
+        _, per_node = params_from_file(path)
+        if "hybrid_controller" not in per_node:
+            raise ValueError(f"{path}: no hybrid_controller section")
+        settings = ControllerSettings.from_parameters(per_node["hybrid_controller"])
+        out[settings.mode] = settings
+    return out
+
+
+def figures(scenario: Scenario, results: list[CaseResult], joint_names: tuple[str, ...], out: Path) -> list[Path]:
+    """The scenario's PNGs; the actuator figures show the first run."""
+    written = []
+    name = scenario.name
+    if "path" in scenario.figures:
+        written.append(out / f"{name}_path.png")
+        plots.plot_path(results, written[-1], scenario.title)
+    if "error" in scenario.figures:
+        written.append(out / f"{name}_error.png")
+        plots.plot_error(results, written[-1], scenario.title)
+    if "wheels" in scenario.figures:
+        written += plots.plot_wheels(results[0], out, name, results[0].case.variant.label)
+    if "arm" in scenario.figures:
+        written += plots.plot_arm(results[0], joint_names, out, name, results[0].case.variant.label)
+    if "feedforward" in scenario.figures:
+        written.append(out / f"{name}_torques.png")
+        plots.plot_feedforward(results[0], joint_names, written[-1], scenario.title)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("names", nargs="*", default=list(SCENARIOS), help=f"experiments, of {list(SCENARIOS)}")
+    parser.add_argument("-o", "--output", default="experiments_out", help="output folder")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--short", type=float, default=None, help="fraction of each experiment's length to run")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    parser.add_argument("--bag", action="store_true", help="also write every run as an MCAP bag")
+    parser.add_argument("--controller-params", nargs="*", default=[], help="tuned hybrid_controller files")
+    parser.add_argument("--identified", default=None, help="identified-arm file for the hybrid feed-forward")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    unknown = [n for n in args.names if n not in SCENARIOS]
+    if unknown:
+        print(f"experiments: unknown {unknown}; choose from {list(SCENARIOS)}", file=sys.stderr)
+        return 2
+    if args.short is not None and not 0 < args.short <= 1:
+        print(f"experiments: --short must be in (0, 1], got {args.short}", file=sys.stderr)
+        return 2
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = load_robot_config(config_file("robot.yaml"))
+    try:
+        settings = load_controller_params(args.controller_params)
+    except (OSError, ValueError) as exc:
+        print(f"experiments: {exc}", file=sys.stderr)
+        return 2
+    todo = cases(args.names, args.short, args.seed, settings)
+    start = time.perf_counter()
+    results = run_cases(todo, robot, args.identified, args.jobs, show_progress=not args.quiet)
+    wall = time.perf_counter() - start
+    summary = [f"# §5 experiments (seed {args.seed}{', short ' + str(args.short) if args.short else ''})", "",
+               f"{len(results)} runs, {sum(r.case.duration for r in results):.0f} s simulated in {wall:.0f} s.", ""]
+    for name in args.names:
+        scenario = SCENARIOS[name]
+        mine = [r for r in results if r.case.scenario.name == name]
+        table = write_table(mine, out, name)
+        pngs = figures(scenario, mine, robot.arm.joint_names, out)
+        summary += [f"## {scenario.title}", "", table, *(f"![{p.stem}]({p.name})" for p in pngs), ""]
+        print(f"\n{scenario.title}\n{table}")
+        if args.bag:
+            from mobmanip_ros.experiments.bag_export import write_run_bag
+            for r in mine:
+                write_run_bag(out / f"{r.case.slug}_bag", r, robot.actuator_names)
+    (out / "summary.md").write_text("\n".join(summary))
+    print(f"experiments: wrote {out}/summary.md ({wall:.0f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

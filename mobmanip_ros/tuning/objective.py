@@ -1,0 +1,119 @@
+"""What ``tune`` optimises: the search space per control law and the paper's objective (tracking error and
+energy), evaluated on the offline loop over a set of trajectories.
+
+Objective per trajectory: J = RMS TCP error (mm) + ``energy_weight`` x mean mechanical power (W), averaged
+over the set; a run that diverges (TCP error over ``DIVERGED`` m, or a non-finite state) scores
+``PENALTY``. Search spaces:
+
+* hybrid and smc: the sliding surface's alpha, beta, gamma, rho (Eq. 43) and the reaching law's K0 and
+  k_p; the boundary layer is raised to the sampling bound ``minimum_boundary_layer`` when a candidate
+  needs it (otherwise the sampled law chatters by construction);
+* pid: one factor each on the default K_p, K_i and K_d of every actuator (the baseline's fair tuning:
+  the same objective, budget and trajectories as the sliding-mode laws).
+
+Trajectories are drawn from the experiments' kinds (stadium with turns, vertical TCP circle) with
+parameters drawn from a seed, so training and held-out sets differ.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
+from mobmanip_ros.core.robot_config import RobotConfig
+from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
+from mobmanip_ros.experiments.runner import run_cases
+from mobmanip_ros.experiments.scenarios import (
+    CONTROL_RATE,
+    Case,
+    Scenario,
+    StadiumRun,
+    Variant,
+    VerticalCircleRun,
+)
+
+DIVERGED = 1.0          # m of TCP error
+PENALTY = 1e6
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    names: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+
+SLIDING_SPACE = SearchSpace(("alpha", "beta", "gamma", "rho", "k0", "kp"),
+                            (2.0, 2.0, 1.1, 0.55, 0.0, 5.0), (60.0, 60.0, 2.5, 0.95, 80.0, 80.0))
+PID_SPACE = SearchSpace(("kp_scale", "ki_scale", "kd_scale"), (0.2, 0.2, 0.2), (5.0, 5.0, 5.0))
+SPACES = {"hybrid": SLIDING_SPACE, "smc": SLIDING_SPACE, "pid": PID_SPACE}
+
+
+def start_point(mode: str) -> NDArray[np.float64]:
+    """The package defaults (the paper's §5 gains; the default PID) in the search space's coordinates."""
+    if mode == "pid":
+        return np.ones(3)
+    g = SlidingModeGains()
+    return np.array([getattr(g, n) for n in SLIDING_SPACE.names])
+
+
+def settings_at(mode: str, x: NDArray, base: ControllerSettings | None = None) -> ControllerSettings:
+    """The controller settings at point ``x`` of ``mode``'s search space."""
+    base = base or ControllerSettings(mode)
+    if mode == "pid":
+        return replace(base, mode=mode, pid=PidGains().scaled(*(float(v) for v in x)))
+    gains = replace(base.sliding, **{n: float(v) for n, v in zip(SLIDING_SPACE.names, x, strict=True)})
+    layer = max(gains.boundary_layer, minimum_boundary_layer(gains, 1.0 / CONTROL_RATE))
+    return replace(base, mode=mode, sliding=replace(gains, boundary_layer=layer))
+
+
+def trajectory_set(seed: int, count: int, duration: float) -> list[Scenario]:
+    """``count`` trajectories of alternating kinds with parameters drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        if k % 2 == 0:
+            run = StadiumRun(float(rng.uniform(0.5, 2.0)), float(rng.uniform(0.4, 1.0)), float(rng.uniform(0.12, 0.22)))
+        else:
+            run = VerticalCircleRun(float(rng.uniform(0.08, 0.18)), float(rng.uniform(6.0, 12.0)),
+                                    float(rng.uniform(0.0, 0.05)))
+        out.append(Scenario(f"tune_{seed}_{k}", repr(run), duration, run, ()))
+    return out
+
+
+@dataclass(frozen=True)
+class Weights:
+    energy: float = 0.05    # mm of RMS TCP error one watt of mean mechanical power is worth
+
+
+def score(metrics: dict[str, float], duration: float, weights: Weights) -> float:
+    """J of one run (module docstring)."""
+    rms, energy = metrics["rms_tcp_mm"], metrics["energy_J"]
+    if not (np.isfinite(rms) and np.isfinite(energy)) or metrics["max_x_mm"] > 1e3 * DIVERGED \
+            or metrics["max_y_mm"] > 1e3 * DIVERGED or metrics["max_z_mm"] > 1e3 * DIVERGED:
+        return PENALTY
+    return rms + weights.energy * energy / duration
+
+
+@dataclass
+class Evaluation:
+    values: NDArray[np.float64]                 # J per point, the mean over the trajectories
+    scores: NDArray[np.float64]                 # J per point and trajectory
+    metrics: list[list[dict[str, float]]]       # per point and trajectory ({} for a failed run)
+
+
+def evaluate(mode: str, points: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
+             seed: int, jobs: int | None = None, base: ControllerSettings | None = None) -> Evaluation:
+    """J of every point over ``trajectories``, the runs spread over ``jobs`` worker processes."""
+    points = np.atleast_2d(points)
+    variant = Variant(mode, mode)
+    cases = [Case(t, variant, t.duration, seed, settings_at(mode, x, base)) for x in points for t in trajectories]
+    results = run_cases(cases, robot, jobs=jobs, show_progress=False, failures_as_none=True)
+    m = len(trajectories)
+    metrics = [[r.metrics if r is not None else {} for r in results[i * m:(i + 1) * m]] for i in range(len(points))]
+    scores = np.array([[score(run, t.duration, weights) if run else PENALTY for run, t in zip(row, trajectories,
+                                                                                                strict=True)]
+                       for row in metrics])
+    return Evaluation(scores.mean(axis=1), scores, metrics)

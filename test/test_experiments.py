@@ -1,0 +1,89 @@
+"""The §5 experiments and the PSO tuner, in their short (CI) versions: outputs, physics, repeatability."""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+
+from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.nodes.hybrid_controller import SPECS
+from mobmanip_ros.tools import experiments, tune
+
+SHORT = "0.05"
+
+
+def rows(path):
+    with open(path) as f:
+        return {r["run"]: r for r in csv.DictReader(f)}
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("experiments")
+    assert experiments.main(["-o", str(out), "--short", SHORT, "--quiet", "--bag"]) == 0
+    return out
+
+
+def test_every_experiment_writes_its_figures_tables_and_bags(short_run) -> None:
+    for name, figures in (("slip", ("path", "error", "wheel_torque", "wheel_speed", "arm_torque", "arm_speed")),
+                          ("arc", ("path", "error", "wheel_torque", "wheel_speed", "arm_torque", "arm_speed")),
+                          ("feedforward", ("path", "error", "torques", "arm_torque", "arm_speed")),
+                          ("comparison", ("path", "error", "wheel_torque", "arm_torque"))):
+        for figure in figures:
+            assert (short_run / f"{name}_{figure}.png").stat().st_size > 20_000, (name, figure)
+        assert (short_run / f"{name}.md").read_text().count("\n") >= 3
+        assert rows(short_run / f"{name}.csv")
+    assert "![comparison_path](comparison_path.png)" in (short_run / "summary.md").read_text()
+    # The bags open in a standard reader, with one /joint_states message per control period.
+    with Reader(short_run / "comparison_pid_external_bag") as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    duration = float(rows(short_run / "comparison.csv")["PID"]["duration_s"])
+    assert counts["/joint_states"] == pytest.approx(duration * 250, abs=1)
+    assert set(counts) >= {"/tcp/desired", "/tcp/actual", "/odom", "/effort_feedforward"}
+
+
+def test_comparison_ranks_the_controllers_as_their_models_predict(short_run) -> None:
+    # The same plant, path, latency and noise: the model-based law tracks the arm's reference best, and
+    # plain PID, with no gravity model, sags the most in z.
+    table = rows(short_run / "comparison.csv")
+    joint = {k: float(v["rms_arm_joint_error_mrad"]) for k, v in table.items()}
+    assert joint["Hybrid"] < joint["SMC"] < joint["PID"], joint
+    z = {k: float(v["max_z_mm"]) for k, v in table.items()}
+    assert z["PID"] > 3 * max(z["Hybrid"], z["SMC"]), z
+
+
+def test_slip_is_invisible_to_wheel_odometry_but_not_to_an_external_localisation(short_run) -> None:
+    table = rows(short_run / "slip.csv")
+    external, odometry = table["Hybrid, external localisation"], table["Hybrid, wheel odometry only"]
+    assert float(odometry["rms_tcp_no_slip_mm"]) > 2 * float(external["rms_tcp_no_slip_mm"])
+    assert float(external["rms_tcp_in_slip_mm"]) > float(external["rms_tcp_no_slip_mm"])
+
+
+def test_same_seed_same_numbers(tmp_path) -> None:
+    for run in ("a", "b"):
+        assert experiments.main(["feedforward", "-o", str(tmp_path / run), "--short", SHORT, "--quiet"]) == 0
+    assert (tmp_path / "a" / "feedforward.csv").read_text() == (tmp_path / "b" / "feedforward.csv").read_text()
+
+
+def test_unknown_experiment_refused(tmp_path, capsys) -> None:
+    assert experiments.main(["nope", "-o", str(tmp_path)]) == 2
+    assert "unknown" in capsys.readouterr().err
+
+
+def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None:
+    assert tune.main(["smc", "-o", str(tmp_path), "--particles", "3", "--iterations", "1", "--train", "1",
+                      "--held-out", "1", "--duration", "2"]) == 0
+    data = yaml.safe_load((tmp_path / "tuned_smc.yaml").read_text())["hybrid_controller"]["ros__parameters"]
+    specs = {s.name: s for s in SPECS}
+    for key, value in data.items():             # every key a declared parameter, inside its declared range
+        spec = specs[key]
+        for v in np.atleast_1d(value) if not isinstance(value, str) else ():
+            assert spec.low is None or spec.low <= v <= spec.high, (key, v)
+    assert ControllerSettings.from_parameters(data).mode == "smc"
+    report = (tmp_path / "tune_smc.md").read_text()
+    start, best = (float(x) for x in report.split("Training J: defaults ")[1].split(".\n")[0].split(", tuned "))
+    assert best <= start                        # the defaults are a particle: never worse on training
+    assert (tmp_path / "tune_smc.png").stat().st_size > 10_000
