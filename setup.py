@@ -41,6 +41,7 @@ setup(
             "hybrid_controller = mobmanip_ros.nodes.hybrid_controller:main",
             "experiments = mobmanip_ros.tools.experiments:main",
             "tune = mobmanip_ros.tools.tune:main",
+            "bench_experiments = mobmanip_ros.tools.bench_experiments:main",
         ],
     },
 )

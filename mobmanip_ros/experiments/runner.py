@@ -31,7 +31,13 @@ class CaseResult:
     log: dict[str, NDArray]
     metrics: dict[str, float]
     wall_time: float            # s spent simulating
-    step_time_median: float     # s per control period, median over the run's one-second chunks
+    step_time_median: float     # s per control period (planner, law, plant and logging), median over 1 s chunks
+
+    @property
+    def compute_median(self) -> tuple[float, float]:
+        """Median s per control period of the planner step and of the control law."""
+        planner, law = np.median(self.log["compute_time"], axis=0)
+        return float(planner), float(law)
 
 
 def simulate(case: Case, robot: RobotConfig, identified: str | None = None, progress=None) -> CaseResult:

@@ -76,6 +76,9 @@ class StadiumRun:
     radius: float     # m, turns
     speed: float      # m/s, cruise
 
+    def describe(self) -> str:
+        return f"stadium {self.length:.2f} m straights, {self.radius:.2f} m turns, {self.speed:.2f} m/s"
+
     def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
         return WholeBodyTrajectory(StadiumPath(self.length, self.radius),
                                    SpeedProfile(self.speed, duration, _ramp(duration)),
@@ -89,6 +92,9 @@ class CircleRun:
     radius: float
     speed: float
 
+    def describe(self) -> str:
+        return f"circle {self.radius:.2f} m at {self.speed:.2f} m/s"
+
     def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
         return WholeBodyTrajectory(CirclePath(self.radius), SpeedProfile(self.speed, duration, _ramp(duration)),
                                    fixed_offset(tcp.translation), tcp.rotation)
@@ -101,6 +107,9 @@ class VerticalCircleRun:
     radius: float
     period: float     # s per turn
     creep: float      # m/s, platform
+
+    def describe(self) -> str:
+        return f"vertical TCP circle {self.radius:.2f} m every {self.period:.1f} s, platform at {self.creep:.3f} m/s"
 
     def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
         ramp = _ramp(duration)

@@ -8,6 +8,7 @@ experiments and the tests that pin down how the gains depend on latency.
 """
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -54,6 +55,7 @@ class LoopLog:
     tcp_desired: list[np.ndarray] = field(default_factory=list)         # the trajectory's TCP (``follow``)
     base_desired: list[np.ndarray] = field(default_factory=list)
     slip: list[np.ndarray] = field(default_factory=list)                # slip ratio applied, per wheel
+    compute_time: list[tuple[float, float]] = field(default_factory=list)   # s: planner step, control law
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in vars(self).items()}
@@ -140,11 +142,14 @@ class OfflineLoop:
         """One control period: plan, control from the measured state, send with ``delay``, integrate."""
         s = self.plant.state
         base = self._base_estimate()
+        t0 = time.perf_counter()
         status = self.planner.step(self.dt, measured=(base, s.q))
+        t1 = time.perf_counter()
         state = self._measured()
         reference = ActuatorReference(self.planner.position, self.planner.velocity, self.planner.acceleration)
         out = self.controller.compute(state, reference, self.dt)
         torque, _ = saturate(out.torque, self.effort_limits)
+        log.compute_time.append((t1 - t0, time.perf_counter() - t1))
         self._pending.append((self.time + self.delay, torque))
         log.time.append(self.time)
         log.tcp_true.append(self.plant.tcp_pose().translation)

@@ -79,7 +79,7 @@ def trajectory_set(seed: int, count: int, duration: float) -> list[Scenario]:
         else:
             run = VerticalCircleRun(float(rng.uniform(0.08, 0.18)), float(rng.uniform(6.0, 12.0)),
                                     float(rng.uniform(0.0, 0.05)))
-        out.append(Scenario(f"tune_{seed}_{k}", repr(run), duration, run, ()))
+        out.append(Scenario(f"tune_{seed}_{k}", run.describe(), duration, run, ()))
     return out
 
 

@@ -1,0 +1,53 @@
+"""``ros2 run mobmanip_ros bench_experiments``: how fast the §5 experiments simulate, and how that scales.
+
+Runs the slip experiment's hybrid case (the longest, 300 s at full length) at several lengths, one
+at a time (so the runs do not share a core), and prints: wall time, simulated seconds per wall second
+(multiples of real time), the median cost per control period of the whole loop and of its parts
+(planner step, control law), and the memory of the run's log. Then the whole experiment set on all
+cores, the way ``experiments`` runs it.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.experiments.runner import run_cases, simulate
+from mobmanip_ros.experiments.scenarios import SCENARIOS, cases
+from mobmanip_ros.resources import config_file
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--lengths", type=float, nargs="*", default=[0.1, 0.333, 1.0],
+                        help="fractions of the slip experiment's 300 s")
+    parser.add_argument("--skip-all", action="store_true", help="skip the run of every experiment on all cores")
+    args = parser.parse_args(argv)
+    robot = load_robot_config(config_file("robot.yaml"))
+    print("| simulated (s) | wall (s) | x real time | per period: loop (ms) | planner (ms) | law (ms) | log (MB) |")
+    print("|---|---|---|---|---|---|---|")
+    for fraction in args.lengths:
+        case = cases(["slip"], fraction, 1, {})[0]
+        result = simulate(case, robot)
+        planner, law = result.compute_median
+        megabytes = sum(a.nbytes for a in result.log.values()) / 1e6
+        print(f"| {case.duration:.0f} | {result.wall_time:.1f} | {case.duration / result.wall_time:.2f} | "
+              f"{1e3 * result.step_time_median:.2f} | {1e3 * planner:.2f} | {1e3 * law:.3f} | {megabytes:.1f} |",
+              flush=True)
+    if not args.skip_all:
+        todo = cases(list(SCENARIOS), None, 1, {})
+        start = time.perf_counter()
+        results = run_cases(todo, robot, show_progress=False)
+        wall = time.perf_counter() - start
+        simulated = sum(c.duration for c in todo)
+        busy = sum(r.wall_time for r in results)
+        print(f"\nall experiments: {len(todo)} runs, {simulated:.0f} s simulated in {wall:.0f} s wall on "
+              f"{os.cpu_count()} cores ({simulated / wall:.2f}x real time; {busy:.0f} s of worker time, "
+              f"{busy / wall:.2f} cores busy)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
