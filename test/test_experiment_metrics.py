@@ -53,7 +53,11 @@ def test_slip_metrics_separate_inside_from_outside_and_time_the_recovery() -> No
     m = slip_metrics(log, 0.01)
     assert m["rms_tcp_in_slip_mm"] == pytest.approx(50.0)
     assert m["wheel_speed_rms_in_slip"] == pytest.approx(0.5) and m["wheel_speed_rms_no_slip"] == 0.0
-    assert m["recovery_s"] == pytest.approx(0.8, abs=0.005)          # 0.05 (5 - t) < 0.01 from t = 4.8 s
+    assert m["recovery_s"] == pytest.approx(0.8, abs=0.005)          # 0.05 (5 - t) < 0.01 from t = 4.8 s on
+    lurch = synthetic_log()
+    late = (lurch["time"] >= 6.0) & (lurch["time"] < 6.5)             # small in the window, off after it
+    lurch["tcp_true"][late, 0] += 0.2
+    assert slip_metrics(lurch, 0.01)["recovery_s"] == pytest.approx(2.5, abs=0.005)
     row = run_metrics(log)
     assert row["rms_arm_joint_error_mrad"] == pytest.approx(1.0)
     assert row["max_x_mm"] == pytest.approx(50.0) and row["rms_y_mm"] == 0.0

@@ -56,10 +56,13 @@ def test_comparison_ranks_the_controllers_as_their_models_predict(short_run) -> 
 
 
 def test_slip_is_invisible_to_wheel_odometry_but_not_to_an_external_localisation(short_run) -> None:
+    # Odometry integrates wheel turns that do not move the platform; an external pose, with the traction
+    # estimated from it, keeps the TCP near the path through the windows. (When the grip comes back the
+    # fast-spinning wheels lurch the platform forward; that transient is in the overall figure.)
     table = rows(short_run / "slip.csv")
     external, odometry = table["Hybrid, external localisation"], table["Hybrid, wheel odometry only"]
-    assert float(odometry["rms_tcp_no_slip_mm"]) > 2 * float(external["rms_tcp_no_slip_mm"])
-    assert float(external["rms_tcp_in_slip_mm"]) > float(external["rms_tcp_no_slip_mm"])
+    assert float(external["rms_tcp_in_slip_mm"]) < float(odometry["rms_tcp_in_slip_mm"]) / 5
+    assert float(odometry["rms_tcp_mm"]) > 2 * float(external["rms_tcp_mm"])
 
 
 def test_same_seed_same_numbers(tmp_path) -> None:

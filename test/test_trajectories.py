@@ -33,21 +33,34 @@ def test_speed_profile_starts_and_ends_at_rest_and_cruises_at_speed() -> None:
         SpeedProfile(0.3, 5.0, ramp=4.0)
 
 
-@pytest.mark.parametrize("path", [StadiumPath(2.0, 0.6), CirclePath(1.2)])
+@pytest.mark.parametrize("path", [StadiumPath(2.0, 0.6), StadiumPath(2.0, 0.6, transition=0.5), CirclePath(1.2)])
 def test_paths_are_continuous_closed_and_heading_along_the_tangent(path) -> None:
     s = np.linspace(0.0, path.perimeter, 4001)
     poses = np.array([path.pose(x) for x in s])
     steps = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1)
     assert steps.max() < 1.01 * (s[1] - s[0])                       # no jumps at the segment joints
     np.testing.assert_allclose(path.pose(path.perimeter)[:2], path.pose(0.0)[:2], atol=1e-9)
-    for x in np.linspace(0.01, path.perimeter - 0.01, 37):
+    for x in np.linspace(0.013, path.perimeter - 0.017, 37):     # off the segment joints
         dxy = derivative(lambda u: path.pose(u)[:2], x)
         assert np.linalg.norm(dxy) == pytest.approx(1.0, abs=1e-6)   # parametrised by arc length
         heading = path.pose(x)[2]
         np.testing.assert_allclose(dxy, [math.cos(heading), math.sin(heading)], atol=1e-5)
         dheading = derivative(lambda u: path.pose(u)[2], x)
-        if abs(dheading - path.curvature(x)) > 1e-6:                # only right at a joint, where it switches
-            assert min(abs(x - j) for j in (2.0, 2.0 + math.pi * 0.6, 4.0 + math.pi * 0.6)) < 1e-4
+        assert dheading == pytest.approx(path.curvature(x), abs=1e-6)
+    # The path closes in position and heading (one full turn); the heading carries on over laps.
+    assert path.pose(path.perimeter)[2] == pytest.approx(2 * math.pi)
+    assert path.pose(1.5 * path.perimeter)[2] == pytest.approx(path.pose(0.5 * path.perimeter)[2] + 2 * math.pi)
+
+
+def test_clothoid_transitions_remove_the_curvature_step() -> None:
+    sharp, smooth = StadiumPath(2.0, 0.5), StadiumPath(2.0, 0.5, transition=0.5)
+    s = np.linspace(0.0, sharp.perimeter, 20001)
+    assert np.max(np.abs(np.diff([sharp.curvature(x) for x in s]))) == pytest.approx(2.0)
+    assert np.max(np.abs(np.diff([smooth.curvature(x) for x in np.linspace(0, smooth.perimeter, 20001)]))) < 0.01
+    # Each turn still turns by pi: the far straight starts after transition + (pi R - transition) + transition.
+    assert smooth.pose(2.0 + math.pi * 0.5 + 0.5)[2] == pytest.approx(math.pi, abs=1e-9)
+    with pytest.raises(ValueError):
+        StadiumPath(2.0, 0.5, transition=2.0)
 
 
 def test_trajectory_velocities_match_speed_times_tangent_and_curvature() -> None:

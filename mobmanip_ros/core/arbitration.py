@@ -128,6 +128,7 @@ class WholeBodyPlanner:
         self.acceleration = np.zeros(10)
         self.base_pose = np.zeros(3)
         self._tcp_time = 0.0
+        self._traction = 1.0
         self.status = PlannerStatus("idle", self.switch.psi, "no goal", float("nan"), 0, 0, 0, 0, 0, 0, 0)
 
     def rebase_wheels(self, wheel_angles: NDArray) -> None:
@@ -219,14 +220,24 @@ class WholeBodyPlanner:
         x3 = goal.angular_velocity + _saturate(p.orientation_gain * e3, p.orientation_max_speed)
         return x1, x2, x3, np.array([np.linalg.norm(e1), np.linalg.norm(e2[:2]), np.linalg.norm(e3)])
 
-    def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None) -> PlannerStatus:
-        """Advance the reference by ``dt`` seconds; ``measured`` = (platform pose, arm joints) closes the outer loop."""
+    def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None, traction: float = 1.0
+             ) -> PlannerStatus:
+        """Advance the reference by ``dt`` seconds; ``measured`` = (platform pose, arm joints) closes the outer loop.
+        ``traction`` (``core/traction``, 1 = no slip) scales what the wheels do to the platform (Eq. 16 with
+        equal slip), so a slipping platform gets the wheel speed it needs instead of the arm over-reaching."""
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be finite and > 0, got {dt}")
+        if not 0.0 < traction <= 1.0:
+            raise ValueError(f"traction must lie in (0, 1], got {traction}")
+        self._traction = traction
         q_arm = self.position[N_WHEELS:]
-        jmm = self.kin.whole_body_jacobian(self.base_pose, q_arm)
+        # The Jacobians are taken where the platform is: the reference's own pose drifts from it when the
+        # wheels slip, and a wrong heading would send the platform the wrong way.
+        base_now = self.base_pose if measured is None else finite_vector("measured base pose", measured[0], 3)
+        jmm = self.kin.whole_body_jacobian(base_now, q_arm)
+        jmm[:, :N_WHEELS] *= traction
         j1, j3 = jmm[:3], jmm[3:]
-        j2 = self.kin.platform_pose_jacobian(self.base_pose[2])
+        j2 = traction * self.kin.platform_pose_jacobian(base_now[2])
         j4 = np.hstack([np.zeros((N_ARM, N_WHEELS)), np.eye(N_ARM)])
         x4 = self.params.posture_gain * (np.asarray(self.params.posture) - q_arm)
         mu = manipulability_ratio(jmm[:3, N_WHEELS:])
@@ -235,7 +246,6 @@ class WholeBodyPlanner:
             wanted = np.zeros(10)
             state, priority, errors, r1, r2, d_tcp, d_c = "idle", "no goal", np.zeros(3), 0.0, 0.0, 0.0, 0.0
         else:
-            base_now = self.base_pose if measured is None else finite_vector("measured base pose", measured[0], 3)
             tcp = self.tcp_pose() if measured is None else self.kin.tcp_pose(base_now, measured[1])
             x1, x2, x3, errors = self._task_rates(goal, tcp, base_now)
             q1, n1 = prioritized_solution([(j1, x1), (j2, x2)])
@@ -264,7 +274,8 @@ class WholeBodyPlanner:
         self.position = self.position + self.velocity * dt
         arm = self.position[N_WHEELS:]
         np.clip(arm, -self.arm_position_limits, self.arm_position_limits, out=arm)
-        self.base_pose = integrate_twist(self.base_pose, self.kin.mecanum.body_twist(self.velocity[:N_WHEELS]), dt)
+        twist = self._traction * self.kin.mecanum.body_twist(self.velocity[:N_WHEELS])
+        self.base_pose = integrate_twist(self.base_pose, twist, dt)
 
 
 def _saturate(v: NDArray, limit: float) -> NDArray[np.float64]:

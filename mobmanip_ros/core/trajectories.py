@@ -67,37 +67,68 @@ class SpeedProfile:
 
 
 class StadiumPath:
-    """Two straights of ``length`` joined by half circles of ``radius``, counter-clockwise from the origin,
-    heading +x. The half circles are the large-curvature part where the platform turns."""
+    """Two straights of ``length`` joined by half turns of ``radius``, counter-clockwise from the origin,
+    heading +x. The turns are the large-curvature part where the platform turns.
 
-    def __init__(self, length: float, radius: float) -> None:
-        if not (length >= 0 and radius > 0):
-            raise ValueError(f"need length >= 0 and radius > 0, got {length}, {radius}")
-        self.length, self.radius = float(length), float(radius)
-        self.perimeter = 2.0 * self.length + 2.0 * math.pi * self.radius
+    With ``transition`` > 0 each turn enters and leaves through a clothoid of that length (curvature
+    linear in arc length), so the curvature, hence the yaw rate, has no step: a platform whose wheels
+    have finite acceleration can follow it. Each turn still turns by pi: its arc is pi R - transition
+    long. Positions are integrated once on a fine grid and interpolated by cubic splines.
+    """
+
+    GRID = 0.005
+    """m, arc-length step of the integrated positions."""
+
+    def __init__(self, length: float, radius: float, transition: float = 0.0) -> None:
+        if not (length >= 0 and radius > 0 and 0 <= transition < math.pi * radius):
+            raise ValueError(f"need length >= 0, radius > 0 and 0 <= transition < pi radius, got {length}, "
+                             f"{radius}, {transition}")
+        from scipy.interpolate import CubicSpline
+
+        self.length, self.radius, self.transition = float(length), float(radius), float(transition)
+        k = 1.0 / radius
+        turn = [(transition, 0.0, k), (math.pi * radius - transition, k, k), (transition, k, 0.0)]
+        self._segments = [s for s in [(length, 0.0, 0.0), *turn, (length, 0.0, 0.0), *turn] if s[0] > 0]
+        self._starts = np.cumsum([0.0] + [s[0] for s in self._segments])
+        self._heading0 = np.cumsum([0.0] + [ell * (k0 + k1) / 2 for ell, k0, k1 in self._segments])
+        self.perimeter = float(self._starts[-1])
+        # Each segment is smooth (the curvature is only piecewise linear): one spline per segment, so no
+        # spline smooths across a joint.
+        self._splines = []
+        x0 = y0 = 0.0
+        for i, (ell, _, _) in enumerate(self._segments):
+            grid = np.linspace(self._starts[i], self._starts[i] + ell, max(2, int(math.ceil(ell / self.GRID))) + 1)
+            heading = np.array([self._heading(x, i) for x in grid])
+            mid = np.array([self._heading(x, i) for x in 0.5 * (grid[1:] + grid[:-1])])
+            step = np.diff(grid)
+            # Simpson's rule per interval: O(step^4) for the segment's smooth heading.
+            dx = step / 6 * (np.cos(heading[:-1]) + 4 * np.cos(mid) + np.cos(heading[1:]))
+            dy = step / 6 * (np.sin(heading[:-1]) + 4 * np.sin(mid) + np.sin(heading[1:]))
+            xs, ys = x0 + np.concatenate([[0.0], np.cumsum(dx)]), y0 + np.concatenate([[0.0], np.cumsum(dy)])
+            self._splines.append((CubicSpline(grid, xs), CubicSpline(grid, ys)))
+            x0, y0 = float(xs[-1]), float(ys[-1])
+
+    def _segment(self, s: float) -> int:
+        return min(int(np.searchsorted(self._starts, s, side="right")) - 1, len(self._segments) - 1)
+
+    def _heading(self, s: float, i: int | None = None) -> float:
+        i = self._segment(s) if i is None else i
+        ell, k0, k1 = self._segments[i]
+        u = s - self._starts[i]
+        return float(self._heading0[i] + k0 * u + (k1 - k0) * u * u / (2 * ell))
 
     def pose(self, s: float) -> NDArray[np.float64]:
-        """(x, y, heading) at arc length ``s`` (wraps around)."""
-        s = s % self.perimeter
-        straight, r = self.length, self.radius
-        half = math.pi * r
-        if s < straight:
-            return np.array([s, 0.0, 0.0])
-        s -= straight
-        if s < half:
-            a = s / r
-            return np.array([straight + r * math.sin(a), r * (1.0 - math.cos(a)), a])
-        s -= half
-        if s < straight:
-            return np.array([straight - s, 2.0 * r, math.pi])
-        a = (s - straight) / r
-        return np.array([-r * math.sin(a), r * (1.0 + math.cos(a)), math.pi + a])
+        """(x, y, heading) at arc length ``s`` (wraps around; the heading keeps counting turns)."""
+        laps, s = divmod(s, self.perimeter)
+        i = self._segment(s)
+        x, y = self._splines[i]
+        return np.array([float(x(s)), float(y(s)), self._heading(s, i) + 2 * math.pi * laps])
 
     def curvature(self, s: float) -> float:
         s = s % self.perimeter
-        on_straight = s < self.length or self.length + math.pi * self.radius <= s < 2 * self.length + math.pi * \
-            self.radius
-        return 0.0 if on_straight else 1.0 / self.radius
+        i = self._segment(s)
+        ell, k0, k1 = self._segments[i]
+        return k0 + (k1 - k0) * (s - self._starts[i]) / ell
 
 
 class StraightPath:

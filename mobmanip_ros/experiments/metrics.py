@@ -9,8 +9,8 @@
 * Chattering index: the torque's total variation per second, sum over the arm joints of
   sum_k |tau_k - tau_(k-1)| / T (N m/s); a smooth torque has little, chatter a lot.
 * Under slip windows (ratio > 0.5): the TCP error and the wheel-speed tracking error inside and outside
-  them, and the recovery time, the longest time from a window's end until the TCP error is back under
-  ``settle_threshold``.
+  them, and the recovery time: the longest, over the windows, of the time from a window's end until
+  the TCP error stays under ``settle_threshold`` (until the next window or the end of the run).
 * Energy: the mechanical work the ten actuators deliver or absorb, integral of sum_i |tau_i q_dot_i| dt (J)
   (drives that do not regenerate spend energy either way).
 """
@@ -75,10 +75,18 @@ def slip_metrics(log: dict[str, NDArray], settle_threshold: float = 0.01) -> dic
     error = np.linalg.norm(log["tcp_true"] - log["tcp_desired"], axis=1)
     wheel_error = log["velocity"][:, :N_WHEELS] - log["reference_velocity"][:, :N_WHEELS]
     ends = np.nonzero(slipping[:-1] & ~slipping[1:])[0] + 1
+    starts = np.nonzero(~slipping[:-1] & slipping[1:])[0] + 1
     recovery = []
     for end in ends:
-        after = error[end:] < settle_threshold
-        recovery.append(float(t[end + np.argmax(after)] - t[end]) if after.any() else float("nan"))
+        later = starts[starts > end]
+        stop = int(later[0]) if later.size else len(t)
+        above = np.nonzero(error[end:stop] >= settle_threshold)[0]
+        if above.size == 0:
+            recovery.append(0.0)
+        elif end + above[-1] == stop - 1:
+            recovery.append(float("nan"))        # not settled before the next window or the end
+        else:
+            recovery.append(float(t[end + above[-1] + 1] - t[end]))
     return {"rms_tcp_in_slip_mm": 1e3 * float(np.sqrt(np.mean(error[slipping] ** 2))),
             "rms_tcp_no_slip_mm": 1e3 * float(np.sqrt(np.mean(error[~slipping] ** 2))),
             "wheel_speed_rms_in_slip": float(np.sqrt(np.mean(wheel_error[slipping] ** 2))),

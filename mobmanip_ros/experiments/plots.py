@@ -35,29 +35,41 @@ def _shade_slip(ax, result: CaseResult) -> None:
                         label="slip 0.8")
 
 
-def plot_path(results: Sequence[CaseResult], path: Path, title: str) -> None:
+def plot_path(results: Sequence[CaseResult], path: Path, title: str, zoom: float = 0.05) -> None:
+    """Top view (left) and a close-up (right, +-``zoom`` m) where the worst run strays furthest."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.5, 6))
+    fig, (ax, close) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.4, 1]})
     first = results[0].log
-    ax.plot(first["tcp_desired"][:, 0], first["tcp_desired"][:, 1], color="tab:red", lw=2.5, label="TCP desired")
-    ax.plot(first["base_desired"][:, 0], first["base_desired"][:, 1], color="tab:red", lw=1, ls=":",
-            label="platform desired")
-    for r, colour in zip(results, COLOURS, strict=False):
-        log = r.log
-        ax.plot(log["tcp_true"][:, 0], log["tcp_true"][:, 1], color=colour, lw=1, label=f"TCP, {r.case.variant.label}")
-        ax.plot(log["base_true"][:, 0], log["base_true"][:, 1], color=colour, lw=0.8, ls="--",
-                label=f"platform, {r.case.variant.label}")
-        if r.case.variant.localisation == "odometry":
-            ax.plot(log["base_estimate"][:, 0], log["base_estimate"][:, 1], color=colour, lw=0.8, ls="-.",
-                    label="platform, wheel odometry's estimate")
-        slipping = np.any(log["slip"] > 0.5, axis=1)
-        if slipping.any():
-            ax.plot(log["base_true"][slipping, 0], log["base_true"][slipping, 1], ".", color="0.4", ms=1)
+    worst = max(results, key=lambda r: np.max(np.linalg.norm(r.log["tcp_true"] - r.log["tcp_desired"], axis=1)))
+    k = int(np.argmax(np.linalg.norm(worst.log["tcp_true"] - worst.log["tcp_desired"], axis=1)))
+    centre = first["tcp_desired"][k, :2]
+    for axis in (ax, close):
+        axis.plot(first["tcp_desired"][:, 0], first["tcp_desired"][:, 1], color="tab:red", lw=2.5,
+                  label="TCP desired")
+        axis.plot(first["base_desired"][:, 0], first["base_desired"][:, 1], color="tab:red", lw=1, ls=":",
+                  label="platform desired")
+        for r, colour in zip(results, COLOURS, strict=False):
+            log = r.log
+            axis.plot(log["tcp_true"][:, 0], log["tcp_true"][:, 1], color=colour, lw=1,
+                      label=f"TCP, {r.case.variant.label}")
+            axis.plot(log["base_true"][:, 0], log["base_true"][:, 1], color=colour, lw=0.8, ls="--",
+                      label=f"platform, {r.case.variant.label}")
+            if r.case.variant.localisation == "odometry":
+                axis.plot(log["base_estimate"][:, 0], log["base_estimate"][:, 1], color=colour, lw=0.8, ls="-.",
+                          label="platform, wheel odometry's estimate")
+            slipping = np.any(log["slip"] > 0.5, axis=1)
+            if slipping.any():
+                axis.plot(log["base_true"][slipping, 0], log["base_true"][slipping, 1], ".", color="0.4", ms=1)
+        axis.set_xlabel("x (m, odom)")
+        axis.set_ylabel("y (m, odom)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (m, odom)")
-    ax.set_ylabel("y (m, odom)")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7, loc="best")
+    close.set_xlim(centre[0] - zoom, centre[0] + zoom)
+    close.set_ylim(centre[1] - zoom, centre[1] + zoom)
+    close.set_aspect("equal")
+    close.set_title(f"close-up where {worst.case.variant.label} strays furthest (t = {first['time'][k]:.1f} s)",
+                    fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -81,24 +93,29 @@ def plot_error(results: Sequence[CaseResult], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def _actuator_grid(result: CaseResult, columns: slice, names: Sequence[str], path: Path, title: str,
-                   quantity: str) -> None:
+Curve = tuple[str, str, float, str]
+"""(log key, colour, line width, label) of one line in an actuator panel."""
+TORQUE: tuple[Curve, ...] = (("torque", "tab:blue", 0.6, "applied"),
+                             ("feedforward", "tab:red", 1.2, "model (feed-forward)"))
+SPEED: tuple[Curve, ...] = (("velocity", "tab:blue", 0.6, "measured"),
+                            ("reference_velocity", "tab:red", 1.2, "reference"))
+SPLIT: tuple[Curve, ...] = (("feedforward", "tab:red", 1.2, "feed-forward (model)"),
+                            ("feedback", "tab:green", 0.7, "sliding mode"), ("torque", "0.3", 0.5, "applied"))
+
+
+def _actuator_grid(result: CaseResult, first: int, names: Sequence[str], curves: Sequence[Curve], unit: str,
+                   path: Path, title: str) -> None:
+    """One panel per actuator ``first`` .. ``first + len(names) - 1``, two columns."""
     plt = _pyplot()
     log = result.log
-    n = len(names)
-    fig, axes = plt.subplots((n + 1) // 2, 2, figsize=(11, 2.2 * ((n + 1) // 2) + 0.6), sharex=True)
-    for k, ax in enumerate(axes.flat[:n]):
-        j = columns.start + k
+    rows = (len(names) + 1) // 2
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.2 * rows + 0.6), sharex=True)
+    for k, ax in enumerate(axes.flat[:len(names)]):
         _shade_slip(ax, result)
-        if quantity == "torque":
-            ax.plot(log["time"], log["torque"][:, j], color="tab:blue", lw=0.6, label="applied")
-            ax.plot(log["time"], log["feedforward"][:, j], color="tab:red", lw=1.2, label="model (feed-forward)")
-            ax.set_ylabel("N m")
-        else:
-            ax.plot(log["time"], log["velocity"][:, j], color="tab:blue", lw=0.6, label="measured")
-            ax.plot(log["time"], log["reference_velocity"][:, j], color="tab:red", lw=1.2, label="reference")
-            ax.set_ylabel("rad/s")
+        for key, colour, width, label in curves:
+            ax.plot(log["time"], log[key][:, first + k], color=colour, lw=width, label=label)
         ax.set_title(names[k], fontsize=9)
+        ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
     axes.flat[0].legend(fontsize=7)
     for ax in axes[-1]:
@@ -111,34 +128,17 @@ def _actuator_grid(result: CaseResult, columns: slice, names: Sequence[str], pat
 
 def plot_wheels(result: CaseResult, folder: Path, stem: str, title: str) -> list[Path]:
     out = [folder / f"{stem}_wheel_torque.png", folder / f"{stem}_wheel_speed.png"]
-    _actuator_grid(result, slice(0, N_WHEELS), WHEELS, out[0], f"{title}: wheel torque", "torque")
-    _actuator_grid(result, slice(0, N_WHEELS), WHEELS, out[1], f"{title}: wheel speed", "speed")
+    _actuator_grid(result, 0, WHEELS, TORQUE, "N m", out[0], f"{title}: wheel torque")
+    _actuator_grid(result, 0, WHEELS, SPEED, "rad/s", out[1], f"{title}: wheel speed")
     return out
 
 
 def plot_arm(result: CaseResult, joint_names: Sequence[str], folder: Path, stem: str, title: str) -> list[Path]:
     out = [folder / f"{stem}_arm_torque.png", folder / f"{stem}_arm_speed.png"]
-    _actuator_grid(result, slice(N_WHEELS, N_WHEELS + 6), joint_names, out[0], f"{title}: arm torque", "torque")
-    _actuator_grid(result, slice(N_WHEELS, N_WHEELS + 6), joint_names, out[1], f"{title}: arm speed", "speed")
+    _actuator_grid(result, N_WHEELS, joint_names, TORQUE, "N m", out[0], f"{title}: arm torque")
+    _actuator_grid(result, N_WHEELS, joint_names, SPEED, "rad/s", out[1], f"{title}: arm speed")
     return out
 
 
 def plot_feedforward(result: CaseResult, joint_names: Sequence[str], path: Path, title: str) -> None:
-    plt = _pyplot()
-    log = result.log
-    fig, axes = plt.subplots(3, 2, figsize=(11, 7.5), sharex=True)
-    for k, ax in enumerate(axes.flat):
-        j = N_WHEELS + k
-        ax.plot(log["time"], log["feedforward"][:, j], color="tab:red", lw=1.2, label="feed-forward (model)")
-        ax.plot(log["time"], log["feedback"][:, j], color="tab:green", lw=0.7, label="sliding mode")
-        ax.plot(log["time"], log["torque"][:, j], color="0.3", lw=0.5, ls=":", label="applied")
-        ax.set_title(joint_names[k], fontsize=9)
-        ax.set_ylabel("N m")
-        ax.grid(alpha=0.3)
-    axes.flat[0].legend(fontsize=7)
-    for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _actuator_grid(result, N_WHEELS, joint_names, SPLIT, "N m", path, title)

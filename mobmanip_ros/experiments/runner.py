@@ -54,7 +54,8 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None, prog
                         rng)
     loop = OfflineLoop(robot, controller, fake_hardware_plant(), rate=CONTROL_RATE, delay=LATENCY, slip=slip.at,
                        physics_step=PHYSICS_STEP, localisation=case.variant.localisation,
-                       wheel_velocity_noise=scenario.hub_speed_noise, seed=case.seed + 1)
+                       wheel_velocity_noise=scenario.hub_speed_noise, seed=case.seed + 1,
+                       estimate_traction=case.variant.estimate_traction)
     trajectory = scenario.trajectory(case.duration, loop.plant.tcp_pose())
     chunk_times: list[float] = []
     last = [time.perf_counter()]

@@ -7,14 +7,19 @@ by the same factor.
 
 * ``slip``: a stadium path (0.15 m/s, half-circle turns of 1 m radius) for 300 s with slip ratio 0.8 on
   all four wheels over 50-100 s and 200-250 s, and noise on the measured hub speeds. The hybrid
-  controller runs twice: with the planner's outer loop on an external localisation (true pose), and on
-  wheel odometry alone, which cannot see slip.
+  controller runs twice: with the planner's outer loop on an external localisation (true pose), from
+  which the wheels' traction is estimated (``core/traction``), and on wheel odometry alone, which cannot
+  see slip.
 * ``arc``: the platform drives a circle of 1.5 m radius, so the TCP draws a circle in space, with random
   slip noise (|N(0, 0.1)| per wheel; Fig. 7-11).
-* ``feedforward``: the TCP draws a vertical circle (0.15 m radius) while the platform creeps forward: the
+* ``feedforward``: the TCP draws a vertical circle (0.10 m radius) while the platform creeps forward: the
   feed-forward and the sliding-mode torques side by side (Fig. 12-13).
 * ``comparison``: Hybrid, plain SMC and PID on a stadium path with tight turns (0.5 m radius at 0.2 m/s:
   the large-curvature part, Fig. 14-15), same plant, limits, noise and latency.
+
+The stadium turns enter and leave through 0.5 m clothoids: with a curvature step the yaw rate would
+have to jump, which no platform with finite wheel acceleration does, and the planner's lag in the
+turn (66 mm measured) would hide every difference between the control laws.
 """
 from __future__ import annotations
 
@@ -48,6 +53,7 @@ class Variant:
     label: str
     mode: str
     localisation: str = "external"
+    estimate_traction: bool = False     # tell the planner the wheels' traction (external localisation only)
 
 
 @dataclass(frozen=True)
@@ -75,12 +81,13 @@ class StadiumRun:
     length: float     # m, straights
     radius: float     # m, turns
     speed: float      # m/s, cruise
+    transition: float = 0.5   # m of clothoid into and out of each turn (no curvature step)
 
     def describe(self) -> str:
         return f"stadium {self.length:.2f} m straights, {self.radius:.2f} m turns, {self.speed:.2f} m/s"
 
     def __call__(self, duration: float, tcp: pin.SE3) -> WholeBodyTrajectory:
-        return WholeBodyTrajectory(StadiumPath(self.length, self.radius),
+        return WholeBodyTrajectory(StadiumPath(self.length, self.radius, self.transition),
                                    SpeedProfile(self.speed, duration, _ramp(duration)),
                                    fixed_offset(tcp.translation), tcp.rotation)
 
@@ -123,13 +130,13 @@ HYBRID, SMC, PID = Variant("Hybrid", "hybrid"), Variant("SMC", "smc"), Variant("
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("slip", "Slip rejection: ratio 0.8 on all wheels over 50-100 s and 200-250 s", 300.0,
              StadiumRun(3.0, 1.0, 0.15),
-             (Variant("Hybrid, external localisation", "hybrid", "external"),
+             (Variant("Hybrid, external localisation", "hybrid", "external", estimate_traction=True),
               Variant("Hybrid, wheel odometry only", "hybrid", "odometry")),
              slip_ratio=0.8, slip_windows=(50.0, 100.0, 200.0, 250.0)),
     Scenario("arc", "Arc: the TCP draws a circle in space under random slip noise 0.1", 60.0,
              CircleRun(1.5, 0.12), (HYBRID,), slip_noise=0.1),
     Scenario("feedforward", "Feed-forward and sliding-mode torque (vertical TCP circle)", 30.0,
-             VerticalCircleRun(0.15, 10.0, 0.03), (HYBRID,), figures=("path", "error", "feedforward", "arm")),
+             VerticalCircleRun(0.10, 10.0, 0.03), (HYBRID,), figures=("path", "error", "feedforward", "arm")),
     Scenario("comparison", "Hybrid vs SMC vs PID on a path with tight turns", 60.0,
              StadiumRun(2.0, 0.5, 0.2), (HYBRID, SMC, PID)),
 )}

@@ -25,10 +25,11 @@ from mobmanip_ros.core.controllers import (
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
 from mobmanip_ros.core.kinematics import WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
-from mobmanip_ros.core.odometry import integrate_wheel_increments
+from mobmanip_ros.core.odometry import integrate_wheel_increments, wrap_angle
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
+from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.core.trajectories import WholeBodyTrajectory
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 
@@ -55,6 +56,7 @@ class LoopLog:
     tcp_desired: list[np.ndarray] = field(default_factory=list)         # the trajectory's TCP (``follow``)
     base_desired: list[np.ndarray] = field(default_factory=list)
     slip: list[np.ndarray] = field(default_factory=list)                # slip ratio applied, per wheel
+    traction: list[float] = field(default_factory=list)                 # what the planner was told (1: none)
     compute_time: list[tuple[float, float]] = field(default_factory=list)   # s: planner step, control law
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -79,11 +81,15 @@ class OfflineLoop:
     def __init__(self, robot: RobotConfig, controller: Controller, plant_params: PlantParameters,
                  rate: float = 250.0, delay: float = 0.002, planner_params: PlannerParameters | None = None,
                  slip: Callable[[float], np.ndarray] | None = None, physics_step: float = 1e-3,
-                 localisation: str = "external", wheel_velocity_noise: float = 0.0, seed: int = 0) -> None:
+                 localisation: str = "external", wheel_velocity_noise: float = 0.0, seed: int = 0,
+                 estimate_traction: bool = False) -> None:
         """``localisation``: the platform pose the planner closes its outer loop on, "external" (the true pose,
         as from a motion-capture or vision system) or "odometry" (dead reckoning of the measured wheel angles,
         as the wheel_odometry node does: slip is invisible to it). ``wheel_velocity_noise``: std of the noise on
-        the measured hub speeds (rad/s)."""
+        the measured hub speeds (rad/s). ``estimate_traction`` (external localisation only): feed the planner
+        the wheels' traction, estimated from the localised and the odometric platform motion (``core/traction``)."""
+        if estimate_traction and localisation != "external":
+            raise ValueError("traction can only be estimated with an external localisation")
         if localisation not in ("external", "odometry"):
             raise ValueError(f"localisation must be 'external' or 'odometry', got {localisation!r}")
         p = robot.platform
@@ -104,6 +110,8 @@ class OfflineLoop:
         self._odometry = np.zeros(3)
         self._last_wheels = np.zeros(4)
         self.last_slip = np.zeros(4)
+        self.traction = TractionEstimator(p.half_wheelbase + p.half_track) if estimate_traction else None
+        self._last_base = np.zeros(3)
         self._pending: list[tuple[float, np.ndarray]] = []
         self._applied = np.zeros(10)
         self._applied_integral = np.zeros(10)
@@ -138,14 +146,25 @@ class OfflineLoop:
             self._applied_integral += self._applied * step
             self.time += step
 
+    def _traction(self, base: np.ndarray, wheel_rates: np.ndarray) -> float:
+        """The traction estimate after this period's motion (1 without an estimator)."""
+        if self.traction is None:
+            return 1.0
+        c, s = np.cos(self._last_base[2]), np.sin(self._last_base[2])
+        dx, dy = base[:2] - self._last_base[:2]
+        moved = np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(base[2] - self._last_base[2])]) / self.dt
+        self._last_base = base.copy()
+        return self.traction.update(moved, self.kinematics.mecanum.body_twist(wheel_rates), self.dt)
+
     def control_step(self, log: LoopLog) -> None:
         """One control period: plan, control from the measured state, send with ``delay``, integrate."""
         s = self.plant.state
         base = self._base_estimate()
-        t0 = time.perf_counter()
-        status = self.planner.step(self.dt, measured=(base, s.q))
-        t1 = time.perf_counter()
         state = self._measured()
+        traction = self._traction(base, state.velocity[:4])
+        t0 = time.perf_counter()
+        status = self.planner.step(self.dt, measured=(base, s.q), traction=traction)
+        t1 = time.perf_counter()
         reference = ActuatorReference(self.planner.position, self.planner.velocity, self.planner.acceleration)
         out = self.controller.compute(state, reference, self.dt)
         torque, _ = saturate(out.torque, self.effort_limits)
@@ -165,6 +184,7 @@ class OfflineLoop:
         log.reference_velocity.append(reference.velocity)
         log.base_estimate.append(base.copy())
         log.slip.append(self.last_slip)
+        log.traction.append(traction)
         self._advance_plant(self.time + self.dt)
 
     def track(self, reference: Callable[[float], ActuatorReference], duration: float

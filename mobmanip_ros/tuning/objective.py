@@ -47,7 +47,7 @@ class SearchSpace:
 
 SLIDING_SPACE = SearchSpace(("alpha", "beta", "gamma", "rho", "k0", "kp"),
                             (2.0, 2.0, 1.1, 0.55, 0.0, 5.0), (60.0, 60.0, 2.5, 0.95, 80.0, 80.0))
-PID_SPACE = SearchSpace(("kp_scale", "ki_scale", "kd_scale"), (0.2, 0.2, 0.2), (5.0, 5.0, 5.0))
+PID_SPACE = SearchSpace(("kp_scale", "ki_scale", "kd_scale"), (0.2, 0.2, 0.2), (20.0, 20.0, 20.0))
 SPACES = {"hybrid": SLIDING_SPACE, "smc": SLIDING_SPACE, "pid": PID_SPACE}
 
 
@@ -77,7 +77,7 @@ def trajectory_set(seed: int, count: int, duration: float) -> list[Scenario]:
         if k % 2 == 0:
             run = StadiumRun(float(rng.uniform(0.5, 2.0)), float(rng.uniform(0.4, 1.0)), float(rng.uniform(0.12, 0.22)))
         else:
-            run = VerticalCircleRun(float(rng.uniform(0.08, 0.18)), float(rng.uniform(6.0, 12.0)),
+            run = VerticalCircleRun(float(rng.uniform(0.05, 0.12)), float(rng.uniform(6.0, 12.0)),
                                     float(rng.uniform(0.0, 0.05)))
         out.append(Scenario(f"tune_{seed}_{k}", run.describe(), duration, run, ()))
     return out
