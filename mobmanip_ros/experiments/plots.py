@@ -36,12 +36,18 @@ def _shade_slip(ax, result: CaseResult) -> None:
 
 
 def plot_path(results: Sequence[CaseResult], path: Path, title: str, zoom: float = 0.05) -> None:
-    """Top view (left) and a close-up (right, +-``zoom`` m) where the worst run strays furthest."""
+    """Top view (left) and a close-up (right, +-``zoom`` m) where, in the horizontal plane, the run that strays
+    furthest while staying within the close-up does so."""
     plt = _pyplot()
     fig, (ax, close) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.4, 1]})
     first = results[0].log
-    worst = max(results, key=lambda r: np.max(np.linalg.norm(r.log["tcp_true"] - r.log["tcp_desired"], axis=1)))
-    k = int(np.argmax(np.linalg.norm(worst.log["tcp_true"] - worst.log["tcp_desired"], axis=1)))
+
+    def planar_error(r: CaseResult) -> np.ndarray:
+        return np.linalg.norm(r.log["tcp_true"][:, :2] - r.log["tcp_desired"][:, :2], axis=1)
+
+    candidates = [r for r in results if planar_error(r).max() < zoom] or [results[0]]
+    worst = max(candidates, key=lambda r: planar_error(r).max())
+    k = int(np.argmax(planar_error(worst)))
     centre = first["tcp_desired"][k, :2]
     for axis in (ax, close):
         axis.plot(first["tcp_desired"][:, 0], first["tcp_desired"][:, 1], color="tab:red", lw=2.5,
