@@ -28,3 +28,5 @@ task_arbitration:
     mu_hysteresis: 100.0
     max_tcp_time: 20.0           # s, motion-time criterion
     psi_rate: 1.0                # 1/s
+    localization_topic: ""       # nav_msgs/Odometry of an external localisation; "" = wheel odometry only
+    traction_time_constant: 0.3  # s, low-pass of the traction estimate (core/traction.py)

@@ -1,7 +1,11 @@
 """``task_arbitration``: goal poses -> the whole-body reference, by null-space task arbitration (§3).
 
 Subscribes /goal_pose (geometry_msgs/PoseStamped, the TCP target in ``odom``),
-the optional /base_goal_pose (platform x, y, yaw), and the measured state;
+the optional /base_goal_pose (platform x, y, yaw), the measured state, and
+optionally an external localisation (``localization_topic``, nav_msgs/Odometry):
+with it the planner closes its outer loop on that pose and estimates the
+wheels' traction against the wheel odometry (``core/traction``), so slip is
+compensated instead of drifting;
 publishes at the control rate /whole_body/reference (one-point
 JointTrajectory of all 10 actuators), /tcp_pose (the TCP from the measured
 state), and /whole_body/status (DiagnosticArray: goal state, psi, mu,
@@ -26,6 +30,7 @@ from mobmanip_ros.core.kinematics import WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
+from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.parameters import ParameterSpec, config_path, declare
 from mobmanip_ros.ros.state_cache import StateCache
@@ -68,6 +73,10 @@ SPECS = [
     ParameterSpec("mu_hysteresis", S.mu_hysteresis, "hysteresis of the manipulability criterion", 0.0, 1e9),
     ParameterSpec("max_tcp_time", S.max_tcp_time, "TCP-first time after which the platform leads (s)", 0.1, 3600.0),
     ParameterSpec("psi_rate", S.psi_rate, "largest change of psi per second", 0.01, 100.0),
+    ParameterSpec("localization_topic", "", "nav_msgs/Odometry of an external localisation (pose in odom_frame, "
+                  "body twist); given, the planner closes its loop on it and estimates the wheels' traction; "
+                  "empty: wheel odometry alone"),
+    ParameterSpec("traction_time_constant", 0.3, "low-pass time constant of the traction estimate (s)", 0.001, 10.0),
 ]
 
 
@@ -95,7 +104,10 @@ class TaskArbitration(Node):
             p["orientation_tolerance"], p["base_standoff"], switching=switching)
         limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
         self.planner = WholeBodyPlanner(self.kinematics, params, limits, robot.arm.position_limit)
-        self.state = StateCache(self, pl.wheel_names, robot.arm.joint_names, with_odometry=True)
+        self.state = StateCache(self, pl.wheel_names, robot.arm.joint_names, with_odometry=True,
+                                localization_topic=p["localization_topic"])
+        self._localized = bool(p["localization_topic"])
+        self.traction = TractionEstimator(pl.half_wheelbase + pl.half_track, p["traction_time_constant"])
         self._initialized = False
         self._pending_base: np.ndarray | None = None
         self._last_event = "waiting for state"
@@ -160,11 +172,14 @@ class TaskArbitration(Node):
 
     # -- cycle ---------------------------------------------------------------------------------------------------
     def _measured(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(actuator positions, platform pose): the pose from the external localisation when one is configured."""
         now = time.monotonic()
-        if self.state.oldest_age(now, with_odometry=True) > self.params["max_state_age"]:
+        if self.state.oldest_age(now, True, self._localized) > self.params["max_state_age"]:
             return None
         actuators = self.state.actuators()
-        return None if actuators is None else (actuators[0], self.state.odom.value)
+        if actuators is None:
+            return None
+        return actuators[0], self.state.localization.value[0] if self._localized else self.state.odom.value
 
     def _step(self) -> None:
         measured = self._measured()
@@ -184,7 +199,9 @@ class TaskArbitration(Node):
             self._initialized = True
         elif np.max(np.abs(position[:4] - self.planner.position[:4])) > WHEEL_REBASE_FACTOR * threshold:
             self.planner.rebase_wheels(position[:4])
-        self.planner.step(self._dt, measured=(base, position[4:]))
+        traction = (self.traction.update(self.state.localization.value[1], self.state.odom_twist, self._dt)
+                    if self._localized else 1.0)
+        self.planner.step(self._dt, measured=(base, position[4:]), traction=traction)
         stamp = self.get_clock().now().to_msg()
         self._ref_pub.publish(conversions.trajectory_point_reference(
             stamp, self.names, self.planner.position, self.planner.velocity, self.planner.acceleration))
@@ -203,6 +220,7 @@ class TaskArbitration(Node):
             base_error=f"{s.base_error:.4f}", tcp_distance=f"{s.tcp_distance:.4f}",
             platform_distance=f"{s.platform_distance:.4f}", primary_residual_1=f"{s.primary_residual_1:.3e}",
             primary_residual_2=f"{s.primary_residual_2:.3e}", rejected_goals=self._rejections,
+            traction=f"{self.traction.traction:.3f}",
             malformed_state_messages=self.state.malformed,
             goal="none" if goal is None else " ".join(f"{x:.4f}" for x in goal.position))))
 

@@ -64,6 +64,12 @@ def odometry(frame_id: str, child_frame_id: str, stamp: Time, pose: np.ndarray, 
     return msg
 
 
+def planar_twist(msg: Odometry) -> np.ndarray:
+    """(v_x, v_y, omega) of an Odometry twist (child frame: the platform's body)."""
+    t = msg.twist.twist
+    return np.array([t.linear.x, t.linear.y, t.angular.z])
+
+
 def planar_pose(msg: Odometry) -> np.ndarray:
     """(x, y, yaw) of an Odometry pose."""
     q = msg.pose.pose.orientation

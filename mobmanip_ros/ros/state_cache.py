@@ -1,4 +1,5 @@
-"""Latest measured state from /joint_states, /wheel_states and /odom, with message ages.
+"""Latest measured state from /joint_states, /wheel_states, /odom and an optional external localisation,
+with message ages.
 
 task_arbitration needs: the newest measurement of every
 actuator in the robot's order, and how old it is (monotonic receive time), so
@@ -14,7 +15,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from mobmanip_ros.ros.conversions import ordered, planar_pose
+from mobmanip_ros.ros.conversions import ordered, planar_pose, planar_twist
 
 
 @dataclass
@@ -30,16 +31,20 @@ class StateCache:
     """Subscribes the state topics on ``node`` and keeps the newest values in actuator order."""
 
     def __init__(self, node: Node, wheel_names: tuple[str, ...], arm_names: tuple[str, ...],
-                 with_odometry: bool = False) -> None:
+                 with_odometry: bool = False, localization_topic: str = "") -> None:
         self.wheel_names, self.arm_names = wheel_names, arm_names
         self.arm = Timed()      # (position, velocity) arrays
         self.wheels = Timed()
         self.odom = Timed()     # (x, y, yaw)
+        self.odom_twist = np.zeros(3)      # body (v_x, v_y, omega) of the wheel odometry, with ``odom``
+        self.localization = Timed()        # ((x, y, yaw), body twist) of the external localisation
         self.malformed = 0
         node.create_subscription(JointState, "/joint_states", self._on_arm, 10)
         node.create_subscription(JointState, "/wheel_states", self._on_wheels, 10)
         if with_odometry:
             node.create_subscription(Odometry, "/odom", self._on_odom, 10)
+        if localization_topic:
+            node.create_subscription(Odometry, localization_topic, self._on_localization, 10)
 
     def _joint_state(self, msg: JointState, names: tuple[str, ...], slot: Timed) -> None:
         position = ordered(msg.name, msg.position, names)
@@ -57,15 +62,22 @@ class StateCache:
         self._joint_state(msg, self.wheel_names, self.wheels)
 
     def _on_odom(self, msg: Odometry) -> None:
-        pose = planar_pose(msg)
-        if not np.all(np.isfinite(pose)):
+        pose, twist = planar_pose(msg), planar_twist(msg)
+        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
             self.malformed += 1
             return
-        self.odom.value, self.odom.received = pose, time.monotonic()
+        self.odom.value, self.odom_twist, self.odom.received = pose, twist, time.monotonic()
 
-    def oldest_age(self, now: float, with_odometry: bool = False) -> float:
+    def _on_localization(self, msg: Odometry) -> None:
+        pose, twist = planar_pose(msg), planar_twist(msg)
+        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
+            self.malformed += 1
+            return
+        self.localization.value, self.localization.received = (pose, twist), time.monotonic()
+
+    def oldest_age(self, now: float, with_odometry: bool = False, with_localization: bool = False) -> float:
         ages = [self.arm.age(now), self.wheels.age(now)] + ([self.odom.age(now)] if with_odometry else [])
-        return max(ages)
+        return max(ages + ([self.localization.age(now)] if with_localization else []))
 
     def actuators(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(positions, velocities) of the 10 actuators, wheels first; None until both topics arrived."""
