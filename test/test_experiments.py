@@ -9,7 +9,11 @@ import yaml
 from rosbags.rosbag2 import Reader
 
 from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.core.identification.current_calibration import payload_parameter_change
+from mobmanip_ros.core.identification.estimation import full_parameters
+from mobmanip_ros.core.identified_model import save_identified_arm
 from mobmanip_ros.nodes.hybrid_controller import SPECS
+from mobmanip_ros.sim.closed_loop import fake_hardware_plant
 from mobmanip_ros.tools import experiments, tune
 
 SHORT = "0.05"
@@ -90,3 +94,19 @@ def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None
     start, best = (float(x) for x in report.split("Training J: defaults ")[1].split(".\n")[0].split(", tuned "))
     assert best <= start                        # the defaults are a particle: never worse on training
     assert (tmp_path / "tune_smc.png").stat().st_size > 10_000
+
+
+def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_path, arm_dynamics,
+                                                                         robot_config) -> None:
+    # The fake arm's own parameters (nominal links + its payload, its friction) as an identified file: the
+    # feed-forward then carries what the sliding mode had to supply, so the joints track closer.
+    plant = fake_hardware_plant()
+    full = full_parameters(arm_dynamics) + payload_parameter_change(arm_dynamics, plant.payload_mass,
+                                                                    plant.payload_com)
+    save_identified_arm(tmp_path / "true.yaml", robot_config.arm.joint_names, full[:66], plant.arm_viscous_friction,
+                        plant.arm_coulomb_friction)
+    error = {}
+    for label, extra in (("nominal", []), ("identified", ["--identified", str(tmp_path / "true.yaml")])):
+        assert experiments.main(["feedforward", "-o", str(tmp_path / label), "--short", SHORT, "--quiet", *extra]) == 0
+        error[label] = float(rows(tmp_path / label / "feedforward.csv")["Hybrid"]["rms_arm_joint_error_mrad"])
+    assert error["identified"] < 0.8 * error["nominal"], error

@@ -4,15 +4,17 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.robot_config import RobotConfig
+from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.experiments.metrics import run_metrics
 from mobmanip_ros.experiments.scenarios import (
     CONTROL_RATE,
@@ -40,13 +42,12 @@ class CaseResult:
         return float(planner), float(law)
 
 
-def simulate(case: Case, robot: RobotConfig, identified: str | None = None, progress=None) -> CaseResult:
+def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
+             progress: Callable[[float], None] | None = None) -> CaseResult:
     """One case, start to end, seeded by ``case.seed`` (noise, slip)."""
     scenario = case.scenario
     arm = None
     if identified and case.variant.mode == "hybrid":
-        from mobmanip_ros.core.dynamics import ArmDynamics
-        from mobmanip_ros.core.robot_model import RobotModel
         arm = load_identified_arm(identified, ArmDynamics(RobotModel.from_config(robot).arm), robot.arm.joint_names)
     controller, _ = make_controller(case.settings, robot, identified_arm=arm)
     rng = np.random.default_rng(case.seed)
