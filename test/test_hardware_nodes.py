@@ -90,27 +90,36 @@ def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout)
 
 
 def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> None:
-    with RosGraph([FakeHardware, WheelOdometry], {"slip_windows": [1.0, 2.0], "slip_ratio": [0.8] * 4}) as g:
+    start, end = 2.0, 3.0          # s of plant time: the wheels are up to speed by then
+    with RosGraph([FakeHardware, WheelOdometry], {"slip_windows": [start, end], "slip_ratio": [0.8] * 4}) as g:
         record_state_topics(g)
         fake = g.nodes["fake_hardware"]
         g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
         errors: dict[str, list[float]] = {"before": [], "inside": [], "after": []}
         reports: dict[str, list[bool]] = {"before": [], "inside": [], "after": []}
+        odometry_at: dict[float, float] = {}      # odometry's x when the window opens and closes
         with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
                        wheel_twist_tracker(mecanum, lambda t: np.array([0.4, 0.0, 0.0]))):
-            while fake.plant.state.time < 3.0:
+            while fake.plant.state.time < end + 1.0:
                 time.sleep(0.05)
                 t = fake.plant.state.time
-                if min(abs(t - 1.0), abs(t - 2.0)) < 0.1:
+                for edge in (start, end):
+                    if t >= edge and edge not in odometry_at:
+                        odometry_at[edge] = planar_pose(g.probe.latest(ODOM))[0]
+                if min(abs(t - start), abs(t - end)) < 0.1:
                     continue                  # too close to a window edge to say which side the sample is on
-                phase = "before" if t < 1.0 else "inside" if t < 2.0 else "after"
+                phase = "before" if t < start else "inside" if t < end else "after"
                 errors[phase].append(aligned_error(g))
                 status = [s for a in [g.probe.latest(DIAG)] if a for s in a.status if s.name == "fake_hardware: plant"]
                 if status:
                     reports[phase].append(status[0].level == DiagnosticStatus.WARN)
         assert max(errors["before"]) < 0.01
+        # Eq. 14-16: in the window the platform makes 20 % of what the wheels (and so the odometry) say, so the
+        # odometry runs ahead by 0.8 of the distance it counted there.
+        expected = 0.8 * (odometry_at[end] - odometry_at[start])
         drift = np.mean(errors["after"][-5:])
-        assert drift > 0.15, f"0.8 slip over 1 s at 0.4 m/s must leave a drift near 0.3 m, got {drift:.3f}"
+        assert expected > 0.1, f"the wheels barely turned in the window ({expected / 0.8:.3f} m)"
+        assert drift == pytest.approx(expected, rel=0.25), (drift, expected)
         assert max(errors["after"]) - min(errors["after"][2:]) < 0.03, "drift must not grow outside the window"
         assert any(reports["inside"]) and not any(reports["before"][:-1])
 
