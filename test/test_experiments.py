@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,6 +21,14 @@ from mobmanip_ros.tools import experiments, tune
 SHORT = "0.05"
 
 
+def run_tool(module, *args: str, expect: int = 0) -> subprocess.CompletedProcess:
+    """The tool as a user runs it, in its own process: its worker pool never shares this test process."""
+    done = subprocess.run([sys.executable, "-m", module.__name__, *args], capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == expect, done.stderr[-2000:]
+    return done
+
+
 def rows(path):
     with open(path) as f:
         return {r["run"]: r for r in csv.DictReader(f)}
@@ -27,7 +37,7 @@ def rows(path):
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("experiments")
-    assert experiments.main(["-o", str(out), "--short", SHORT, "--quiet", "--bag"]) == 0
+    run_tool(experiments, "-o", str(out), "--short", SHORT, "--quiet", "--bag")
     return out
 
 
@@ -71,18 +81,17 @@ def test_slip_is_invisible_to_wheel_odometry_but_not_to_an_external_localisation
 
 def test_same_seed_same_numbers(tmp_path) -> None:
     for run in ("a", "b"):
-        assert experiments.main(["feedforward", "-o", str(tmp_path / run), "--short", SHORT, "--quiet"]) == 0
+        run_tool(experiments, "feedforward", "-o", str(tmp_path / run), "--short", SHORT, "--quiet")
     assert (tmp_path / "a" / "feedforward.csv").read_text() == (tmp_path / "b" / "feedforward.csv").read_text()
 
 
-def test_unknown_experiment_refused(tmp_path, capsys) -> None:
-    assert experiments.main(["nope", "-o", str(tmp_path)]) == 2
-    assert "unknown" in capsys.readouterr().err
+def test_unknown_experiment_refused(tmp_path) -> None:
+    assert "unknown" in run_tool(experiments, "nope", "-o", str(tmp_path), expect=2).stderr
 
 
 def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None:
-    assert tune.main(["smc", "-o", str(tmp_path), "--particles", "3", "--iterations", "1", "--train", "1",
-                      "--held-out", "1", "--duration", "2"]) == 0
+    run_tool(tune, "smc", "-o", str(tmp_path), "--particles", "3", "--iterations", "1", "--train", "1",
+             "--held-out", "1", "--duration", "2")
     data = yaml.safe_load((tmp_path / "tuned_smc.yaml").read_text())["hybrid_controller"]["ros__parameters"]
     specs = {s.name: s for s in SPECS}
     for key, value in data.items():             # every key a declared parameter, inside its declared range
@@ -107,6 +116,6 @@ def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_pat
                         plant.arm_coulomb_friction)
     error = {}
     for label, extra in (("nominal", []), ("identified", ["--identified", str(tmp_path / "true.yaml")])):
-        assert experiments.main(["feedforward", "-o", str(tmp_path / label), "--short", SHORT, "--quiet", *extra]) == 0
+        run_tool(experiments, "feedforward", "-o", str(tmp_path / label), "--short", SHORT, "--quiet", *extra)
         error[label] = float(rows(tmp_path / label / "feedforward.csv")["Hybrid"]["rms_arm_joint_error_mrad"])
     assert error["identified"] < 0.8 * error["nominal"], error

@@ -102,7 +102,10 @@ def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None 
     from tqdm import tqdm
 
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(cases)))
-    context = multiprocessing.get_context("fork")
+    # Workers come from a fork server, a fresh single-threaded process with this module preloaded: forking
+    # the caller itself would copy whatever threads it runs (rclpy executors, DDS), which is unsafe.
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
     progress = context.Array("d", len(cases), lock=False)
     total = sum(c.duration for c in cases)
     with ProcessPoolExecutor(jobs, mp_context=context, initializer=_init_worker, initargs=(progress,)) as pool:
