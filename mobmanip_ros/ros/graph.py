@@ -8,6 +8,7 @@ records topics and calls services; it tears everything down on exit.
 """
 from __future__ import annotations
 
+import gc
 import itertools
 import os
 import sys
@@ -94,6 +95,11 @@ class RosGraph:
 
     def __enter__(self) -> RosGraph:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+        # A full garbage collection scans every live object with the GIL held: in a long-lived process
+        # (a test session, a mission) that pause grows past the feedback's stale limit. Collect now and
+        # freeze what exists, so later collections only scan what the graph itself allocates.
+        gc.collect()
+        gc.freeze()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=next(_domains) % 200)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -131,6 +137,7 @@ class RosGraph:
         if hasattr(self, "probe"):
             self.probe.destroy_node()
         self.context.try_shutdown()
+        gc.unfreeze()
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
