@@ -178,8 +178,9 @@ class WholeBodyTrajectory:
         return np.array([self.start[0] + c * local[0] - s * local[1], self.start[1] + s * local[0] + c * local[1],
                          self.start[2] + local[2]])
 
-    def tcp_position(self, t: float) -> NDArray[np.float64]:
-        base = self.base_pose(t)
+    def tcp_position(self, t: float, base: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """The TCP at ``t`` (``base``: the platform pose at ``t``, if already known)."""
+        base = self.base_pose(t) if base is None else base
         return np.array([base[0], base[1], 0.0]) + rotation_z(base[2]) @ self.tcp_offset(t)
 
     def curvature(self, t: float) -> float:
@@ -187,10 +188,10 @@ class WholeBodyTrajectory:
 
     def sample(self, t: float) -> TrajectorySample:
         h = DIFF_STEP
-        base = self.base_pose(t)
-        base_velocity = (self.base_pose(t + h) - self.base_pose(t - h)) / (2 * h)
-        tcp_velocity = (self.tcp_position(t + h) - self.tcp_position(t - h)) / (2 * h)
-        return TrajectorySample(self.tcp_position(t), tcp_velocity, rotation_z(base[2]) @ self.tool_rotation,
+        base, ahead, behind = self.base_pose(t), self.base_pose(t + h), self.base_pose(t - h)
+        base_velocity = (ahead - behind) / (2 * h)
+        tcp_velocity = (self.tcp_position(t + h, ahead) - self.tcp_position(t - h, behind)) / (2 * h)
+        return TrajectorySample(self.tcp_position(t, base), tcp_velocity, rotation_z(base[2]) @ self.tool_rotation,
                                 np.array([0.0, 0.0, base_velocity[2]]), base, base_velocity)
 
 
