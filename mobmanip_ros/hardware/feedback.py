@@ -26,6 +26,7 @@ class DriveFeedback:
     encoder_stamp: float = float("nan")
     axis_state: int = 0
     axis_error: int = 0
+    heartbeat_stamp: float = float("nan")   # s, timestamp of the drive's last heartbeat
     fresh: bool = False
 
 
@@ -58,9 +59,18 @@ class FeedbackTracker:
         self._lock = threading.Lock()
 
     def ingest(self, can_id: int, data: bytes, stamp: float, *, is_extended: bool = False,
-               is_remote: bool = False) -> bool:
-        """Take one frame; True when it completed a sample of every drive."""
-        decoded = self._codec.decode(can_id, data, is_extended=is_extended, is_remote=is_remote)
+               is_remote: bool = False, is_error_frame: bool = False) -> bool:
+        """Take one frame; True when it completed a sample of every drive.
+
+        Error frames (socketcan delivers them by default; their id is an error class, not a
+        CAN Simple id) and RTR frames carry no feedback: counted by reason, never decoded (issue 10).
+        """
+        if is_error_frame or is_remote:
+            with self._lock:
+                self._health.frames += 1
+                self._health.rejected["error_frame" if is_error_frame else "remote_frame"] += 1
+            return False
+        decoded = self._codec.decode(can_id, data, is_extended=is_extended)
         with self._lock:
             self._health.frames += 1
             if isinstance(decoded, Rejected):
@@ -81,6 +91,7 @@ class FeedbackTracker:
                 state.effort = drive.torque_from_current(decoded.measured)
             elif isinstance(decoded, Heartbeat):
                 state.axis_state, state.axis_error = decoded.axis_state, decoded.axis_error
+                state.heartbeat_stamp = stamp
             else:
                 self._health.ignored += 1
             return False
@@ -108,6 +119,12 @@ class FeedbackTracker:
         with self._lock:
             return [f"{d.joint}: axis_error=0x{s.axis_error:x}" for d, s in zip(self.drives, self._state, strict=True)
                     if s.axis_error]
+
+    def axis_status(self) -> list[tuple[str, int, int, float]]:
+        """Per drive (joint, axis_state, axis_error, heartbeat_stamp s) from its last heartbeat."""
+        with self._lock:
+            return [(d.joint, s.axis_state, s.axis_error, s.heartbeat_stamp)
+                    for d, s in zip(self.drives, self._state, strict=True)]
 
     def health(self) -> BusHealth:
         with self._lock:

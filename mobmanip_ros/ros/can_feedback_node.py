@@ -62,7 +62,8 @@ class CanFeedbackNode(Node):
     def _on_frame(self, msg: can.Message) -> None:
         try:
             if self.tracker.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp,
-                                   is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame):
+                                   is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame,
+                                   is_error_frame=msg.is_error_frame):
                 with self._lock:
                     self.on_sample(self.tracker.take_sample())
         except Exception as exc:  # noqa: BLE001 - the notifier thread must survive any bad frame
