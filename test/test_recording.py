@@ -164,10 +164,10 @@ def test_recorder_node_reports_a_full_disk_and_keeps_what_it_wrote(tmp_path, mon
     assert len(messages) >= 40
 
 
-def run_recorder(folder: Path, domain: str, interval: float) -> subprocess.Popen:
+def run_recorder(folder: Path, domain: str, interval: float, topic: str = "/crash/joints") -> subprocess.Popen:
     env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     return subprocess.Popen([sys.executable, "-m", "mobmanip_ros.nodes.bag_recorder", "--ros-args",
-                             "-p", f"output:={folder}", "-p", "topics:=[/crash/joints]",
+                             "-p", f"output:={folder}", "-p", f"topics:=[{topic}]",
                              "-p", f"max_chunk_interval:={interval}", "-p", "discovery_period:=0.1"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
@@ -216,3 +216,43 @@ def test_killed_recorder_loses_at_most_the_chunk_interval(tmp_path, how) -> None
     # Nothing lost before the end, nothing reordered: message i carries position i.
     assert len(got) == len(messages)
     assert [m.position[0] for m in got] == [float(i) for i in range(len(got))]
+
+
+def goal(i: int) -> PoseStamped:
+    pose = PoseStamped()
+    pose.header.frame_id = "map"
+    pose.pose.position.x, pose.pose.position.y = 1.0 + i, -2.0 * i
+    return pose
+
+
+def test_killed_recorder_keeps_a_sparse_topic(tmp_path) -> None:
+    """Three goals, then 5 s of silence, then SIGKILL: the open chunk was flushed on time, not never."""
+    import rclpy
+    from rclpy.node import Node
+
+    folder, domain = tmp_path / "bag", str(180 + os.getpid() % 40)
+    recorder = run_recorder(folder, domain, 0.5, "/goal_pose")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(domain))
+    node = Node("goal_publisher", context=context)
+    pub = node.create_publisher(PoseStamped, "/goal_pose", 10)
+    try:
+        deadline = time.monotonic() + 15
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the recorder never subscribed"
+            time.sleep(0.05)
+        time.sleep(0.5)
+        for i in range(3):
+            pub.publish(goal(i))
+            time.sleep(0.2)
+        time.sleep(5.0)
+        recorder.send_signal(signal.SIGKILL)
+        recorder.wait(timeout=15)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    recovered = recover_bag(folder)
+    for read in (read_with_rosbags, read_with_mcap_ros2):
+        got = read(recovered).get("/goal_pose", [])
+        assert [(m.header.frame_id, m.pose.position.x, m.pose.position.y) for m in got] == \
+            [("map", 1.0 + i, -2.0 * i) for i in range(3)], read.__name__

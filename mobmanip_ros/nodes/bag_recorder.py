@@ -3,8 +3,10 @@
 Subscriptions are raw (the CDR bytes as DDS delivered them, as rosbag2 records them), with a QoS
 that matches every publisher (reliable and transient-local only when all publishers are); each
 topic's offered QoS goes into the metadata. With ``topics`` empty every topic is recorded, new ones
-picked up every ``discovery_period``. SIGINT/SIGTERM close the bag and write metadata.yaml; after a
-SIGKILL, ``bag_recover`` rebuilds it from the complete chunks (at most ``max_chunk_interval`` lost).
+picked up every ``discovery_period``. A steady-clock timer flushes the open chunk once its oldest
+message is due, whether or not more messages arrive, so a sparse topic is on disk within
+``max_chunk_interval`` too. SIGINT/SIGTERM close the bag and write metadata.yaml; after a SIGKILL,
+``bag_recover`` rebuilds it from the complete chunks (at most ``max_chunk_interval`` lost).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from pathlib import Path
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -23,6 +26,9 @@ from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.parameters import ParameterSpec, declare
 
 DEFAULTS = StorageOptions()
+FLUSH_CHECKS_PER_INTERVAL = 4
+"""The flush timer runs this often per ``max_chunk_interval`` and flushes data older than all but one
+period of it, so nothing waits longer than the interval and chunks are not cut needlessly small."""
 SPECS = [
     ParameterSpec("topics", [], "topics to record; empty: every topic", array_of=str),
     ParameterSpec("exclude", ["/rosout", "/parameter_events"], "topics never recorded", array_of=str),
@@ -80,6 +86,9 @@ class BagRecorder(Node):
         self._error: str | None = None
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(p["discovery_period"], self._discover)
+        self._flush_age = p["max_chunk_interval"] * (1 - 1 / FLUSH_CHECKS_PER_INTERVAL)
+        self.create_timer(p["max_chunk_interval"] / FLUSH_CHECKS_PER_INTERVAL, self._flush_due_chunk,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(1.0, self._publish_diagnostics)
         self._discover()
         self.get_logger().info(f"recording to {self.folder}")
@@ -111,8 +120,18 @@ class BagRecorder(Node):
             try:
                 self.writer.write(topic, data, now)
             except RecordingError as exc:
-                self._error = str(exc)
-                self.get_logger().error(self._error)
+                self._report_error(exc)
+
+    def _flush_due_chunk(self) -> None:
+        with self._lock:
+            try:
+                self.writer.flush_older_than(self._flush_age)
+            except RecordingError as exc:
+                self._report_error(exc)
+
+    def _report_error(self, exc: RecordingError) -> None:
+        self._error = str(exc)
+        self.get_logger().error(self._error)
 
     def _publish_diagnostics(self) -> None:
         with self._lock:

@@ -1,15 +1,21 @@
 """A rosbag2 bag folder: ``metadata.yaml`` plus ``<name>_<n>.mcap`` files (ros2msg schemas, CDR messages).
 
 Loss window: besides closing a chunk when it reaches ``chunk_size`` bytes, the writer closes it and
-flushes the file when it is ``max_chunk_interval`` seconds old (``mcap.Writer.flush``), so a process
-killed without warning loses at most that much; ``fsync`` also survives power loss. Files split by
-size or duration. A write error (disk full) is raised once as ``RecordingError``; what was written
-stays readable and the metadata is still written.
+flushes the file when a message arrives ``max_chunk_interval`` seconds after the chunk's first one
+(``mcap.Writer.flush``). A topic that falls silent leaves its chunk open, so whoever owns the writer
+calls ``flush_older_than`` from a timer (``bag_recorder`` does): then a process killed without
+warning loses at most ``max_chunk_interval``; ``fsync`` also survives power loss. The file's header
+is on disk as soon as the file is opened. Files split by size or duration. A write error (disk full)
+is raised once as ``RecordingError``; what was written stays readable and the metadata is still
+written.
 """
 from __future__ import annotations
 
 import datetime
 import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,6 +81,7 @@ class BagWriter:
         self._schemas: dict[str, int] = {}
         self._file: _File | None = None
         self._chunk_started_ns: int | None = None
+        self._unflushed_since: float | None = None     # time.monotonic() of the oldest unflushed message
         self._start_ns: int | None = None
         self._end_ns = 0
         self.failed: str | None = None
@@ -86,12 +93,16 @@ class BagWriter:
         writer = Writer(stream, chunk_size=self.options.chunk_size,
                         compression=COMPRESSION[self.options.compression])
         writer.start(profile="ros2", library="mobmanip_ros")
+        stream.flush()
         self._file = _File(path, stream, writer)
         self._schemas = {}
         self._chunk_started_ns = None
+        self._unflushed_since = None
 
     def add_topic(self, name: str, type_name: str, qos_profiles: str = "") -> None:
-        """Declare a topic (before its first message)."""
+        """Declare a topic (before its first message); raises ``ValueError``/``FileNotFoundError`` if the
+        type's schema (its ``.msg`` file and those of its field types) cannot be assembled."""
+        full_definition(type_name)
         self.topics.setdefault(name, TopicRecord(name, type_name, qos_profiles))
 
     def _channel(self, topic: TopicRecord) -> int:
@@ -110,7 +121,7 @@ class BagWriter:
         if self.failed:
             return
         record = self.topics[topic]
-        try:
+        with self._stop_on_os_error():
             self._maybe_split(log_time_ns)
             f = self._file
             f.writer.add_message(self._channel(record), log_time=log_time_ns, data=data,
@@ -121,10 +132,27 @@ class BagWriter:
             f.last_ns = max(f.last_ns, log_time_ns)
             self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
             self._end_ns = max(self._end_ns, log_time_ns)
+            if self._unflushed_since is None:
+                self._unflushed_since = time.monotonic()
             if self._chunk_started_ns is None:
                 self._chunk_started_ns = log_time_ns
             elif (log_time_ns - self._chunk_started_ns) * 1e-9 >= self.options.max_chunk_interval:
                 self.flush()
+
+    def flush_older_than(self, age_s: float) -> bool:
+        """Flush if the oldest unflushed message was written ``age_s`` or more ago (wall time); whether it
+        did. Raises ``RecordingError`` once if the disk refuses it."""
+        if self.failed or self._unflushed_since is None or time.monotonic() - self._unflushed_since < age_s:
+            return False
+        with self._stop_on_os_error():
+            self.flush()
+        return True
+
+    @contextmanager
+    def _stop_on_os_error(self) -> Iterator[None]:
+        """Turn the first OSError into ``failed`` and one ``RecordingError``."""
+        try:
+            yield
         except OSError as exc:
             self.failed = f"{self._file.path}: {exc.strerror or exc}"
             raise RecordingError(f"recording stopped, {self.failed}; what was written is kept") from exc
@@ -135,6 +163,7 @@ class BagWriter:
         if self.options.fsync:
             os.fsync(self._file.stream.fileno())
         self._chunk_started_ns = None
+        self._unflushed_since = None
 
     def _maybe_split(self, now_ns: int) -> None:
         f, o = self._file, self.options
@@ -162,6 +191,7 @@ class BagWriter:
             except OSError as exc:
                 self.failed = self.failed or f"{self._file.path}: {exc.strerror or exc}"
             self._file = None
+            self._unflushed_since = None
         write_metadata(self.folder, list(self.topics.values()), self.files, self._start_ns or 0,
                        self._end_ns - (self._start_ns or self._end_ns))
         return self.folder
