@@ -12,7 +12,7 @@ from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.bus_load import bus_loads, check_bus_load, frame_bits
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import drive_layout_from_dict
-from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState, CanSimpleCodec
+from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState, CanSimpleCodec, ControlMode
 from mobmanip_ros.resources import config_file
 
 
@@ -86,16 +86,46 @@ def test_multicast_transport_refused() -> None:
 
 def test_emulator_applies_torque_only_when_enabled_and_watchdog_trips(robot_layout) -> None:
     codec = CanSimpleCodec()
-    bus = DriveBusEmulator(robot_layout.on_bus("wheels"), codec, watchdog_timeout=0.1)
+    bus = DriveBusEmulator(robot_layout.on_bus("wheels"), codec, watchdog_timeout=0.1, velocity_gain=1.0)
     bus.handle(*codec.encode_torque(0, 2.0), now=0.0)
-    assert bus.axes[0].joint_torque() == 0.0                 # idle: unpowered
+    assert bus.axes[0].joint_torque(0.0) == 0.0              # idle: unpowered
     bus.handle(*codec.encode_controller_mode(0), now=0.0)
     bus.handle(*codec.encode_axis_state(0, AxisState.CLOSED_LOOP_CONTROL), now=0.0)
     bus.handle(*codec.encode_torque(0, 2.0), now=0.01)
-    assert bus.axes[0].joint_torque() == 2.0
+    assert bus.axes[0].joint_torque(5.0) == 2.0              # torque mode ignores the speed
     bus.enforce_watchdog(0.05)
     assert bus.axes[0].powered
     bus.enforce_watchdog(0.2)                                 # no command for 0.19 s > 0.1 s
     assert not bus.axes[0].powered and bus.axes[0].error & AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
     bus.handle(0x7FF, bytes(3), now=0.3)
     assert bus.rejected == 1
+
+
+def test_a_tripped_drive_refuses_to_rearm_until_clear_errors(robot_layout) -> None:
+    codec = CanSimpleCodec()
+    bus = DriveBusEmulator(robot_layout.on_bus("arm"), codec, watchdog_timeout=0.1, velocity_gain=1.0)
+    axis = bus.axes[2]
+    bus.handle(*codec.encode_controller_mode(2), now=0.0)
+    bus.handle(*codec.encode_axis_state(2, AxisState.CLOSED_LOOP_CONTROL), now=0.0)
+    bus.enforce_watchdog(0.5)                                 # no torque command: trips
+    assert axis.state == AxisState.IDLE and axis.error == AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+    bus.handle(*codec.encode_axis_state(2, AxisState.CLOSED_LOOP_CONTROL), now=0.6)
+    assert axis.state == AxisState.IDLE and bus.refused_arming == 1
+    bus.handle(*codec.encode_clear_errors(2), now=0.7)
+    assert axis.error == 0
+    bus.handle(*codec.encode_axis_state(2, AxisState.CLOSED_LOOP_CONTROL), now=0.7)
+    assert axis.state == AxisState.CLOSED_LOOP_CONTROL
+
+
+def test_velocity_mode_closes_the_drives_own_loop(robot_layout) -> None:
+    codec = CanSimpleCodec()
+    bus = DriveBusEmulator(robot_layout.on_bus("wheels"), codec, watchdog_timeout=0.1, velocity_gain=1.5)
+    bus.handle(*codec.encode_controller_mode(1, ControlMode.VELOCITY_CONTROL), now=0.0)
+    bus.handle(*codec.encode_axis_state(1, AxisState.CLOSED_LOOP_CONTROL), now=0.0)
+    drive = robot_layout.on_bus("wheels")[1]
+    bus.handle(*codec.encode_velocity(1, drive.motor_turns(2.0), 0.0), now=0.01)
+    # A proportional loop on the joint speed: 1.5 N m s/rad x (2 - 5) rad/s.
+    assert bus.axes[1].joint_torque(5.0) == pytest.approx(-4.5)
+    assert bus.axes[1].joint_torque(2.0) == pytest.approx(0.0, abs=1e-5)   # float32 setpoint
+    bus.enforce_watchdog(0.05)
+    assert bus.axes[1].powered                                # velocity commands feed the watchdog

@@ -14,6 +14,7 @@ from mobmanip_ros.hardware.protocol import (
     AxisState,
     AxisStateRequest,
     CanSimpleCodec,
+    ClearErrorsRequest,
     ControllerModeRequest,
     EncoderEstimate,
     Heartbeat,
@@ -21,6 +22,7 @@ from mobmanip_ros.hardware.protocol import (
     MessageId,
     Rejected,
     TorqueCommand,
+    VelocityCommand,
     arbitration_id,
     split_arbitration_id,
 )
@@ -44,6 +46,15 @@ def test_documented_heartbeat_bytes() -> None:
     assert CODEC.decode(can_id, data) == Heartbeat(0, 1, 11)
 
 
+def test_clear_errors_and_input_vel_bytes_as_odrive_publishes_them() -> None:
+    # ODrive's CAN Simple table: Clear_Errors 0x018 is 1 byte (Identify); Set_Input_Vel 0x00D is two float32s
+    # (Input_Vel rev/s, Input_Torque_FF N m) at bytes 0 and 4.
+    can_id, data = CODEC.encode_clear_errors(2)
+    assert can_id == (2 << 5 | 0x18) and data == b"\x00"
+    can_id, data = CODEC.encode_velocity(1, 1.25, -0.5)
+    assert can_id == 0x02D and data == struct.pack("<ff", 1.25, -0.5)
+
+
 def test_float_signals_are_ieee754_little_endian() -> None:
     # -2.5 as float32 little endian is 00 00 20 c0 (the same bytes third-party CAN Simple codecs document).
     can_id, data = CODEC.encode_torque(1, -2.5)
@@ -54,6 +65,8 @@ def test_float_signals_are_ieee754_little_endian() -> None:
 
 @pytest.mark.parametrize("frame, expected", [
     (CODEC.encode_torque(5, 3.5), TorqueCommand(5, 3.5)),
+    (CODEC.encode_velocity(6, -2.25, 0.5), VelocityCommand(6, -2.25, 0.5)),
+    (CODEC.encode_clear_errors(7), ClearErrorsRequest(7)),
     (CODEC.encode_axis_state(2, AxisState.CLOSED_LOOP_CONTROL), AxisStateRequest(2, 8)),
     (CODEC.encode_controller_mode(4), ControllerModeRequest(4, 1, 1)),
     (CODEC.encode_encoder_estimate(63, -12.75, 3.0), EncoderEstimate(63, -12.75, 3.0)),

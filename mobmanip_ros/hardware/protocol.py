@@ -23,7 +23,6 @@ import cantools
 from mobmanip_ros.resources import config_file
 
 NODE_ID_MAX = 0x3F
-FRAME_LENGTH = 8
 
 
 class MessageId(IntEnum):
@@ -31,8 +30,10 @@ class MessageId(IntEnum):
     SET_AXIS_STATE = 0x007
     GET_ENCODER_ESTIMATES = 0x009
     SET_CONTROLLER_MODE = 0x00B
+    SET_INPUT_VEL = 0x00D
     SET_INPUT_TORQUE = 0x00E
     GET_IQ = 0x014
+    CLEAR_ERRORS = 0x018
 
 
 class AxisState(IntEnum):
@@ -45,6 +46,7 @@ class AxisState(IntEnum):
 
 class ControlMode(IntEnum):
     TORQUE_CONTROL = 1
+    VELOCITY_CONTROL = 2
 
 
 class InputMode(IntEnum):
@@ -86,6 +88,18 @@ class TorqueCommand:
 
 
 @dataclass(frozen=True)
+class VelocityCommand:
+    node_id: int
+    velocity: float   # turns/s (motor)
+    torque_feedforward: float   # N*m (motor)
+
+
+@dataclass(frozen=True)
+class ClearErrorsRequest:
+    node_id: int
+
+
+@dataclass(frozen=True)
 class AxisStateRequest:
     node_id: int
     state: int
@@ -108,7 +122,10 @@ class Rejected:
 
 REJECT_REASONS = ("extended_id", "remote_frame", "unknown_message", "wrong_length", "non_finite", "unknown_node")
 
-Decoded = EncoderEstimate | IqFeedback | Heartbeat | TorqueCommand | AxisStateRequest | ControllerModeRequest
+Decoded = (EncoderEstimate | IqFeedback | Heartbeat | TorqueCommand | VelocityCommand | AxisStateRequest
+           | ControllerModeRequest | ClearErrorsRequest)
+_FLOAT_MESSAGES = {MessageId.GET_ENCODER_ESTIMATES: EncoderEstimate, MessageId.GET_IQ: IqFeedback,
+                   MessageId.SET_INPUT_TORQUE: TorqueCommand, MessageId.SET_INPUT_VEL: VelocityCommand}
 
 
 def arbitration_id(node_id: int, message: MessageId) -> int:
@@ -159,6 +176,14 @@ class CanSimpleCodec:
             raise ValueError(f"torque command for node {node_id} is not finite: {torque}")
         return self._encode_floats(node_id, MessageId.SET_INPUT_TORQUE, torque)
 
+    def encode_velocity(self, node_id: int, velocity: float, torque_feedforward: float = 0.0) -> tuple[int, bytes]:
+        if not (math.isfinite(velocity) and math.isfinite(torque_feedforward)):
+            raise ValueError(f"velocity command for node {node_id} is not finite: {velocity}, {torque_feedforward}")
+        return self._encode_floats(node_id, MessageId.SET_INPUT_VEL, velocity, torque_feedforward)
+
+    def encode_clear_errors(self, node_id: int) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.CLEAR_ERRORS, {"Identify": 0})
+
     def encode_axis_state(self, node_id: int, state: AxisState) -> tuple[int, bytes]:
         return self._encode(node_id, MessageId.SET_AXIS_STATE, {"Axis_Requested_State": int(state)})
 
@@ -189,18 +214,14 @@ class CanSimpleCodec:
         message = self._by_id.get(message_id)
         if message is None:
             return Rejected(can_id, "unknown_message")
-        if len(data) != FRAME_LENGTH:
+        if len(data) != message.length:
             return Rejected(can_id, "wrong_length")
         fast = self._fast.get(message_id)
         if fast is not None:
             values = fast.unpack(bytes(data))
             if not all(math.isfinite(v) for v in values):
                 return Rejected(can_id, "non_finite")
-            if message_id == MessageId.GET_ENCODER_ESTIMATES:
-                return EncoderEstimate(node_id, *values)
-            if message_id == MessageId.GET_IQ:
-                return IqFeedback(node_id, *values)
-            return TorqueCommand(node_id, *values)
+            return _FLOAT_MESSAGES[MessageId(message_id)](node_id, *values)
         s = message.decode(bytes(data), scaling=False, decode_choices=False)
         if any(isinstance(v, float) and not math.isfinite(v) for v in s.values()):
             return Rejected(can_id, "non_finite")
@@ -212,5 +233,7 @@ class CanSimpleCodec:
                 return AxisStateRequest(node_id, int(s["Axis_Requested_State"]))
             case MessageId.SET_CONTROLLER_MODE:
                 return ControllerModeRequest(node_id, int(s["Control_Mode"]), int(s["Input_Mode"]))
+            case MessageId.CLEAR_ERRORS:
+                return ClearErrorsRequest(node_id)
             case _:
                 return Rejected(can_id, "unknown_message")

@@ -64,6 +64,8 @@ SPECS = CAN_SPECS + [
     ParameterSpec("torque_offset_error", [0.0] * 10, "true B_id of Eq. 38 per drive minus drives.yaml's (N m)",
                   -10.0, 10.0, length=10),
     ParameterSpec("ground_truth_rate", 50.0, "rate of the ground-truth topics (Hz)", 0.1, 1000.0),
+    ParameterSpec("drive_velocity_gain", 1.5, "gain of the drives' own velocity loop (N m s/rad at the joint)",
+                  0.0, 100.0),
 ]
 MAX_CATCH_UP = 0.05
 """s: a longer stall of the executor is not integrated in one go (the plant would jump)."""
@@ -101,7 +103,8 @@ class FakeHardware(Node):
         self._emulators: dict[str, DriveBusEmulator] = {}
         for bus, channel in (("wheels", p["wheel_bus_channel"]), ("arm", p["arm_bus_channel"])):
             self._buses[bus] = open_bus(p["can_interface"], channel, layout.bitrate)
-            self._emulators[bus] = DriveBusEmulator(layout.on_bus(bus), codec, layout.command_timeout)
+            self._emulators[bus] = DriveBusEmulator(layout.on_bus(bus), codec, layout.command_timeout,
+                                                    p["drive_velocity_gain"])
         self._axes = [a for bus in ("wheels", "arm") for a in self._emulators[bus].axes]
         self._outbox: list[tuple[float, int, str, int, bytes]] = []
         self._sequence = 0
@@ -125,7 +128,9 @@ class FakeHardware(Node):
 
     def applied_torques(self) -> np.ndarray:
         """Joint torques the powered axes apply now, within the actuators' limits."""
-        tau = np.array([a.joint_torque() for a in self._axes])
+        s = self.plant.state
+        velocity = np.concatenate([s.wheel_rate, s.q_dot])
+        tau = np.array([a.joint_torque(v) for a, v in zip(self._axes, velocity, strict=True)])
         return np.clip(tau, -self._effort_limit, self._effort_limit)
 
     def _advance(self) -> None:
