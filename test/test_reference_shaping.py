@@ -1,0 +1,89 @@
+"""The controller's safety envelope: the constant-deceleration stop and the reference limiter, from first principles."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobmanip_ros.core.reference_limiter import ReferenceLimiter
+from mobmanip_ros.core.stopping import StoppingTrajectory
+
+DT = 0.004
+
+
+def test_stop_starts_at_the_state_and_rests_after_v0_squared_over_2a() -> None:
+    v0, a = np.array([2.0, -1.0, 0.0]), np.array([4.0, 2.0, 1.0])
+    stop = StoppingTrajectory(np.array([1.0, 0.5, -0.3]), v0, a)
+    s0 = stop.sample(0.0)
+    assert np.array_equal(s0.position, [1.0, 0.5, -0.3]) and np.array_equal(s0.velocity, v0)
+    assert stop.duration == pytest.approx(0.5)
+    end = stop.sample(10.0)
+    assert np.allclose(end.velocity, 0.0) and np.allclose(end.acceleration, 0.0)
+    assert np.allclose(end.position - s0.position, np.sign(v0) * v0**2 / (2 * a))
+
+
+def test_stop_velocity_is_the_derivative_of_its_position() -> None:
+    stop = StoppingTrajectory(np.zeros(2), np.array([1.5, -0.7]), np.array([3.0, 1.0]))
+    for t in np.linspace(0.01, 0.9, 25):
+        h = 1e-6
+        numeric = (stop.sample(t + h).position - stop.sample(t - h).position) / (2 * h)
+        assert np.allclose(numeric, stop.sample(t).velocity, atol=1e-5)
+        assert np.all(np.abs(stop.sample(t).velocity) <= np.abs([1.5, 0.7]) + 1e-12)
+
+
+def test_stop_refuses_a_zero_deceleration() -> None:
+    with pytest.raises(ValueError):
+        StoppingTrajectory(np.zeros(1), np.ones(1), np.zeros(1))
+
+
+def smooth_reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    w = 2.0
+    return (np.array([0.3 * np.sin(w * t), 0.1 * t]), np.array([0.3 * w * np.cos(w * t), 0.1]),
+            np.array([-0.3 * w * w * np.sin(w * t), 0.0]))
+
+
+def test_a_reference_within_the_envelope_passes_unchanged() -> None:
+    limiter = ReferenceLimiter(np.array([3.0, 3.0]), np.array([4.0, 4.0]))
+    p, v, _ = smooth_reference(0.0)
+    limiter.reset(p, v)
+    rng = np.random.default_rng(3)
+    t = 0.0
+    for _ in range(500):
+        t += DT * rng.uniform(0.5, 1.5)     # delivery jitter
+        p, v, a = smooth_reference(t)
+        out = limiter.step(p, v, a, DT)
+        assert not out.limited and out.excess == 0.0
+        assert np.array_equal(out.position, p) and np.array_equal(out.velocity, v)
+
+
+def test_a_step_is_followed_within_the_velocity_and_acceleration_limits_without_overshoot() -> None:
+    v_max, a_max = np.array([3.0]), np.array([4.0])
+    limiter = ReferenceLimiter(v_max, a_max)
+    limiter.reset(np.zeros(1), np.zeros(1))
+    target = np.array([1.0])
+    positions, velocities, excess = [], [], []
+    for _ in range(1000):
+        out = limiter.step(target, np.zeros(1), np.zeros(1), DT)
+        positions.append(out.position[0])
+        velocities.append(out.velocity[0])
+        excess.append(out.excess)
+        if not out.limited:
+            break
+    positions, velocities = np.array(positions), np.array(velocities)
+    accelerations = np.diff(np.concatenate([[0.0], velocities])) / DT
+    assert np.all(np.abs(velocities) <= v_max[0] + 1e-12)
+    assert np.all(np.abs(accelerations) <= a_max[0] + 1e-9)
+    assert positions.max() <= 1.0 + 1e-3                      # no overshoot
+    assert excess[0] == pytest.approx(1.0, abs=1e-3)         # the held-back part is reported
+    # Time-optimal bang-bang over 1 rad at 4 rad/s^2 takes 2 sqrt(1/4) = 1 s; the final exponential approach adds
+    # a few time constants.
+    assert 1.0 <= len(positions) * DT <= 2.0
+    assert not out.limited and out.position[0] == 1.0          # rejoined pass-through at the target
+
+
+def test_arming_far_from_the_reference_starts_at_the_measured_state() -> None:
+    limiter = ReferenceLimiter(np.full(3, 3.0), np.full(3, 4.0))
+    measured = np.array([0.2, -0.4, 1.0])
+    limiter.reset(measured, np.zeros(3))
+    out = limiter.step(measured + 0.2, np.zeros(3), np.zeros(3), DT)
+    assert out.limited
+    assert np.all(np.abs(out.position - measured) <= 4.0 * DT * DT + 1e-12)  # one acceleration-limited step
