@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from mobmanip_ros.nodes.bag_recorder import BagRecorder
 from mobmanip_ros.recording.bag_writer import BagWriter, RecordingError
 from mobmanip_ros.recording.msg_definitions import full_definition
-from mobmanip_ros.recording.recover import recover_bag, surviving_messages
+from mobmanip_ros.recording.recover import read_mcap, recover_bag
 from mobmanip_ros.ros.graph import RosGraph
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -127,7 +127,7 @@ def test_disk_full_is_reported_and_what_was_written_kept(tmp_path, monkeypatch) 
     assert writer.failed
     monkeypatch.undo()
     writer.close()
-    _, _, messages = surviving_messages(next((tmp_path / "bag").glob("*.mcap")))
+    messages = read_mcap(next((tmp_path / "bag").glob("*.mcap"))).messages
     assert len(messages) >= 300
 
 
@@ -160,7 +160,7 @@ def test_recorder_node_reports_a_full_disk_and_keeps_what_it_wrote(tmp_path, mon
                                            for s in msg.status)
         g.wait_for(reported, 5.0, "an ERROR diagnostic naming the full disk")
         monkeypatch.undo()
-    _, _, messages = surviving_messages(next(folder.glob("*.mcap")))
+    messages = read_mcap(next(folder.glob("*.mcap"))).messages
     assert len(messages) >= 40
 
 
@@ -201,13 +201,13 @@ def test_killed_recorder_loses_at_most_the_chunk_interval(tmp_path, how) -> None
     finally:
         node.destroy_node()
         context.try_shutdown()
-    _, _, messages = surviving_messages(next(folder.glob("*.mcap")))
+    messages = read_mcap(next(folder.glob("*.mcap"))).messages
     assert len(messages) > 0.5 * len(sent)
     last = max(m.log_time for m in messages) * 1e-9
     if how == "SIGKILL":
         assert not (folder / "metadata.yaml").exists()
         assert t_kill - last < interval + 0.3, f"lost {t_kill - last:.2f} s, more than the chunk interval"
-        recovered = recover_bag(folder)
+        recovered = recover_bag(folder).output
         got = read_with_rosbags(recovered)["/crash/joints"]
     else:
         assert (folder / "metadata.yaml").exists(), recorder.stderr.read().decode()[-2000:]
@@ -251,7 +251,7 @@ def test_killed_recorder_keeps_a_sparse_topic(tmp_path) -> None:
     finally:
         node.destroy_node()
         context.try_shutdown()
-    recovered = recover_bag(folder)
+    recovered = recover_bag(folder).output
     for read in (read_with_rosbags, read_with_mcap_ros2):
         got = read(recovered).get("/goal_pose", [])
         assert [(m.header.frame_id, m.pose.position.x, m.pose.position.y) for m in got] == \

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from mobmanip_ros.recording.recover import surviving_messages
+from mobmanip_ros.recording.recover import RecoveryError, read_mcap
 
 
 class BagContentError(ValueError):
@@ -27,10 +27,13 @@ def read_joint_states(folder: str | Path, topic: str, names: tuple[str, ...]
     without_effort = 0
     topics_seen: set[str] = set()
     for path in files:
-        _, channels, messages = surviving_messages(path)
-        topics_seen |= {c.topic for c in channels.values()}
-        ids = {i for i, c in channels.items() if c.topic == topic}
-        for m in messages:
+        try:
+            contents = read_mcap(path)
+        except RecoveryError as exc:
+            raise BagContentError(str(exc)) from exc
+        topics_seen |= {c.topic for c in contents.channels.values()}
+        ids = {i for i, c in contents.channels.items() if c.topic == topic}
+        for m in contents.messages:
             if m.channel_id not in ids:
                 continue
             msg = deserialize_message(m.data, JointState)

@@ -53,6 +53,8 @@ class TopicRecord:
     name: str
     type: str
     qos_profiles: str = ""
+    schema_encoding: str = "ros2msg"
+    schema_data: bytes = b""
     count: int = 0
 
 
@@ -99,18 +101,22 @@ class BagWriter:
         self._chunk_started_ns = None
         self._unflushed_since = None
 
-    def add_topic(self, name: str, type_name: str, qos_profiles: str = "") -> None:
-        """Declare a topic (before its first message); raises ``ValueError``/``FileNotFoundError`` if the
-        type's schema (its ``.msg`` file and those of its field types) cannot be assembled."""
-        full_definition(type_name)
-        self.topics.setdefault(name, TopicRecord(name, type_name, qos_profiles))
+    def add_topic(self, name: str, type_name: str, qos_profiles: str = "",
+                  schema: tuple[str, bytes] | None = None) -> None:
+        """Declare a topic (before its first message). ``schema`` is (encoding, text) as a bag carries it;
+        by default the ``ros2msg`` definition from the installed ``.msg`` files, and ``ValueError`` or
+        ``FileNotFoundError`` if those cannot be found."""
+        if name in self.topics:
+            return
+        encoding, data = schema or ("ros2msg", full_definition(type_name).encode())
+        self.topics[name] = TopicRecord(name, type_name, qos_profiles, encoding, data)
 
     def _channel(self, topic: TopicRecord) -> int:
         f = self._file
         if topic.name not in f.channels:
             if topic.type not in self._schemas:
                 self._schemas[topic.type] = f.writer.register_schema(
-                    name=topic.type, encoding="ros2msg", data=full_definition(topic.type).encode())
+                    name=topic.type, encoding=topic.schema_encoding, data=topic.schema_data)
             f.channels[topic.name] = f.writer.register_channel(
                 topic=topic.name, message_encoding="cdr", schema_id=self._schemas[topic.type],
                 metadata={"offered_qos_profiles": topic.qos_profiles})
