@@ -3,7 +3,10 @@
 Subscriptions are raw (the CDR bytes as DDS delivered them, as rosbag2 records them), with a QoS
 that matches every publisher (reliable and transient-local only when all publishers are); each
 topic's offered QoS goes into the metadata. With ``topics`` empty every topic is recorded, new ones
-picked up every ``discovery_period``. A steady-clock timer flushes the open chunk once its oldest
+picked up every ``discovery_period``. A type is imported only if the ament index lists it as an
+installed interface (``message_class``); a topic whose type is not, or whose schema cannot be
+assembled, is not recorded: the rejection is logged with its reason and counted in /diagnostics
+(WARN). A steady-clock timer flushes the open chunk once its oldest
 message is due, whether or not more messages arrive, so a sparse topic is on disk within
 ``max_chunk_interval`` too. SIGINT/SIGTERM close the bag and write metadata.yaml; after a SIGKILL,
 ``bag_recover`` rebuilds it from the complete chunks (at most ``max_chunk_interval`` lost).
@@ -12,11 +15,13 @@ from __future__ import annotations
 
 import datetime
 import importlib
+import re
 import threading
 from pathlib import Path
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
+from ament_index_python.resources import get_resource
+from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -45,10 +50,32 @@ SPECS = [
 ]
 
 
+MESSAGE_TYPE = re.compile(r"[A-Za-z][A-Za-z0-9_]*/msg/[A-Z][A-Za-z0-9]*")
+
+
+class UnknownMessageType(ValueError):
+    """A type name the recorder does not import; the message says why."""
+
+
 def message_class(type_name: str) -> type:
-    """The Python class of 'pkg/msg/Type'."""
-    package, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+    """The Python class of 'pkg/msg/Type', imported only once the ament index lists ``pkg`` as an installed
+    interface package (resource type ``rosidl_interfaces``) with ``msg/Type.msg``; else ``UnknownMessageType``."""
+    if not MESSAGE_TYPE.fullmatch(type_name):
+        raise UnknownMessageType(f"{type_name!r} is not a message type name (pkg/msg/Name)")
+    package, _, name = type_name.split("/")
+    try:
+        interfaces, _ = get_resource("rosidl_interfaces", package)
+    except LookupError:
+        raise UnknownMessageType(f"{package} is not an installed interface package (not in the ament index "
+                                 "as rosidl_interfaces)") from None
+    except OSError as exc:
+        raise UnknownMessageType(f"the ament index cannot be read: {exc}") from None
+    if f"msg/{name}.msg" not in interfaces.splitlines():
+        raise UnknownMessageType(f"{package} has no message {name} (the ament index lists no msg/{name}.msg)")
+    try:
+        return getattr(importlib.import_module(f"{package}.msg"), name)
+    except (ImportError, AttributeError) as exc:
+        raise UnknownMessageType(f"{package}'s Python type support lacks {name}: {exc}") from None
 
 
 def qos_yaml(infos) -> str:
@@ -83,6 +110,7 @@ class BagRecorder(Node):
                                                             p["split_duration"], p["fsync"]))
         self._lock = threading.Lock()
         self._recorded: dict[str, object] = {}
+        self._rejected: dict[str, str] = {}           # topic: why it is not recorded
         self._error: str | None = None
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(p["discovery_period"], self._discover)
@@ -104,11 +132,13 @@ class BagRecorder(Node):
             type_name = types[0]
             try:
                 msg_type = message_class(type_name)
-            except (AttributeError, ModuleNotFoundError, ValueError) as exc:
-                self.get_logger().warning(f"cannot record {name} ({type_name}): {exc}")
+                with self._lock:
+                    self.writer.add_topic(name, type_name, qos_yaml(infos))
+            except (ValueError, FileNotFoundError) as exc:       # UnknownMessageType, or no schema
+                self._rejected[name] = f"{type_name}: {exc}"
                 self._recorded[name] = None
+                self.get_logger().warning(f"not recording {name}: {self._rejected[name]}")
                 continue
-            self.writer.add_topic(name, type_name, qos_yaml(infos))
             self._recorded[name] = self.create_subscription(
                 msg_type, name, lambda data, topic=name: self._on_message(topic, data), subscription_qos(infos),
                 raw=True)
@@ -136,10 +166,16 @@ class BagRecorder(Node):
     def _publish_diagnostics(self) -> None:
         with self._lock:
             counts = {t.name: t.count for t in self.writer.topics.values()}
-        level = diagnostics.ERROR if self._error else diagnostics.OK
-        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
-            "bag_recorder", level, self._error or f"recording {len(counts)} topics to {self.folder}",
-            messages=sum(counts.values()), files=len(self.writer.files) + 1, folder=str(self.folder))))
+        rejected = dict(self._rejected)
+        level = diagnostics.ERROR if self._error else diagnostics.WARN if rejected else diagnostics.OK
+        summary = f"recording {len(counts)} topics to {self.folder}"
+        if rejected:
+            summary += f"; not recording {len(rejected)} whose type is unknown here: {', '.join(sorted(rejected))}"
+        status = diagnostics.status("bag_recorder", level, self._error or summary, messages=sum(counts.values()),
+                                    files=len(self.writer.files) + 1, folder=str(self.folder),
+                                    rejected_topics=len(rejected))
+        status.values += [KeyValue(key=f"rejected {topic}", value=why) for topic, why in sorted(rejected.items())]
+        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
 
     def destroy_node(self) -> None:
         with self._lock:

@@ -27,9 +27,14 @@ def split_type(type_name: str) -> tuple[str, str]:
 
 
 def msg_file(package: str, name: str) -> Path:
-    from ament_index_python.packages import get_package_share_directory
+    """``share/<package>/msg/<name>.msg``; ``FileNotFoundError`` if the package or the file is not installed."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
-    path = Path(get_package_share_directory(package)) / "msg" / f"{name}.msg"
+    try:
+        share = get_package_share_directory(package)
+    except PackageNotFoundError:
+        raise FileNotFoundError(f"no installed package {package} (for {package}/{name})") from None
+    path = Path(share) / "msg" / f"{name}.msg"
     if not path.is_file():
         raise FileNotFoundError(f"no message definition {path}")
     return path
