@@ -13,6 +13,8 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
 
     ``message_ids``: receive only these CAN Simple message ids (any node), filtered by python-can
     (in the kernel on socketcan), so a consumer is not woken for frames it does not use.
+    Error frames still arrive (python-can enables them on socketcan; they are bus health): their
+    arbitration id is an error class, so consumers pass ``msg.is_error_frame`` to ``FeedbackTracker.ingest``.
     """
     if interface in REFUSED_INTERFACES:
         raise ValueError(f"CAN interface {interface!r} multicasts on the host network; use socketcan or virtual")

@@ -2,8 +2,11 @@
 
 The pose integrates encoder position increments along constant-twist arcs
 (``core.odometry``); the twist comes from the drives' velocity estimates;
-stamps are the CAN frames' timestamps. odom -> base_link also goes on /tf
-where tf2_msgs is installed (every ROS install; not the test venv).
+stamps are the CAN frames' timestamps. A wheel whose drive was re-baselined
+(its position re-zeroed, ``FeedbackTracker``) contributes no increment to that
+sample: its increment restarts from the new position instead of integrating the
+jump. odom -> base_link also goes on /tf where tf2_msgs is installed (every ROS
+install; not the test venv).
 """
 from __future__ import annotations
 
@@ -25,14 +28,21 @@ try:
 except ImportError:  # the PyPI wheels ship no tf2_msgs
     TFMessage = None
 
+MAX_INITIAL_POSE = 1e4
+"""m and rad: bound of each initial_pose value (a site 10 km across; beyond it float32 consumers lose mm)."""
+MAX_VARIANCE = 1e9
+"""Bound of a covariance diagonal value: variances are >= 0, and 1e6 already marks an axis unobserved."""
+
 SPECS = [
     ParameterSpec("odom_frame", "odom", "frame of the integrated pose (REP 105)"),
     ParameterSpec("base_frame", "base_link", "platform frame (REP 105)"),
-    ParameterSpec("initial_pose", [0.0, 0.0, 0.0], "pose (x m, y m, yaw rad) at start and after reset", length=3),
+    ParameterSpec("initial_pose", [0.0, 0.0, 0.0], "pose (x m, y m, yaw rad) at start and after reset",
+                  -MAX_INITIAL_POSE, MAX_INITIAL_POSE, length=3),
     ParameterSpec("pose_covariance_diagonal", [1e-4, 1e-4, 1e6, 1e6, 1e6, 1e-3],
-                  "diagonal of the pose covariance (x y z roll pitch yaw); huge for the unobserved axes", length=6),
+                  "diagonal of the pose covariance (x y z roll pitch yaw); huge for the unobserved axes",
+                  0.0, MAX_VARIANCE, length=6),
     ParameterSpec("twist_covariance_diagonal", [1e-4, 1e-4, 1e6, 1e6, 1e6, 1e-3],
-                  "diagonal of the twist covariance", length=6),
+                  "diagonal of the twist covariance", 0.0, MAX_VARIANCE, length=6),
     ParameterSpec("publish_tf", True, "publish odom -> base_link on /tf when tf2_msgs is available"),
 ]
 
@@ -55,7 +65,8 @@ class WheelOdometry(CanFeedbackNode):
 
     def on_sample(self, sample: JointSample) -> None:
         if self._last_position is not None:
-            self.pose = integrate_wheel_increments(self.pose, sample.position - self._last_position, self.mecanum)
+            increment = np.where(sample.rebaselined, 0.0, sample.position - self._last_position)
+            self.pose = integrate_wheel_increments(self.pose, increment, self.mecanum)
         self._last_position = sample.position
         twist = self.mecanum.body_twist(sample.velocity)
         stamp = conversions.stamp_from_seconds(sample.stamp)

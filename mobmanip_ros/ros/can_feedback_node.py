@@ -4,8 +4,11 @@ python-can's notifier thread decodes every frame as it arrives and hands each
 complete sample to ``on_sample`` (publishing from that thread keeps the
 frame-to-message latency low). A timer checks freshness: a drive whose encoder
 frames stop for ``stale_timeout`` makes the node report STALE, and no sample is
-published until every drive reports again. ``/diagnostics`` carries the bus
-health: frames, rejected frames by reason, stale and faulted drives.
+published until every drive reports again. Implausible encoder estimates
+are rejected by the tracker against the joints' velocity limits (robot.yaml).
+``/diagnostics`` carries the bus health (frames, rejected frames by reason, re-baselined,
+stale and faulted drives) and the loop health of the samples against ``control_rate``
+(``ros.loop_health``; WARN when the rate is missed and nothing worse applies).
 """
 from __future__ import annotations
 
@@ -20,9 +23,10 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
-from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample
+from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
 from mobmanip_ros.hardware.protocol import CanSimpleCodec
 from mobmanip_ros.ros import diagnostics
+from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
 FEEDBACK_SPECS = [
@@ -43,7 +47,11 @@ class CanFeedbackNode(Node):
         for warning in check_bus_load(layout, self.params["control_rate"]):
             self.get_logger().warning(warning)
         self.bus_name = bus
-        self.tracker = FeedbackTracker(layout.on_bus(bus), CanSimpleCodec())
+        drives = layout.on_bus(bus)
+        self.tracker = FeedbackTracker(drives, CanSimpleCodec(), joint_velocity_limits(self.robot, drives),
+                                       feedback_period=1.0 / self.params["control_rate"])
+        self._loop = LoopMonitor(self.params["control_rate"])
+        self._reported = self.tracker.health()   # counters at the previous /diagnostics
         channel = self.params["wheel_bus_channel" if bus == "wheels" else "arm_bus_channel"]
         self._channel = channel
         self._bus = open_bus(self.params["can_interface"], channel, layout.bitrate)
@@ -66,6 +74,7 @@ class CanFeedbackNode(Node):
                                    is_error_frame=msg.is_error_frame):
                 with self._lock:
                     self.on_sample(self.tracker.take_sample())
+                self._loop.tick()
         except Exception as exc:  # noqa: BLE001 - the notifier thread must survive any bad frame
             self._callback_errors += 1
             self.get_logger().error(f"feedback frame 0x{msg.arbitration_id:x} failed: {exc!r}",
@@ -84,16 +93,34 @@ class CanFeedbackNode(Node):
         self._stale = stale
         health = self.tracker.health()
         faults = self.tracker.drive_faults()
+        loop = self._loop.report()
         rejected = sum(health.rejected.values())
+        new_rejected = health.rejected - self._reported.rejected
+        rebaselined = sorted(health.rebaselined - self._reported.rebaselined)
+        self._reported = health
+        if new_rejected:
+            self.get_logger().warning(f"{self.bus_name} feedback rejected: "
+                                      + ", ".join(f"{n} {r}" for r, n in sorted(new_rejected.items())),
+                                      throttle_duration_sec=1.0)
+        if rebaselined:
+            self.get_logger().warning(f"{self.bus_name} feedback re-baselined after a position discontinuity "
+                                      f"(drive reboot?): {', '.join(rebaselined)}")
         if stale:
             level, message = diagnostics.STALE, f"no feedback from {', '.join(stale)}"
         elif faults:
             level, message = diagnostics.ERROR, "; ".join(faults)
-        elif rejected or self._callback_errors:
-            level, message = diagnostics.WARN, f"{rejected} frames rejected"
+        elif new_rejected or rebaselined or self._callback_errors or loop.missing:
+            level = diagnostics.WARN
+            message = "; ".join(part for part in (
+                f"{sum(new_rejected.values())} frames rejected" if new_rejected else "",
+                f"re-baselined {', '.join(rebaselined)}" if rebaselined else "",
+                f"{self._callback_errors} callback errors" if self._callback_errors else "",
+                loop.summary() if loop.missing else "") if part)
         else:
             level, message = diagnostics.OK, "feedback fresh"
         values = {f"rejected_{k}": v for k, v in sorted(health.rejected.items())}
+        values.update({f"rebaselined_{k}": v for k, v in sorted(health.rebaselined.items())})
+        values.update(loop.values())
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
             f"{self.get_name()}: CAN {self.bus_name}", level, message, hardware_id=self._channel,
             frames=health.frames, rejected=rejected, stale_drives=",".join(stale), faults=";".join(faults),
