@@ -26,9 +26,9 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     return code, out, err
 
 
-def closed_bag(folder: Path) -> Path:
-    """A complete bag of COUNT JointStates (position i at T0 + i·DT) in many small zstd chunks; its file."""
-    writer = BagWriter(folder, StorageOptions(chunk_size=4096))
+def closed_bag(folder: Path, compression: str = "zstd") -> Path:
+    """A complete bag of COUNT JointStates (position i at T0 + i·DT) in many small chunks; its file."""
+    writer = BagWriter(folder, StorageOptions(chunk_size=4096, compression=compression))
     write_cdr(writer, COUNT, T0_NS, DT_NS)
     writer.close()
     return next(folder.glob("*.mcap"))
@@ -142,6 +142,21 @@ def test_a_damaged_chunk_costs_only_its_own_messages(tmp_path, capsys, where, ki
     for read in (read_with_rosbags, read_with_mcap_ros2):
         got = read(recovered)["/j"]
         assert [m.position[0] for m in got] == expected, read.__name__
+
+
+@pytest.mark.parametrize("compression", ["lz4", "none"])
+def test_a_damaged_chunk_is_found_whatever_the_compression(tmp_path, compression) -> None:
+    path = closed_bag(tmp_path / "bag", compression)
+    chunks = chunks_of(path)
+    bad = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    middle = bad.chunk_start_offset + bad.chunk_length // 2
+    data[middle:middle + 16] = bytes(b ^ 0xFF for b in data[middle:middle + 16])
+    path.write_bytes(bytes(data))
+    recovery = recover_bag(tmp_path / "bag")
+    assert [d.offset for d in recovery.damage] == [bad.chunk_start_offset]
+    for read in (read_with_rosbags, read_with_mcap_ros2):
+        assert [m.position[0] for m in read(recovery.output)["/j"]] == positions_outside([bad]), read.__name__
 
 
 def test_recovery_keeps_the_schemas_the_bag_carries(tmp_path) -> None:

@@ -117,11 +117,13 @@ def chunk_at(data: mmap.mmap, offset: int) -> Chunk | None:
 def chunk_records(chunk: Chunk) -> list[McapRecord]:
     """The records of ``chunk``; raises one of ``DECODE_ERRORS`` if it does not decompress or its CRC fails.
 
-    Decompression streams, so a damaged frame header cannot make it allocate the size it claims."""
+    Decompression stops one byte past the declared size, so damage cannot make it allocate more."""
+    limit = chunk.uncompressed_size + 1
     if chunk.compression == "zstd":
-        raw = zstandard.ZstdDecompressor().decompressobj().decompress(chunk.data)
+        with zstandard.ZstdDecompressor().stream_reader(chunk.data) as reader:
+            raw = reader.read(limit)
     elif chunk.compression == "lz4":
-        raw = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=chunk.uncompressed_size)
+        raw = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=limit)
     elif chunk.compression == "":
         raw = chunk.data
     else:
