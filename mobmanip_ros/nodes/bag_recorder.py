@@ -6,10 +6,10 @@ topic's offered QoS goes into the metadata. With ``topics`` empty every topic is
 picked up every ``discovery_period``. A type is imported only if the ament index lists it as an
 installed interface (``message_class``); a topic whose type is not, or whose schema cannot be
 assembled, is not recorded: the rejection is logged with its reason and counted in /diagnostics
-(WARN). A steady-clock timer flushes the open chunk once its oldest
-message is due, whether or not more messages arrive, so a sparse topic is on disk within
-``max_chunk_interval`` too. SIGINT/SIGTERM close the bag and write metadata.yaml; after a SIGKILL,
-``bag_recover`` rebuilds it from the complete chunks (at most ``max_chunk_interval`` lost).
+(WARN). A steady-clock timer flushes the open chunk once its oldest message is due, whether or not
+more messages arrive, so a sparse topic is on disk within ``max_chunk_interval`` too. SIGINT/SIGTERM
+close the bag and write metadata.yaml; after a SIGKILL, ``bag_recover`` rebuilds it from the complete
+chunks (at most ``max_chunk_interval`` lost).
 """
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ class BagRecorder(Node):
                 msg_type = message_class(type_name)
                 with self._lock:
                     self.writer.add_topic(name, type_name, qos_yaml(infos))
-            except (ValueError, FileNotFoundError) as exc:       # UnknownMessageType, or no schema
+            except (ValueError, OSError) as exc:       # UnknownMessageType, or no readable schema
                 self._rejected[name] = f"{type_name}: {exc}"
                 self._recorded[name] = None
                 self.get_logger().warning(f"not recording {name}: {self._rejected[name]}")

@@ -145,14 +145,13 @@ class BagWriter:
             elif (log_time_ns - self._chunk_started_ns) * 1e-9 >= self.options.max_chunk_interval:
                 self.flush()
 
-    def flush_older_than(self, age_s: float) -> bool:
-        """Flush if the oldest unflushed message was written ``age_s`` or more ago (wall time); whether it
-        did. Raises ``RecordingError`` once if the disk refuses it."""
+    def flush_older_than(self, age_s: float) -> None:
+        """Flush if the oldest unflushed message was written ``age_s`` or more ago (wall time); raises
+        ``RecordingError`` once if the disk refuses it."""
         if self.failed or self._unflushed_since is None or time.monotonic() - self._unflushed_since < age_s:
-            return False
+            return
         with self._stop_on_os_error():
             self.flush()
-        return True
 
     @contextmanager
     def _stop_on_os_error(self) -> Iterator[None]:
