@@ -139,7 +139,9 @@ def test_stop_brakes_at_once_and_enable_resumes() -> None:
         fake = g.nodes["fake_hardware"]
         assert g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request()).success
         assert g.nodes["hybrid_controller"].mode == "brake"       # the safe command went out with the reply
-        g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes), 0.1, "every drive idle")
+        g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes[4:]), 0.1, "every arm drive idle")
+        # The wheels, at rest here, are held at zero speed for the stop's settling time, then idle too.
+        g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes[:4]), 1.0, "every wheel drive idle")
         held = fake.plant.state.q.copy()
         time.sleep(0.5)
         np.testing.assert_allclose(fake.plant.state.q, held, atol=2e-3)
@@ -156,7 +158,7 @@ def test_stale_feedback_brakes_and_fresh_feedback_resumes() -> None:
         t_cut = time.monotonic()
         g.wait_for(lambda: controller.mode == "brake", 0.5, "brake on stale state")
         assert time.monotonic() - t_cut < controller.params["max_state_age"] + 0.1
-        g.wait_for(lambda: all(not a.powered for a in fake._axes), 0.5, "drives idle")
+        g.wait_for(lambda: all(not a.powered for a in fake._axes), 1.0, "drives idle")
         g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
         g.wait_for(lambda: controller.mode == "active", 2.0, "active on fresh state")
 

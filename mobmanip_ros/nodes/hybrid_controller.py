@@ -9,18 +9,27 @@ watchdog timer runs the cycle itself when feedback stops. The selected law
 clipped to the actuators' limits and sent as CAN Simple torque commands;
 /effort_command carries what was sent.
 
-Safety. The drives are enabled (torque mode, closed loop) only once the state
-and a reference are fresh. The controller falls back to a safe command within
-the same period when it cannot trust its inputs:
+Modes, and what the motors get in each (every change starts from the measured state):
 
-* reference missing or older than ``max_reference_age`` (state fresh): with
-  ``safe_mode: hold``, hold the pose it had (gravity plus a PD to it, wheels
-  damped to rest); with ``safe_mode: brake``, as below;
-* state older than ``max_state_age``, or a non-finite torque: brake, i.e. every
-  drive to IDLE (wheels unpowered, arm joints on their brakes);
-* ``~/stop`` (std_srvs/Trigger): brake, latched until ``~/enable``.
-It resumes by itself when fresh data returns (except after ``~/stop``), and
-brakes every drive when the node shuts down. Faults go to /diagnostics.
+* ``active``: the law tracks the reference, passed through ``core.reference_limiter`` (a step or a
+  rate beyond the actuators' velocity and the configured acceleration limits is slewed, and the excess
+  reported), started at the measured state on every arming.
+* ``hold`` (state fresh, reference missing or older than ``max_reference_age``, ``safe_mode: hold``):
+  gravity plus a PD to a constant-deceleration stop from the state at entry (``core.stopping``), so the
+  arm and the wheels come to rest where their motion naturally ends, with no step in the command.
+* ``brake`` (state stale, ``~/stop``, a refused input, or ``safe_mode: brake``): the arm drives go to
+  IDLE at once (their brakes hold), the wheel drives switch to velocity control and are ramped to
+  zero speed at ``wheel_stop_deceleration`` by their own velocity loop (which needs no host feedback),
+  then go IDLE: the platform stops instead of coasting.
+* ``fault`` (a drive reports an axis error or leaves closed loop while armed, or CAN sends fail for
+  ``max_failed_send_periods``): as brake, latched, with the reason per drive in /diagnostics.
+
+Leaving brake re-arms only after ``rearm_periods`` consecutive periods of trusted inputs (a flickering
+feedback cannot toggle the drives), with at most one axis-state request per drive and period.
+``~/stop`` latches brake; a fault latches itself; ``~/enable`` is the only way out of either: it sends
+Clear_Errors to every drive, then the controller re-arms as above. /hybrid_controller/tracking
+(std_msgs/Bool, latched) says whether the law tracks the reference, so the planner holds its reference
+at the measured pose otherwise. The node brakes every drive when it shuts down.
 """
 from __future__ import annotations
 
@@ -31,7 +40,9 @@ import can
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -45,19 +56,23 @@ from mobmanip_ros.core.controllers import (
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
 from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.reference_limiter import ReferenceLimiter
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import minimum_boundary_layer
+from mobmanip_ros.core.stopping import StoppingTrajectory
 from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
-from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample
-from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, MessageId
+from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
+from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, ControlMode, MessageId
 from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
 DEFAULT = ControllerSettings()
 G = DEFAULT.sliding
+TWO_PI = 2.0 * np.pi
 SPECS = CAN_SPECS + [
     ParameterSpec("mode", "hybrid", f"control law, one of {MODES}"),
     ParameterSpec("identified_parameters", "", "identified-arm YAML for the feed-forward; empty: nominal model"),
@@ -71,7 +86,7 @@ SPECS = CAN_SPECS + [
     ParameterSpec("boundary_layer", G.boundary_layer, "sat(s/Phi) boundary layer Phi (rad/s)", 1e-6, 100.0),
     ParameterSpec("epsilon", G.epsilon, "error below which sig(e)^rho turns linear (rad)", 1e-9, 1.0),
     ParameterSpec("smc_inertia_posture", list(DEFAULT.smc_inertia_posture),
-                  "arm posture whose inertia diagonal scales plain SMC (rad)", length=6),
+                  "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
     ParameterSpec("pid_kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10),
     ParameterSpec("pid_ki", list(DEFAULT.pid.ki), "PID K_i (N m/(rad s))", 0.0, 1e5, length=10),
     ParameterSpec("pid_kd", list(DEFAULT.pid.kd), "PID K_d (N m s/rad)", 0.0, 1e5, length=10),
@@ -79,16 +94,33 @@ SPECS = CAN_SPECS + [
                   length=10),
     ParameterSpec("max_state_age", 0.05, "state older than this (s) brakes the robot", 0.001, 10.0),
     ParameterSpec("max_reference_age", 0.05, "reference older than this (s) triggers the safe command", 0.001, 10.0),
-    ParameterSpec("safe_mode", "hold", "on a stale reference: hold (PD to the last pose) or brake"),
+    ParameterSpec("safe_mode", "hold", "on a stale reference: hold (stop, then PD to the pose) or brake"),
     ParameterSpec("hold_kp", [0.0] * 4 + [800.0, 800.0, 500.0, 100.0, 100.0, 60.0], "hold stiffness (N m/rad)",
                   0.0, 1e5, length=10),
     ParameterSpec("hold_kd", [1.0] * 4 + [80.0, 80.0, 50.0, 10.0, 10.0, 6.0], "hold damping (N m s/rad)",
                   0.0, 1e5, length=10),
+    ParameterSpec("wheel_stop_deceleration", 12.0, "wheel deceleration of every stop (rad/s^2; 1 m/s^2 at the rim)",
+                  0.1, 1000.0),
+    ParameterSpec("joint_stop_deceleration", 4.0, "arm joint deceleration of a hold's stop (rad/s^2)", 0.1, 1000.0),
+    ParameterSpec("reference_wheel_acceleration_limit", 16.0, "largest wheel reference acceleration the law "
+                  "tracks (rad/s^2; twice the planner's default)", 0.1, 1000.0),
+    ParameterSpec("reference_joint_acceleration_limit", 4.0, "largest arm joint reference acceleration the law "
+                  "tracks (rad/s^2; twice the planner's default)", 0.1, 1000.0),
+    ParameterSpec("rearm_periods", 25, "consecutive periods of trusted inputs before the drives re-arm", 1, 100000),
+    ParameterSpec("max_failed_send_periods", 5, "consecutive periods with a failed CAN send that make a fault",
+                  1, 100000),
     ParameterSpec("diagnostics_rate", 5.0, "rate of /diagnostics (Hz)", 0.1, 100.0),
     ParameterSpec("watchdog_rate", 50.0, "rate of the check that runs the safe command when feedback stops (Hz)",
                   1.0, 2000.0),
 ]
-BRAKE, HOLD, ACTIVE = "brake", "hold", "active"
+BRAKE, HOLD, ACTIVE, FAULT = "brake", "hold", "active", "fault"
+ARMED_MODES = (HOLD, ACTIVE)
+STOP_SETTLE = 0.2
+"""s the wheels are held at zero speed after their ramp ends, before they go IDLE."""
+ARMING_GRACE_HEARTBEATS = 2.5
+"""A drive's heartbeat this many heartbeat periods after it was armed must say CLOSED_LOOP_CONTROL."""
+STOP_REASON = "stopped by ~/stop; call ~/enable to resume"
+ARMING = "arming"
 
 
 class HybridControllerNode(Node):
@@ -113,23 +145,48 @@ class HybridControllerNode(Node):
         self.controller = self._make_controller(robot, combined)
         self.limits = np.concatenate([np.full(4, robot.platform.wheel_effort_limit), robot.arm.effort_limit])
         self.names = robot.actuator_names
+        velocity_limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
+        self.limiter = ReferenceLimiter(velocity_limits, np.concatenate([
+            np.full(4, p["reference_wheel_acceleration_limit"]), np.full(6, p["reference_joint_acceleration_limit"])]))
+        self._stop_deceleration = np.concatenate([np.full(4, p["wheel_stop_deceleration"]),
+                                                  np.full(6, p["joint_stop_deceleration"])])
+        self._hold_kp, self._hold_kd = np.array(p["hold_kp"]), np.array(p["hold_kd"])
         self._reference: tuple[ActuatorReference, float] | None = None
         self._codec = CanSimpleCodec()
         self._drives = layout.drives
+        self._channels = {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]}
         wanted = (MessageId.GET_ENCODER_ESTIMATES, MessageId.HEARTBEAT)
-        self._buses = {"wheels": open_bus(p["can_interface"], p["wheel_bus_channel"], layout.bitrate,
-                                          message_ids=wanted),
-                       "arm": open_bus(p["can_interface"], p["arm_bus_channel"], layout.bitrate, message_ids=wanted)}
-        self._trackers = {b: FeedbackTracker(layout.on_bus(b), self._codec) for b in self._buses}
+        self._buses = {b: open_bus(p["can_interface"], channel, layout.bitrate, message_ids=wanted)
+                       for b, channel in self._channels.items()}
+        self._trackers = {b: FeedbackTracker(layout.on_bus(b), self._codec,
+                                             joint_velocity_limits(robot, layout.on_bus(b)), feedback_period=self.dt)
+                          for b in self._buses}
         self._samples: dict[str, JointSample | None] = {"wheels": None, "arm": None}
+        self._arming_grace = ARMING_GRACE_HEARTBEATS / layout.heartbeat_rate
         self._lock = threading.RLock()
         self.mode = BRAKE
         self.reason = "waiting for state and reference"
-        self._latched = False
-        self._hold_position: np.ndarray | None = None
+        self._latch: str | None = None          # why brake or fault is latched until ~/enable
+        self._good_periods = 0
+        self._armed = {"wheels": False, "arm": False}       # drives asked for closed loop (wall time below)
+        self._armed_at = {"wheels": float("inf"), "arm": float("inf")}
+        self._errors_cleared_at = float("-inf")
+        self._drive_faults: dict[str, str] = {}
+        self._refusal = ""                       # the law refused its input last period
+        self._failed_send_periods = 0
+        self._send_failed = ""
+        self._stop: StoppingTrajectory | None = None       # the hold's stop, or the wheels' ramp in brake
+        self._stop_started = 0.0
+        self._last_state = (np.zeros(10), np.zeros(10))   # newest measured (positions, velocities)
         self._saturated = 0
+        self._limited_periods = 0
+        self._largest_excess = 0.0
         self._cycle_times: list[float] = []
+        self._loop = LoopMonitor(p["control_rate"])
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._effort_pub = self.create_publisher(JointState, "/effort_command", 10)
+        self._tracking_pub = self.create_publisher(Bool, "/hybrid_controller/tracking", latched)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointTrajectory, "/whole_body/reference", self._on_reference, 10)
         self.create_service(Trigger, "~/stop", self._on_stop)
@@ -137,6 +194,7 @@ class HybridControllerNode(Node):
         self._last_cycle = time.monotonic()
         self.create_timer(1.0 / p["watchdog_rate"], self._watchdog)
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
+        self._publish_tracking()
         self._notifiers = [can.Notifier(bus, [lambda msg, b=name: self._on_frame(b, msg)])
                            for name, bus in self._buses.items()]
         self.context.on_shutdown(self._stop_notifiers)
@@ -157,30 +215,41 @@ class HybridControllerNode(Node):
 
     # -- inputs ------------------------------------------------------------------------------------------------
     def _on_reference(self, msg: JointTrajectory) -> None:
-        if len(msg.points) != 1:
-            self.get_logger().warning(f"reference with {len(msg.points)} points ignored (need 1)",
-                                      throttle_duration_sec=1.0)
-            return
-        point = msg.points[0]
-        arrays = [conversions.ordered(msg.joint_names, values, self.names)
-                  for values in (point.positions, point.velocities, point.accelerations)]
-        if any(a is None or not np.all(np.isfinite(a)) for a in arrays):
-            self.get_logger().warning("reference with missing joints or non-finite values ignored",
-                                      throttle_duration_sec=1.0)
+        try:
+            if len(msg.points) != 1:
+                raise ValueError(f"{len(msg.points)} points (need 1)")
+            point = msg.points[0]
+            arrays = [conversions.ordered(msg.joint_names, values, self.names)
+                      for values in (point.positions, point.velocities, point.accelerations)]
+            if any(a is None or not np.isfinite(a).all() for a in arrays):
+                raise ValueError("missing joints or non-finite values")
+        except (ValueError, TypeError) as exc:
+            self.get_logger().warning(f"reference ignored: {exc}", throttle_duration_sec=1.0)
             return
         with self._lock:
             self._reference = (ActuatorReference(*arrays), time.monotonic())
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
-            self._latched = True
-            self._enter(BRAKE, "stopped by ~/stop; call ~/enable to resume")
-        response.success, response.message = True, self.reason
+            self._latch = STOP_REASON
+            self._cycle_locked(scheduled=False)    # the safe command goes out before the reply
+            response.success, response.message = True, f"{self.mode}: {self.reason}"
         return response
 
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._latched = False
-        response.success, response.message = True, "re-enabled: resumes on fresh state and reference"
+        """The one way out of a latched stop or fault: clear the drives' errors, re-arm on trusted inputs."""
+        with self._lock:
+            was = self._latch
+            self._latch = None
+            self._drive_faults = {}
+            self._failed_send_periods = 0
+            self._send({bus: [self._codec.encode_clear_errors(d.node_id) for d in self._drives if d.bus == bus]
+                        for bus in self._buses})
+            self._errors_cleared_at = time.time()
+            self._good_periods = 0
+        response.success = True
+        response.message = (f"re-enabled after: {was}; errors cleared, re-arms after {self.params['rearm_periods']} "
+                            "periods of fresh state and reference") if was else "not stopped: nothing to enable"
         self.get_logger().info(response.message)
         return response
 
@@ -191,31 +260,75 @@ class HybridControllerNode(Node):
                 try:
                     self._buses[bus].send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
                 except can.CanError as exc:
-                    self.get_logger().error(f"CAN send on {bus} failed: {exc}", throttle_duration_sec=1.0)
+                    self._send_failed = f"CAN send on {bus} failed: {exc}"
+                    self.get_logger().error(self._send_failed, throttle_duration_sec=1.0)
 
-    def _axis_frames(self, state: AxisState) -> dict[str, list[tuple[int, bytes]]]:
-        out: dict[str, list[tuple[int, bytes]]] = {"wheels": [], "arm": []}
+    def _arm(self, bus: str) -> None:
+        """Torque mode and closed loop for every drive of ``bus``."""
+        frames = []
         for d in self._drives:
-            if state == AxisState.CLOSED_LOOP_CONTROL:
-                out[d.bus].append(self._codec.encode_controller_mode(d.node_id))
-            out[d.bus].append(self._codec.encode_axis_state(d.node_id, state))
-        return out
+            if d.bus == bus:
+                frames += [self._codec.encode_controller_mode(d.node_id),
+                           self._codec.encode_axis_state(d.node_id, AxisState.CLOSED_LOOP_CONTROL)]
+        self._send({bus: frames})
+        self._armed[bus], self._armed_at[bus] = True, time.time()
 
-    def _enter(self, mode: str, reason: str) -> None:
-        if (mode, reason) != (self.mode, self.reason):
+    def _disarm(self, bus: str) -> None:
+        self._send({bus: [self._codec.encode_axis_state(d.node_id, AxisState.IDLE)
+                          for d in self._drives if d.bus == bus]})
+        self._armed[bus], self._armed_at[bus] = False, float("inf")
+
+    def _start_wheel_stop(self, now: float) -> None:
+        """Wheels to velocity control, ramped down from their last measured speed by their own loop."""
+        position, velocity = self._last_state
+        self._stop = StoppingTrajectory(position, np.concatenate([velocity[:4], np.zeros(6)]), self._stop_deceleration)
+        self._stop_started = now
+        self._send({"wheels": [self._codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL)
+                               for d in self._drives if d.bus == "wheels"]})
+        self._continue_wheel_stop(now)      # the first setpoint at once: the speed the wheels have
+
+    def _continue_wheel_stop(self, now: float) -> None:
+        """One period of the brake's wheel ramp; IDLE once the wheels have been at rest for STOP_SETTLE."""
+        if self._stop is None or not self._armed["wheels"]:
+            return
+        t = now - self._stop_started
+        if t > self._stop.duration + STOP_SETTLE:
+            self._disarm("wheels")
+            self._stop = None
+            return
+        speed = self._stop.sample(t).velocity
+        self._send({"wheels": [self._codec.encode_velocity(d.node_id, d.motor_turns(float(v)))
+                               for d, v in zip(self._drives[:4], speed[:4], strict=True)]})
+
+    def _enter(self, mode: str, reason: str, now: float) -> None:
+        """Change mode, starting the new one from the measured state (one transition per period at most)."""
+        if mode != self.mode or (reason != self.reason and not reason.startswith(ARMING)):
             if mode == ACTIVE:
                 self.get_logger().info(f"{mode}: {reason}")
             else:
                 self.get_logger().warning(f"{mode}: {reason}")
-        if mode == BRAKE and self.mode != BRAKE:
-            self._send(self._axis_frames(AxisState.IDLE))
-        elif mode != BRAKE and self.mode == BRAKE:
-            self._send(self._axis_frames(AxisState.CLOSED_LOOP_CONTROL))
-            self.controller.reset()
-        if mode == HOLD and self.mode != HOLD:
-            actuators = self._measured(time.time())
-            self._hold_position = None if actuators is None else actuators[0]
-        self.mode, self.reason = mode, reason
+        previous, self.mode, self.reason = self.mode, mode, reason
+        if mode == previous:
+            return
+        position, velocity = self._last_state
+        if mode in ARMED_MODES:
+            for bus in self._buses:
+                if previous not in ARMED_MODES or not self._armed[bus]:
+                    self._arm(bus)
+            if mode == ACTIVE:
+                self.controller.reset()
+                self.limiter.reset(position, velocity)
+                self._stop = None
+            else:
+                self._stop = StoppingTrajectory(position, velocity, self._stop_deceleration)
+                self._stop_started = now
+        else:
+            self._disarm("arm")
+            if self._armed["wheels"] and previous in ARMED_MODES:
+                self._start_wheel_stop(now)
+            elif self._armed["wheels"] and self._stop is None:
+                self._disarm("wheels")
+        self._publish_tracking()
 
     def _send_torques(self, torque: np.ndarray) -> None:
         frames: dict[str, list[tuple[int, bytes]]] = {"wheels": [], "arm": []}
@@ -223,12 +336,15 @@ class HybridControllerNode(Node):
             frames[d.bus].append(self._codec.encode_torque(d.node_id, d.motor_torque(float(tau))))
         self._send(frames)
 
+    def _publish_tracking(self) -> None:
+        self._tracking_pub.publish(Bool(data=self.mode == ACTIVE))
+
     def _on_frame(self, bus: str, msg: can.Message) -> None:
         """Notifier thread: decode feedback; a complete arm sample runs the control cycle."""
         try:
             tracker = self._trackers[bus]
             if tracker.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp, is_extended=msg.is_extended_id,
-                              is_remote=msg.is_remote_frame):
+                              is_remote=msg.is_remote_frame, is_error_frame=msg.is_error_frame):
                 self._samples[bus] = tracker.take_sample()
                 if bus == "arm":
                     self._cycle()
@@ -246,10 +362,26 @@ class HybridControllerNode(Node):
         for notifier in self._notifiers:
             notifier.stop()
 
-    def _hold_torque(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        target = self._hold_position if self._hold_position is not None else position
-        kp, kd = np.array(self.params["hold_kp"]), np.array(self.params["hold_kd"])
-        torque = kp * (target - position) - kd * velocity
+    def _check_drives(self, now_wall: float) -> None:
+        """Record a fault per drive that reports an axis error, or left closed loop while armed (heartbeats)."""
+        for bus, tracker in self._trackers.items():
+            drives = [d for d in self._drives if d.bus == bus]
+            for d, (joint, state, error, stamp) in zip(drives, tracker.axis_status(), strict=True):
+                if not stamp > self._errors_cleared_at:
+                    continue          # no heartbeat since the last Clear_Errors
+                where = f"{joint} ({self._channels[bus]}:{d.node_id})"
+                if error:
+                    self._drive_faults[joint] = f"{where}: axis error 0x{error:x}"
+                elif (self._armed[bus] and stamp > self._armed_at[bus] + self._arming_grace
+                      and state != AxisState.CLOSED_LOOP_CONTROL):
+                    self._drive_faults[joint] = f"{where}: left closed loop (axis state {state})"
+        if self._failed_send_periods >= self.params["max_failed_send_periods"]:
+            self._drive_faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self._send_failed}"
+
+    def _hold_torque(self, position: np.ndarray, velocity: np.ndarray, now: float) -> np.ndarray:
+        """Gravity plus a PD to the hold's stop, which starts at the state the hold began in."""
+        target = self._stop.sample(now - self._stop_started)
+        torque = self._hold_kp * (target.position - position) + self._hold_kd * (target.velocity - velocity)
         torque[4:] += self.arm.gravity(position[4:])
         return torque
 
@@ -262,60 +394,125 @@ class HybridControllerNode(Node):
         with self._lock:
             self._cycle_locked()
 
-    def _cycle_locked(self) -> None:
+    def _wanted_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
+        if self._drive_faults:
+            return FAULT, "; ".join(self._drive_faults.values()) + "; call ~/enable to clear and re-arm"
+        if self._latch:
+            return BRAKE, self._latch
+        if self._refusal:
+            return BRAKE, self._refusal
+        if not state_fresh:
+            return BRAKE, "measured state missing or stale"
+        if not reference_fresh and self.params["safe_mode"] == BRAKE:
+            return BRAKE, "reference missing or stale"
+        if not reference_fresh:
+            return HOLD, "reference missing or stale"
+        return ACTIVE, f"tracking ({self.params['mode']})"
+
+    def _cycle_locked(self, scheduled: bool = True) -> None:
         start = time.perf_counter()
-        self._last_cycle = time.monotonic()
-        actuators = self._measured(time.time())
-        state_fresh = actuators is not None
         now = time.monotonic()
+        elapsed = min(max(now - self._last_cycle, 1e-4), 4.0 * self.dt)
+        self._last_cycle = now
+        if scheduled:
+            self._loop.tick(now)
+        now_wall = time.time()
+        actuators = self._measured(now_wall)
+        if actuators is not None:
+            self._last_state = actuators
         reference_fresh = self._reference is not None and now - self._reference[1] <= self.params["max_reference_age"]
+        self._failed_send_periods = self._failed_send_periods + 1 if self._send_failed else 0
+        self._send_failed = ""
+        self._check_drives(now_wall)
+        mode, reason = self._wanted_mode(actuators is not None, reference_fresh)
+        if mode not in ARMED_MODES:
+            self._good_periods = 0
+        elif self.mode not in ARMED_MODES:
+            self._good_periods += 1
+            needed = self.params["rearm_periods"]
+            if self._good_periods < needed:
+                mode, reason = self.mode, f"{ARMING}: inputs trusted for {self._good_periods} of {needed} periods"
+        changed = mode != self.mode
+        self._enter(mode, reason, now)
+        if mode == BRAKE:
+            self._refusal = ""
         torque = np.zeros(10)
-        if self._latched:
-            self._enter(BRAKE, "stopped by ~/stop; call ~/enable to resume")
-        elif not state_fresh:
-            self._enter(BRAKE, "measured state missing or stale")
-        elif not reference_fresh and self.params["safe_mode"] == BRAKE:
-            self._enter(BRAKE, "reference missing or stale")
-        else:
-            position, velocity = actuators
-            if reference_fresh:
-                try:
-                    out = self.controller.compute(ActuatorState(position, velocity), self._reference[0], self.dt)
-                    torque = out.torque
-                    mode, reason = ACTIVE, f"tracking ({self.params['mode']})"
-                except ValueError as exc:
-                    torque, mode, reason = np.full(10, np.nan), BRAKE, f"controller refused its input: {exc}"
-            else:
-                torque, mode, reason = self._hold_torque(position, velocity), HOLD, "reference missing or stale"
-            if not np.all(np.isfinite(torque)):
-                self._enter(BRAKE, reason if mode == BRAKE else "non-finite torque")
-                torque = np.zeros(10)
-            else:
-                self._enter(mode, reason)
-                torque, clipped = saturate(torque, self.limits)
-                self._saturated += clipped
-                self._send_torques(torque)
+        if mode in ARMED_MODES:
+            torque = self._armed_torque(actuators, now, elapsed)
+        elif not changed:
+            self._continue_wheel_stop(now)
         self._effort_pub.publish(conversions.joint_state(self.get_clock().now().to_msg(), self.names,
                                                          effort=torque))
         self._cycle_times.append(time.perf_counter() - start)
 
+    def _armed_torque(self, actuators: tuple[np.ndarray, np.ndarray], now: float, elapsed: float) -> np.ndarray:
+        """The period's torque in hold or active, sent; brakes instead (from the next period) if it is unusable."""
+        position, velocity = actuators
+        try:
+            if self.mode == ACTIVE:
+                wanted = self._reference[0]
+                limited = self.limiter.step(wanted.position, wanted.velocity, wanted.acceleration, elapsed)
+                if limited.limited:
+                    self._limited_periods += 1
+                    self._largest_excess = max(self._largest_excess, limited.excess)
+                torque = self.controller.compute(ActuatorState(position, velocity), ActuatorReference(
+                    limited.position, limited.velocity, limited.acceleration), self.dt).torque
+            else:
+                torque = self._hold_torque(position, velocity, now)
+        except ValueError as exc:
+            return self._refuse(f"controller refused its input: {exc}")
+        if not np.isfinite(torque).all():
+            return self._refuse("non-finite torque")
+        torque, clipped = saturate(torque, self.limits)
+        self._saturated += clipped
+        self._send_torques(torque)
+        return torque
+
+    def _refuse(self, reason: str) -> np.ndarray:
+        """The law cannot be trusted with this input: zero torque now, brake from the next period (one transition
+        per period), re-arm after the debounce as after stale data."""
+        self._refusal = reason
+        torque = np.zeros(10)
+        self._send_torques(torque)
+        return torque
+
     def _publish_diagnostics(self) -> None:
-        times = np.array(self._cycle_times[-500:]) * 1e3
-        self._cycle_times = self._cycle_times[-500:]
-        faults = [f for t in self._trackers.values() for f in t.drive_faults()]
-        level = {ACTIVE: diagnostics.OK, HOLD: diagnostics.WARN, BRAKE: diagnostics.WARN}[self.mode]
-        if faults:
-            level = diagnostics.ERROR
-        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
-            "hybrid_controller", level, f"{self.mode}: {self.reason}", mode=self.mode, law=self.params["mode"],
-            saturated=self._saturated, latched=self._latched, drive_faults=";".join(faults),
-            cycle_ms_median=f"{np.median(times):.3f}" if times.size else "nan",
-            cycle_ms_max=f"{times.max():.3f}" if times.size else "nan")))
+        with self._lock:
+            times = np.array(self._cycle_times[-500:]) * 1e3
+            self._cycle_times = []
+            loop = self._loop.report()
+            stamp = self.get_clock().now().to_msg()
+            level = {ACTIVE: diagnostics.OK, HOLD: diagnostics.WARN, BRAKE: diagnostics.WARN,
+                     FAULT: diagnostics.ERROR}[self.mode]
+            message = f"{self.mode}: {self.reason}"
+            if loop.missing and self.mode in ARMED_MODES:
+                level, message = max(level, diagnostics.WARN), f"{message}; {loop.summary()}"
+            statuses = [diagnostics.status(
+                "hybrid_controller", level, message, mode=self.mode, law=self.params["mode"],
+                saturated=self._saturated, latched=self._latch or "",
+                drive_faults=";".join(self._drive_faults.values()),
+                reference_limited_periods=self._limited_periods,
+                reference_largest_excess=f"{self._largest_excess:.4f}",
+                cycle_ms_median=f"{np.median(times):.3f}" if times.size else "nan",
+                cycle_ms_max=f"{times.max():.3f}" if times.size else "nan", **loop.values())]
+            self._largest_excess = 0.0
+            for bus, tracker in self._trackers.items():
+                drives = [d for d in self._drives if d.bus == bus]
+                for d, (joint, state, error, _stamp) in zip(drives, tracker.axis_status(), strict=True):
+                    fault = self._drive_faults.get(joint)
+                    statuses.append(diagnostics.status(
+                        f"hybrid_controller: drive {joint}", diagnostics.ERROR if fault else diagnostics.OK,
+                        fault or "ok", hardware_id=f"{self._channels[bus]}:{d.node_id}", axis_state=state,
+                        axis_error=f"0x{error:x}", armed=self._armed[bus]))
+        self._diagnostics_pub.publish(diagnostics.array(stamp, *statuses))
+        self._publish_tracking()
 
     def destroy_node(self) -> None:
         """Brake every drive before going away."""
         self._stop_notifiers()
-        self._send(self._axis_frames(AxisState.IDLE))
+        with self._lock:
+            for bus in self._buses:
+                self._disarm(bus)
         for bus in self._buses.values():
             bus.shutdown()
         super().destroy_node()
