@@ -209,8 +209,12 @@ def test_bad_plausibility_settings_are_refused(wheels) -> None:
 
 FLOAT32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
 RAW_FRAME = st.tuples(st.integers(0, 0x7FF), st.binary(max_size=10), st.booleans(), st.booleans(), st.booleans())
-ENCODER_FRAME = st.tuples(FLOAT32, FLOAT32)
-STEP = st.tuples(st.one_of(RAW_FRAME, ENCODER_FRAME), st.floats(-PERIOD, 0.1))   # frame, stamp advance (s)
+# Motor turns and turns/s: anything, near a small range (so frames are accepted), or a few absurd values that
+# repeat (so drives jump and get re-baselined).
+ENCODER_FRAME = st.tuples(st.one_of(FLOAT32, st.floats(-1.0, 1.0, width=32), st.sampled_from([1e6, -50.0])),
+                          st.one_of(FLOAT32, st.floats(-0.5, 0.5, width=32)))
+# A frame, the stamp advance before it (s) and how many times it comes in a row.
+STEP = st.tuples(st.one_of(RAW_FRAME, ENCODER_FRAME), st.floats(-PERIOD, 0.1), st.integers(1, 6))
 
 
 @settings(max_examples=300, deadline=None)
@@ -221,9 +225,10 @@ def test_fuzzed_frames_never_raise_nor_make_an_implausible_sample(steps, gear_ra
     limit = 3.0
     drive = DriveSpec("joint", "arm", 5, gear_ratio, 3.8, 0.0)
     tracker = tracker_for((drive,), limit)
-    stamp, previous = 0.0, None
-    for frame, advance in steps:
+    stamp, previous, frames = 0.0, None, 0
+    for frame, advance, _ in (step for step in steps for _ in range(step[2])):
         stamp += advance
+        frames += 1
         if len(frame) == 2:
             position, velocity = frame
             raw = arbitration_id(drive.node_id, MessageId.GET_ENCODER_ESTIMATES), struct.pack("<ff", position,
@@ -242,5 +247,4 @@ def test_fuzzed_frames_never_raise_nor_make_an_implausible_sample(steps, gear_ra
             elapsed = max(sample.stamp - previous.stamp, PERIOD)
             assert abs(p - previous.position[0]) <= FACTOR * limit * elapsed + NOISE_ALLOWANCE
         previous = sample
-    health = tracker.health()
-    assert health.frames == len(steps)
+    assert tracker.health().frames == frames
