@@ -3,21 +3,34 @@
 Each node lists ``ParameterSpec`` rows; ``declare`` registers them with
 descriptors (type, description, range) and returns the values as a plain
 dict. Defaults live in ``config/<node>.yaml``; the table's defaults only make
-a node start without a params file.
+a node start without a params file. Every rejected value (wrong type, out of
+range, NaN or infinity, wrong length) is a ``ConfigError`` naming the node,
+the parameter, the value and what is allowed.
 """
 from __future__ import annotations
 
+import math
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterUninitializedException,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.resources import config_file
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_TYPE_NAMES = {bool: "boolean", int: "integer", float: "finite float", str: "string"}
+_REJECTED = (InvalidParameterTypeException, InvalidParameterValueException, ParameterUninitializedException)
+"""What rclpy raises when a declared value does not fit its descriptor."""
 
 
 @dataclass(frozen=True)
@@ -30,11 +43,20 @@ class ParameterSpec:
     length: int | None = None        # required length of an array parameter
     array_of: type | None = None     # element type of an array parameter (for an empty default)
 
+    @property
+    def is_list(self) -> bool:
+        return isinstance(self.default, (list, tuple))
+
+    @property
+    def element_type(self) -> type:
+        """The type of the value, or of each element of an array parameter."""
+        return (self.array_of or type(self.default[0])) if self.is_list else type(self.default)
+
     def descriptor(self) -> ParameterDescriptor:
-        if isinstance(self.default, (list, tuple)):
-            element = self.array_of or type(self.default[0])
+        if self.is_list:
             kind = {float: ParameterType.PARAMETER_DOUBLE_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
-                    str: ParameterType.PARAMETER_STRING_ARRAY, bool: ParameterType.PARAMETER_BOOL_ARRAY}[element]
+                    str: ParameterType.PARAMETER_STRING_ARRAY,
+                    bool: ParameterType.PARAMETER_BOOL_ARRAY}[self.element_type]
         else:
             kind = _TYPES[type(self.default)]
         text = self.description + (f" ({self.length} values)" if self.length else "")
@@ -45,27 +67,64 @@ class ParameterSpec:
             d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)]
         return d
 
+    def allowed(self) -> str:
+        """What the parameter accepts, in words: 'a list of 3 finite floats, each in [0.0, 1.0]'."""
+        kind = _TYPE_NAMES[self.element_type]
+        if self.is_list:
+            text = f"a list of {self.length if self.length is not None else 'any number of'} {kind}s"
+        else:
+            text = f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}"
+        if self.low is not None:
+            text += f"{', each' if self.is_list else ''} in [{self.low}, {self.high}]"
+        return text
+
+    def accepts(self, value: Any) -> bool:
+        """Whether a value of the declared type is finite, in range and of the required length."""
+        items = list(value) if self.is_list else [value]
+        if self.is_list and self.length is not None and len(items) != self.length:
+            return False
+        if any(isinstance(v, float) and not math.isfinite(v) for v in items):
+            return False
+        return self.low is None or all(self.low <= v <= self.high for v in items)
+
+    def rejection(self, node: str, value: Any) -> ConfigError:
+        """The error for ``value``: node, parameter, value and what is allowed."""
+        items = value if isinstance(value, list) else [value]
+        hint = ""
+        if self.element_type is float and any(type(v) is int for v in items):
+            hint = " (write floats with a decimal point: 8.0, not 8)"
+        return ConfigError(f"{node}: parameter {self.name} = {value!r} is not allowed: "
+                           f"expected {self.allowed()}{hint}")
+
+
+def _requested_value(node: Node, spec: ParameterSpec) -> Any:
+    """The value rclpy refused: the override (command line, params file) if any, else the table default.
+
+    rclpy's exceptions carry it only inside their text, so this reads rclpy's own override table."""
+    override = node._parameter_overrides.get(spec.name)
+    value = spec.default if override is None else override.value
+    return list(value) if isinstance(value, (tuple, array)) else value
+
 
 def declare(node: Node, specs: list[ParameterSpec]) -> dict[str, Any]:
-    """Declare every spec on ``node``; returns name -> value. Raises ValueError naming a bad parameter."""
+    """Declare every spec on ``node``; returns name -> value. Raises ConfigError naming a refused value."""
     values: dict[str, Any] = {}
     for spec in specs:
         descriptor = spec.descriptor()
-        if isinstance(spec.default, (list, tuple)) and not spec.default:
-            # An empty list would be typed BYTE_ARRAY; declare by type and read "unset" as empty.
-            value = node.declare_parameter(spec.name, Parameter.Type(descriptor.type), descriptor).value
-            value = [] if value is None else value
-        else:
-            default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
-            value = node.declare_parameter(spec.name, default, descriptor).value
-        if isinstance(spec.default, (list, tuple)):
+        try:
+            if spec.is_list and not spec.default:
+                # An empty list would be typed BYTE_ARRAY; declare by type and read "unset" as empty.
+                value = node.declare_parameter(spec.name, Parameter.Type(descriptor.type), descriptor).value
+                value = [] if value is None else value
+            else:
+                default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+                value = node.declare_parameter(spec.name, default, descriptor).value
+        except _REJECTED as exc:
+            raise spec.rejection(node.get_name(), _requested_value(node, spec)) from exc
+        if spec.is_list:
             value = list(value)
-            if spec.length is not None and len(value) != spec.length:
-                raise ValueError(f"{node.get_name()}: parameter {spec.name} needs {spec.length} values, "
-                                 f"got {len(value)}")
-            if spec.low is not None and any(not spec.low <= v <= spec.high for v in value):
-                raise ValueError(f"{node.get_name()}: parameter {spec.name} values must lie in "
-                                 f"[{spec.low}, {spec.high}], got {value}")
+        if not spec.accepts(value):
+            raise spec.rejection(node.get_name(), value)
         values[spec.name] = value
     return values
 
