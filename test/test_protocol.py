@@ -102,7 +102,9 @@ def test_fuzzed_frames_never_raise(can_id, data, extended, remote) -> None:
     if isinstance(result, Rejected):
         assert result.reason in REJECT_REASONS
     else:
-        assert len(data) == 8 and not extended and not remote
+        # ODrive's table: Clear_Errors is 1 byte, every other message here 8.
+        assert len(data) == (1 if (can_id & 0x1F) == MessageId.CLEAR_ERRORS else 8)
+        assert not extended and not remote
         assert all(math.isfinite(v) for v in vars(result).values() if isinstance(v, float))
 
 
