@@ -1,4 +1,5 @@
-"""Test-only helpers on top of ``mobmanip_ros.ros.graph``: a stand-in controller on a virtual bus."""
+"""Test-only helpers on top of ``mobmanip_ros.ros.graph``: the sim composition, a stand-in controller on a
+virtual bus, and a reference publisher that plays a profile instead of the planner."""
 from __future__ import annotations
 
 import threading
@@ -7,13 +8,64 @@ from collections.abc import Callable
 
 import can
 import numpy as np
+from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample
 from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec
-from mobmanip_ros.ros.graph import RosGraph
+from mobmanip_ros.nodes.sim import STACK
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros import conversions
+from mobmanip_ros.ros.graph import RosGraph, params_from_file
 
-__all__ = ["BusDriver", "RosGraph", "wheel_twist_tracker"]
+__all__ = ["BusDriver", "ReferenceFeed", "RosGraph", "sim_graph", "wheel_twist_tracker"]
+
+Profile = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def sim_graph(stack=STACK, per_node: dict[str, dict] | None = None, **overrides) -> RosGraph:
+    """The nodes of ``stack`` composed as ``sim`` composes them (config/sim.yaml), with ``overrides`` for all."""
+    common, sections = params_from_file(str(config_file("sim.yaml")))
+    for key in ("wheel_bus_channel", "arm_bus_channel"):
+        common.pop(key)         # each graph's own virtual channels (RosGraph.channels), so tests can join them
+    common.update(overrides)
+    for name, values in (per_node or {}).items():
+        sections.setdefault(name, {}).update(values)
+    return RosGraph(list(stack), common, sections)
+
+
+class ReferenceFeed:
+    """Publishes /whole_body/reference from the probe, ``profile(t)`` = (positions, velocities, accelerations) of
+    the 10 actuators with t in s since ``play``, at ``rate`` Hz from its own thread, while playing."""
+
+    def __init__(self, g: RosGraph, names: tuple[str, ...], profile: Profile, rate: float = 100.0) -> None:
+        self._g, self._names, self._profile, self._period = g, names, profile, 1.0 / rate
+        self._publisher = g.probe.create_publisher(JointTrajectory, "/whole_body/reference", 10)
+        self._playing = threading.Event()
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def play(self, profile: Profile | None = None) -> None:
+        """Start (or restart, with a new profile) from t = 0."""
+        self._profile = profile or self._profile
+        self._t0 = time.monotonic()
+        self._playing.set()
+
+    def pause(self) -> None:
+        self._playing.clear()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period):
+            if self._playing.is_set():
+                position, velocity, acceleration = self._profile(time.monotonic() - self._t0)
+                self._publisher.publish(conversions.trajectory_point_reference(
+                    self._g.probe.get_clock().now().to_msg(), self._names, position, velocity, acceleration))
 
 
 class BusDriver:

@@ -8,25 +8,17 @@ import pinocchio as pin
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from harness import sim_graph
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.hardware.protocol import AxisState
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
-from mobmanip_ros.nodes.sim import STACK
-from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
-from mobmanip_ros.ros.graph import RosGraph, params_from_file
+from mobmanip_ros.ros.graph import RosGraph
 
 STATUS = "/whole_body/status"
-
-
-def sim_graph(stack=STACK, **overrides) -> RosGraph:
-    common, per_node = params_from_file(str(config_file("sim.yaml")))
-    common.update(overrides)
-    g = RosGraph(list(stack), common, per_node)
-    return g
 
 
 def status_value(g: RosGraph, key: str) -> str | None:

@@ -29,7 +29,7 @@ from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
-from mobmanip_ros.hardware.protocol import CanSimpleCodec
+from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 from mobmanip_ros.sim.disturbances import SlipSchedule
@@ -133,6 +133,21 @@ class FakeHardware(Node):
         tau = np.array([a.joint_torque(v) for a, v in zip(self._axes, velocity, strict=True)])
         return np.clip(tau, -self._effort_limit, self._effort_limit)
 
+    def _velocity_loops(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(gain, target) of the axes whose velocity loop the plant integrates implicitly (a real drive closes it
+        at kHz, far inside one of these steps, where an explicit loop on a wheel's spin inertia would oscillate).
+        An axis whose loop would exceed its effort limit applies the clipped torque of ``tau`` instead."""
+        gain, target = np.zeros(10), np.zeros(10)
+        for i, axis in enumerate(self._axes):
+            if (axis.powered and axis.control_mode == ControlMode.VELOCITY_CONTROL
+                    and abs(axis.joint_torque(self._velocity_now(i))) < self._effort_limit[i]):
+                gain[i], target[i] = axis.velocity_gain, axis.drive.joint_velocity(axis.velocity_setpoint)
+        return gain, target
+
+    def _velocity_now(self, i: int) -> float:
+        s = self.plant.state
+        return float(s.wheel_rate[i] if i < 4 else s.q_dot[i - 4])
+
     def _advance(self) -> None:
         """Integrate the plant up to now under the torques applied since the last advance (lock held)."""
         now = time.monotonic()
@@ -144,7 +159,8 @@ class FakeHardware(Node):
         braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
         tau = self.applied_torques()
-        self.plant.step(tau, dt, self._slip_now, braked)
+        loop = self._velocity_loops(tau)
+        self.plant.step(np.where(loop[0] > 0, 0.0, tau), dt, self._slip_now, braked, loop)
         self._torque_integral += tau * dt
         self._torque_time += dt
 

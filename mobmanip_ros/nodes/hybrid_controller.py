@@ -173,12 +173,15 @@ class HybridControllerNode(Node):
         self._errors_cleared_at = float("-inf")
         self._drive_faults: dict[str, str] = {}
         self._refusal = ""                       # the law refused its input last period
+        self._law_sample_stamp = float("nan")    # the arm sample the law last ran on
         self._failed_send_periods = 0
-        self._send_failed = ""
+        self._send_failed = ""                  # this period's failed send, if any
+        self._last_send_error = ""
         self._stop: StoppingTrajectory | None = None       # the hold's stop, or the wheels' ramp in brake
         self._stop_started = 0.0
         self._last_state = (np.zeros(10), np.zeros(10))   # newest measured (positions, velocities)
         self._saturated = 0
+        self.callback_errors = 0                 # exceptions caught in the notifier callback (a bug if not 0)
         self._limited_periods = 0
         self._largest_excess = 0.0
         self._cycle_times: list[float] = []
@@ -239,7 +242,7 @@ class HybridControllerNode(Node):
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """The one way out of a latched stop or fault: clear the drives' errors, re-arm on trusted inputs."""
         with self._lock:
-            was = self._latch
+            was = self._latch or "; ".join(self._drive_faults.values())
             self._latch = None
             self._drive_faults = {}
             self._failed_send_periods = 0
@@ -260,7 +263,7 @@ class HybridControllerNode(Node):
                 try:
                     self._buses[bus].send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
                 except can.CanError as exc:
-                    self._send_failed = f"CAN send on {bus} failed: {exc}"
+                    self._send_failed = self._last_send_error = f"CAN send on {bus} failed: {exc}"
                     self.get_logger().error(self._send_failed, throttle_duration_sec=1.0)
 
     def _arm(self, bus: str) -> None:
@@ -349,6 +352,7 @@ class HybridControllerNode(Node):
                 if bus == "arm":
                     self._cycle()
         except Exception as exc:  # noqa: BLE001 - the notifier thread must survive; the watchdog brakes
+            self.callback_errors += 1
             self.get_logger().error(f"control cycle failed: {exc!r}", throttle_duration_sec=1.0)
 
     def _measured(self, now: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -376,7 +380,7 @@ class HybridControllerNode(Node):
                       and state != AxisState.CLOSED_LOOP_CONTROL):
                     self._drive_faults[joint] = f"{where}: left closed loop (axis state {state})"
         if self._failed_send_periods >= self.params["max_failed_send_periods"]:
-            self._drive_faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self._send_failed}"
+            self._drive_faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self._last_send_error}"
 
     def _hold_torque(self, position: np.ndarray, velocity: np.ndarray, now: float) -> np.ndarray:
         """Gravity plus a PD to the hold's stop, which starts at the state the hold began in."""
@@ -438,6 +442,11 @@ class HybridControllerNode(Node):
             self._refusal = ""
         torque = np.zeros(10)
         if mode in ARMED_MODES:
+            # The law runs on new samples only: a watchdog cycle between samples would extrapolate nothing and
+            # push on an error that grows only because the state is old (the drives keep the last command).
+            if self._samples["arm"].stamp == self._law_sample_stamp:
+                return
+            self._law_sample_stamp = self._samples["arm"].stamp
             torque = self._armed_torque(actuators, now, elapsed)
         elif not changed:
             self._continue_wheel_stop(now)
@@ -489,7 +498,7 @@ class HybridControllerNode(Node):
                 level, message = max(level, diagnostics.WARN), f"{message}; {loop.summary()}"
             statuses = [diagnostics.status(
                 "hybrid_controller", level, message, mode=self.mode, law=self.params["mode"],
-                saturated=self._saturated, latched=self._latch or "",
+                saturated=self._saturated, latched=self._latch or "", callback_errors=self.callback_errors,
                 drive_faults=";".join(self._drive_faults.values()),
                 reference_limited_periods=self._limited_periods,
                 reference_largest_excess=f"{self._largest_excess:.4f}",

@@ -13,7 +13,9 @@ so the plant's equations of motion are those of the Lagrangian in u:
 with F the joint and wheel friction. Unlike the controller's block-diagonal
 Eq. 11, this keeps the arm's reaction on the platform (the F_rd of Eq. 9).
 Friction is integrated linearly-implicitly, so a stiff Coulomb term is stable
-at millisecond steps. A braked arm joint is held at zero velocity.
+at millisecond steps; so is a drive's own velocity loop, k (u_set - u), given as
+``velocity_loop`` (a real drive closes it at kHz, far inside one step). A braked
+arm joint is held at zero velocity.
 """
 from __future__ import annotations
 
@@ -93,7 +95,8 @@ class MobileManipulatorPlant:
         th = np.tanh(u / vs)
         return viscous * u + coulomb * th, viscous + coulomb * (1.0 - th**2) / vs
 
-    def _substep(self, tau: np.ndarray, dt: float, slip: np.ndarray, braked: np.ndarray) -> None:
+    def _substep(self, tau: np.ndarray, dt: float, slip: np.ndarray, braked: np.ndarray,
+                 loop_gain: np.ndarray, loop_target: np.ndarray) -> None:
         s = self.state
         yaw = s.base_pose[2]
         jc_slip = self.mecanum.forward_matrix * (1.0 - slip)          # J_c (E - S)
@@ -112,10 +115,11 @@ class MobileManipulatorPlant:
         m_u = t.T @ m @ t
         m_u[np.arange(N_WHEELS), np.arange(N_WHEELS)] += self.wheel_inertia
         friction, slope = self._friction(u)
-        rhs = tau - t.T @ (m @ t_dot_u + h) - friction
+        rhs = tau + loop_gain * (loop_target - u) - t.T @ (m @ t_dot_u + h) - friction
         free = np.concatenate([np.ones(N_WHEELS, bool), ~braked])
         u_dot = np.zeros_like(u)
-        u_dot[free] = np.linalg.solve(m_u[np.ix_(free, free)] + dt * np.diag(slope[free]), rhs[free])
+        u_dot[free] = np.linalg.solve(m_u[np.ix_(free, free)] + dt * np.diag(slope[free] + loop_gain[free]),
+                                      rhs[free])
         u_new = np.where(free, u + dt * u_dot, 0.0)
         s.wheel_rate, s.q_dot = u_new[:N_WHEELS], u_new[N_WHEELS:]
         s.wheel_angle = s.wheel_angle + dt * s.wheel_rate
@@ -124,16 +128,20 @@ class MobileManipulatorPlant:
         s.time += dt
 
     def step(self, tau: np.ndarray, dt: float, slip: np.ndarray | None = None,
-             braked: np.ndarray | None = None) -> PlantState:
-        """Advance ``dt`` seconds (in sub-steps of at most ``max_step``) under actuator torques ``tau`` (10)."""
+             braked: np.ndarray | None = None,
+             velocity_loop: tuple[np.ndarray, np.ndarray] | None = None) -> PlantState:
+        """Advance ``dt`` seconds (in sub-steps of at most ``max_step``) under actuator torques ``tau`` (10), plus
+        ``velocity_loop`` = (gain N m s/rad, target rad/s) per actuator (0 gain: none)."""
         tau = finite_vector("tau", tau, N_WHEELS + N_ARM)
         slip_v = np.zeros(N_WHEELS) if slip is None else finite_vector("slip", slip, N_WHEELS)
         if np.any(np.abs(slip_v) > 1.0):
             raise ValueError(f"slip ratios must lie in [-1, 1], got {slip_v.tolist()}")
         braked_v = np.zeros(N_ARM, bool) if braked is None else np.asarray(braked, bool)
+        gain, target = (np.zeros(N_WHEELS + N_ARM), np.zeros(N_WHEELS + N_ARM)) if velocity_loop is None \
+            else velocity_loop
         n = max(1, int(np.ceil(dt / self.max_step - 1e-9)))
         for _ in range(n):
-            self._substep(tau, dt / n, slip_v, braked_v)
+            self._substep(tau, dt / n, slip_v, braked_v, gain, target)
         return self.state
 
     def body_twist(self, slip: np.ndarray | None = None) -> np.ndarray:

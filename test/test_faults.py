@@ -1,0 +1,403 @@
+"""The controller under faults, from outside it: every mode change bumpless, a brake that stops the platform,
+debounced re-arming, drive faults latched until an explicit recovery, junk frames harmless (issue 10).
+
+The fake hardware and the controller run in one graph on virtual CAN; the probe plays the reference (no
+planner) so that its loss, steps and returns happen exactly when a test wants them; other "hosts" on the
+bus are plain python-can buses on the same channels. Torques are judged against what holding the arm
+still needs: the nominal model's gravity at the true posture, plus a margin for the payload the model
+lacks (1.5 kg at the flange) and the PD's correction of it.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from harness import ReferenceFeed, sim_graph
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from mobmanip_ros.hardware.protocol import (
+    AXIS_ERROR_WATCHDOG_TIMER_EXPIRED,
+    AxisState,
+    CanSimpleCodec,
+    MessageId,
+    split_arbitration_id,
+)
+from mobmanip_ros.nodes.fake_hardware import FakeHardware
+from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
+from mobmanip_ros.ros import diagnostics
+from mobmanip_ros.ros.conversions import planar_pose
+
+EFFORT, TRUTH, DIAG = "/effort_command", "/fake_hardware/ground_truth/odom", "/diagnostics"
+HOLD_MARGIN = np.array([15.0, 15.0, 15.0, 3.0, 3.0, 3.0])
+"""N m: 10 % of each arm joint's effort limit, over the nominal gravity, is what holding still may take."""
+WHEEL_MARGIN = 1.0
+"""N m on a wheel at rest."""
+CODEC = CanSimpleCodec()
+
+
+def still(position: np.ndarray):
+    """A reference profile that holds ``position`` (10 actuators)."""
+    zero = np.zeros(10)
+    return lambda t: (position, zero, zero)
+
+
+def smooth_move(start: np.ndarray, delta: np.ndarray, duration: float):
+    """From ``start`` by ``delta`` along a cosine in ``duration`` s, then still."""
+    def profile(t: float):
+        s = min(max(t / duration, 0.0), 1.0)
+        w = np.pi / duration
+        return (start + delta * 0.5 * (1 - np.cos(np.pi * s)), delta * 0.5 * w * np.sin(np.pi * s) * (s < 1),
+                delta * 0.5 * w * w * np.cos(np.pi * s) * (s < 1))
+    return profile
+
+
+def start_position(fake) -> np.ndarray:
+    s = fake.plant.state
+    return np.concatenate([s.wheel_angle, s.q])
+
+
+def controller_graph(**per_controller):
+    g = sim_graph(stack=(FakeHardware, HybridControllerNode), per_node={"hybrid_controller": per_controller})
+    return g
+
+
+def record(g) -> None:
+    g.probe.record(EFFORT, JointState)
+    g.probe.record(DIAG, DiagnosticArray)
+    g.probe.record(TRUTH, Odometry)
+
+
+def efforts_between(g, t0: float, t1: float) -> np.ndarray:
+    return np.array([m.effort for t, m in g.probe.messages[EFFORT] if t0 <= t <= t1])
+
+
+def assert_holding_torques(g, efforts: np.ndarray, arm_dynamics, what: str) -> None:
+    """Every torque row is what holding the arm still needs, and the wheels get next to nothing."""
+    assert len(efforts) >= 10, f"{what}: only {len(efforts)} control periods seen"
+    gravity = arm_dynamics.gravity(g.nodes["fake_hardware"].plant.state.q)
+    armed = np.any(efforts != 0.0, axis=1)          # periods in brake send no torque
+    arm_excess = np.abs(efforts[armed, 4:] - gravity).max(axis=0) if armed.any() else np.zeros(6)
+    assert np.all(arm_excess <= HOLD_MARGIN), f"{what}: arm torque off gravity by {np.round(arm_excess, 2)} N m"
+    assert np.abs(efforts[:, :4]).max() <= WHEEL_MARGIN, f"{what}: wheel torque {np.abs(efforts[:, :4]).max():.2f}"
+
+
+def controller_status(g) -> DiagnosticArray | None:
+    for _, arr in reversed(g.probe.messages[DIAG]):
+        for s in arr.status:
+            if s.name == "hybrid_controller":
+                return s
+    return None
+
+
+def test_every_mode_change_starts_where_the_arm_is(arm_dynamics) -> None:
+    """active -> hold -> active (moving 0.4 rad) -> hold -> brake (stale) -> hold -> active: no kick anywhere."""
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        a = start_position(fake)
+        feed = ReferenceFeed(g, controller.names, still(a))
+        try:
+            feed.play()
+            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            time.sleep(0.5)
+            t = time.monotonic()
+            feed.pause()
+            g.wait_for(lambda: controller.mode == "hold", 1.0, "first hold")
+            time.sleep(0.5)
+            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "active -> hold")
+            # Move shoulder_pan 0.4 rad away, so that the first hold's pose is far from the second's.
+            delta = np.zeros(10)
+            delta[4] = 0.4
+            feed.play(smooth_move(a, delta, 2.0))
+            g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
+            time.sleep(2.8)
+            t = time.monotonic()
+            feed.pause()
+            g.wait_for(lambda: controller.mode == "hold", 1.0, "second hold")
+            time.sleep(0.4)
+            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "second hold")
+            assert abs(fake.plant.state.q[0] - a[4] - 0.4) < 0.02, "the second hold is where the move ended"
+            # Feedback cut: brake; back: hold again, from where the brakes held the arm.
+            g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
+            g.wait_for(lambda: controller.mode == "brake", 1.0, "brake on stale state")
+            time.sleep(0.3)
+            t = time.monotonic()
+            g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
+            g.wait_for(lambda: controller.mode == "hold", 2.0, "hold after brake")
+            time.sleep(0.4)
+            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "brake -> hold")
+            # The reference returns where the arm is: active without a kick.
+            t = time.monotonic()
+            feed.play(still(start_position(fake)))
+            g.wait_for(lambda: controller.mode == "active", 1.0, "active after hold")
+            time.sleep(0.4)
+            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "hold -> active")
+        finally:
+            feed.close()
+
+
+def test_a_reference_step_is_slewed_within_limits_and_reported(arm_dynamics) -> None:
+    """A rogue +1 rad shoulder_lift step: followed at the limiter's rate, never at the effort limit."""
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        a = start_position(fake)
+        feed = ReferenceFeed(g, controller.names, still(a))
+        try:
+            feed.play()
+            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            time.sleep(0.3)
+            stepped = a.copy()
+            stepped[5] += 1.0
+            t0 = time.monotonic()
+            feed.play(still(stepped))
+            speeds = []
+            while time.monotonic() - t0 < 2.5:
+                speeds.append(abs(fake.plant.state.q_dot[1]))
+                time.sleep(0.01)
+            efforts = efforts_between(g, t0, time.monotonic())
+            assert abs(fake.plant.state.q[1] - stepped[5]) < 0.01, "the step is reached, slewed"
+            limit = controller.limits[5]
+            assert np.abs(efforts[:, 5]).max() < 0.8 * limit, f"shoulder torque {np.abs(efforts[:, 5]).max():.1f}"
+            assert max(speeds) <= 1.1 * np.sqrt(controller.params["reference_joint_acceleration_limit"] * 1.0)
+            g.wait_for(lambda: controller_status(g) is not None and int(diagnostics.value(
+                controller_status(g), "reference_limited_periods")) > 0, 1.0, "the limiting reported")
+        finally:
+            feed.close()
+
+
+def cruise(speed: float, mecanum, arm: np.ndarray, ramp: float = 1.0):
+    """Wheels up to a forward platform ``speed`` (m/s) over ``ramp`` s, then steady; the arm still."""
+    rates = mecanum.wheel_rates(np.array([speed, 0.0, 0.0]))
+    def profile(t: float):
+        s = min(t / ramp, 1.0)
+        travelled = np.where(t < ramp, 0.5 * t * t / ramp, 0.5 * ramp + (t - ramp))
+        position = np.concatenate([rates * travelled, arm])
+        velocity = np.concatenate([rates * s, np.zeros(6)])
+        acceleration = np.concatenate([rates / ramp * (t < ramp), np.zeros(6)])
+        return position, velocity, acceleration
+    return profile
+
+
+def stopping_distance(g, t_cut: float) -> float:
+    """Ground-truth travel from ``t_cut`` until the platform rests."""
+    poses = [(t, planar_pose(m)[:2]) for t, m in g.probe.messages[TRUTH] if t >= t_cut]
+    return float(np.linalg.norm(poses[-1][1] - poses[0][1]))
+
+
+@pytest.mark.parametrize("how", ["feedback_cut", "stop_service"])
+def test_the_safe_state_stops_the_platform_under_torque(how, mecanum) -> None:
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = ReferenceFeed(g, controller.names, cruise(0.4, mecanum, fake.plant.state.q.copy()))
+        try:
+            feed.play()
+            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            time.sleep(3.0)
+            speed = float(np.linalg.norm(fake.plant.body_twist()[:2]))
+            assert speed == pytest.approx(0.4, abs=0.05)
+            t_cut = time.monotonic()
+            if how == "feedback_cut":
+                g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
+            else:
+                g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request())
+            g.wait_for(lambda: all(not a.powered for a in fake._axes), 3.0, "every drive idle after the stop")
+            time.sleep(0.5)
+            distance = stopping_distance(g, t_cut)
+            assert np.linalg.norm(fake.plant.body_twist()[:2]) < 0.01, "at rest"
+            # v^2 / (2 a) at the configured deceleration, plus the detection delay at speed, plus 50 % margin.
+            rim = controller.params["wheel_stop_deceleration"] * mecanum.wheel_radius
+            bound = 1.5 * (speed**2 / (2 * rim) + speed * (controller.params["max_state_age"] + 0.02))
+            print(f"{how}: stopped from {speed:.3f} m/s in {distance:.3f} m (bound {bound:.3f} m)")
+            assert distance < bound
+        finally:
+            feed.close()
+
+
+class FrameCounter:
+    """Another host on a bus: counts the axis-state requests on it, per node, with their times."""
+
+    def __init__(self, channel: str) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.requests: list[tuple[float, int, int]] = []    # (time, node, requested state)
+        self._notifier = can.Notifier(self.bus, [self._on])
+
+    def _on(self, msg: can.Message) -> None:
+        node, message = split_arbitration_id(msg.arbitration_id)
+        if message == MessageId.SET_AXIS_STATE and not msg.is_error_frame:
+            self.requests.append((time.monotonic(), node, int.from_bytes(msg.data[:4], "little")))
+
+    def close(self) -> None:
+        self._notifier.stop()
+        self.bus.shutdown()
+
+
+def test_flickering_feedback_does_not_toggle_the_drives() -> None:
+    with controller_graph() as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        counter = FrameCounter(g.channels["arm_bus_channel"])
+        feed = ReferenceFeed(g, controller.names, still(start_position(fake)))
+        try:
+            feed.play()
+            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            t0 = time.monotonic()
+            for _ in range(25):             # 60 ms off, 60 ms on: never trusted for rearm_periods in a row
+                g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
+                time.sleep(0.06)
+                g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
+                time.sleep(0.06)
+            t1 = time.monotonic()
+            g.wait_for(lambda: controller.mode == "active", 2.0, "re-armed once the feedback is steady")
+            flicker = [r for r in counter.requests if t0 <= r[0] <= t1]
+            arming = [r for r in flicker if r[2] == AxisState.CLOSED_LOOP_CONTROL]
+            assert not arming, f"{len(arming)} closed-loop requests while the feedback flickered"
+            per_node = {n: sum(1 for r in flicker if r[1] == n) for n in range(6)}
+            assert max(per_node.values()) <= 1, f"axis-state requests per drive while flickering: {per_node}"
+            # No drive ever got two axis-state requests within one control period.
+            for node in range(6):
+                times = np.array([r[0] for r in counter.requests if r[1] == node])
+                assert np.all(np.diff(times) > 0.5 * controller.dt), f"drive {node}: two requests in one period"
+        finally:
+            feed.close()
+            counter.close()
+
+
+def drive_status(g, joint: str):
+    arr = g.probe.latest(DIAG)
+    for _, arr in reversed(g.probe.messages[DIAG]):
+        for s in arr.status:
+            if s.name == f"hybrid_controller: drive {joint}":
+                return s
+    return None
+
+
+def armed_graph(g, controller, fake) -> ReferenceFeed:
+    feed = ReferenceFeed(g, controller.names, still(start_position(fake)))
+    feed.play()
+    g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+    return feed
+
+
+def test_failed_sends_escalate_to_a_latched_fault_and_enable_recovers() -> None:
+    """ENOBUFS for 0.3 s: the arm drives trip their watchdog; the controller faults (before: 'active' for good)."""
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = armed_graph(g, controller, fake)
+        arm_bus = controller._buses["arm"]
+        real_send = arm_bus.send
+        failing = threading.Event()
+
+        def send(msg, timeout=None):
+            if failing.is_set():
+                raise can.CanError("Failed to transmit: [Errno 105] No buffer space available")
+            return real_send(msg, timeout)
+        try:
+            arm_bus.send = send
+            failing.set()
+            t0 = time.monotonic()
+            g.wait_for(lambda: controller.mode == "fault", 0.2, "fault from failed sends")
+            assert time.monotonic() - t0 < (controller.params["max_failed_send_periods"] + 3) * controller.dt + 0.05
+            g.wait_for(lambda: all(a.error & AXIS_ERROR_WATCHDOG_TIMER_EXPIRED for a in fake._axes[4:]), 1.0,
+                       "the arm drives' watchdogs trip")
+            failing.clear()
+            time.sleep(1.0)
+            assert controller.mode == "fault", "a fault is latched: working sends alone do not recover it"
+            assert not any(a.powered for a in fake._axes), "every drive safe in the fault"
+            # A host that re-arms without Clear_Errors is refused by the drive (its error is latched).
+            other = can.Bus(interface="virtual", channel=g.channels["arm_bus_channel"])
+            other.send(can.Message(arbitration_id=CODEC.encode_axis_state(0, AxisState.CLOSED_LOOP_CONTROL)[0],
+                                   data=CODEC.encode_axis_state(0, AxisState.CLOSED_LOOP_CONTROL)[1],
+                                   is_extended_id=False))
+            other.shutdown()
+            time.sleep(0.1)
+            assert fake._axes[4].state == AxisState.IDLE
+            reply = g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request())
+            assert reply.success and "errors cleared" in reply.message
+            g.wait_for(lambda: controller.mode == "active", 2.0, "active after ~/enable")
+            g.wait_for(lambda: all(a.powered for a in fake._axes), 1.0, "every drive re-armed")
+        finally:
+            arm_bus.send = real_send
+            feed.close()
+
+
+@pytest.mark.parametrize("fault", ["idled_by_another_host", "heartbeat_axis_error"])
+def test_a_faulted_drive_latches_a_fault_reported_per_drive(fault) -> None:
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = armed_graph(g, controller, fake)
+        other = can.Bus(interface="virtual", channel=g.channels["arm_bus_channel"])
+        try:
+            time.sleep(0.5)
+            if fault == "idled_by_another_host":
+                can_id, data = CODEC.encode_axis_state(2, AxisState.IDLE)
+            else:
+                can_id, data = CODEC.encode_heartbeat(2, axis_error=0x40, axis_state=AxisState.CLOSED_LOOP_CONTROL)
+            other.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            g.wait_for(lambda: controller.mode == "fault", 1.0, "fault")
+            assert "elbow_joint" in controller.reason
+            g.wait_for(lambda: (s := drive_status(g, "elbow_joint")) is not None and s.level == diagnostics.ERROR,
+                       1.0, "the elbow's own diagnostic status in ERROR")
+            s = drive_status(g, "elbow_joint")
+            assert s.hardware_id == f"{g.channels['arm_bus_channel']}:2"
+            assert drive_status(g, "shoulder_pan_joint").level == diagnostics.OK
+            time.sleep(1.0)
+            assert controller.mode == "fault", "no automatic recovery"
+            assert not any(a.powered for a in fake._axes[4:])
+            assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
+            g.wait_for(lambda: controller.mode == "active", 2.0, "active after ~/enable")
+        finally:
+            other.shutdown()
+            feed.close()
+
+
+def test_error_and_remote_frames_change_nothing(arm_dynamics) -> None:
+    """socketcan delivers error frames; one with error class 0x009 used to become wheel 0's encoder."""
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = armed_graph(g, controller, fake)
+        buses = [can.Bus(interface="virtual", channel=g.channels[c]) for c in ("wheel_bus_channel", "arm_bus_channel")]
+        try:
+            time.sleep(0.5)
+            t0 = time.monotonic()
+            for i in range(1000):
+                for bus in buses:
+                    # Standard ids that pass the controller's filter for encoder estimates.
+                    bus.send(can.Message(arbitration_id=0x009, data=bytes(8), is_error_frame=True,
+                                         is_extended_id=False))
+                    bus.send(can.Message(arbitration_id=(i % 6) << 5 | 0x009, is_remote_frame=True, dlc=8,
+                                         is_extended_id=False))
+                time.sleep(0.002)
+            assert controller.mode == "active"
+            assert_holding_torques(g, efforts_between(g, t0, time.monotonic()), arm_dynamics, "under junk frames")
+            health = controller._trackers["arm"].health()
+            assert health.rejected["error_frame"] >= 1000 and health.rejected["remote_frame"] >= 1000
+        finally:
+            for bus in buses:
+                bus.shutdown()
+            feed.close()
+
+
+def test_a_loop_that_misses_its_rate_is_reported() -> None:
+    """Feedback at 82 Hz for a controller configured for 100 Hz: before, /diagnostics said OK."""
+    g = sim_graph(stack=(FakeHardware, HybridControllerNode), per_node={"fake_hardware": {"control_rate": 82.0}})
+    with g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = armed_graph(g, controller, fake)
+        try:
+            time.sleep(1.5)
+            s = controller_status(g)
+            assert s.level == diagnostics.WARN
+            assert float(diagnostics.value(s, "achieved_rate_hz")) == pytest.approx(82.0, abs=4.0)
+        finally:
+            feed.close()
