@@ -1,40 +1,139 @@
-"""Run one or more nodes in one process until SIGINT/SIGTERM: the body of every executable's ``main``."""
+"""Run one or more nodes in one process until SIGINT/SIGTERM: the body of every executable's ``main``.
+
+Start-up failures (unknown arguments, a missing or malformed params file, a refused parameter, a bad config
+file, a CAN interface or channel that cannot be opened) end the process with exit code 2 and one
+``error: ...`` line on stderr. SIGINT and SIGTERM are handled here, not by rclpy: the first one ends the spin
+loop, the nodes are destroyed newest first while the context is still valid (so the controller's
+``destroy_node`` brakes the drives on its open buses and no notifier thread publishes into a dead context),
+then rclpy shuts down and the exit code is 0. A second signal during that shutdown kills the process.
+"""
 from __future__ import annotations
 
+import re
+import signal
 import sys
 from collections.abc import Callable, Sequence
+from types import FrameType
 
+import can
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 
 from mobmanip_ros.core.errors import ConfigError
 
+STARTUP_ERRORS = (ValueError, OSError, can.CanError, _rclpy.RCLError, _rclpy.UnknownROSArgsError)
+"""Raised by rclpy.init (arguments, params files), by ``declare`` and the config loaders (ConfigError, a
+ValueError), and by python-can (unknown interface, absent channel): one ``error:`` line and exit code 2."""
+STOP_POLL = 0.05
+"""s: longest the spin loop waits before it looks at a stop request (timers usually wake it sooner)."""
+_RCL_LOCATION = re.compile(r", at \S+:\d+")
+
 
 def with_params_file(argv: Sequence[str], params_file: str) -> list[str]:
-    """``argv`` with ``--params-file params_file`` first, so the user's own ROS arguments override it."""
+    """``argv`` with ``--params-file params_file`` first, so the user's own ROS arguments override it.
+
+    The ``--`` closes that ROS section: a stray word of the user's stays a non-ROS argument, refused as such."""
     argv = list(argv)
-    return argv[:1] + ["--ros-args", "--params-file", params_file] + argv[1:]
+    return argv[:1] + ["--ros-args", "--params-file", params_file, "--"] + argv[1:]
+
+
+class StopSignals:
+    """While active, SIGINT and SIGTERM set ``requested``; a second signal gets its default action (kill)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Callable[[int, FrameType | None], object] | int | None] = {}
+
+    def __enter__(self) -> StopSignals:
+        self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        self.requested = True
+        signal.signal(signum, signal.SIG_DFL)
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
+def _raised_in_python_can(exc: BaseException) -> bool:
+    tb = exc.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_globals.get("__name__", "").startswith("can."):
+            return True
+        tb = tb.tb_next
+    return False
+
+
+def describe(exc: BaseException, node: str | None = None) -> str:
+    """One line naming the cause of a start-up failure (and the node that was starting, if known)."""
+    if isinstance(exc, _rclpy.UnknownROSArgsError):
+        text = f"unknown ROS argument(s) {exc}"
+    elif isinstance(exc, _rclpy.RCLError):
+        text = f"cannot initialise ROS: {_RCL_LOCATION.sub('', str(exc))}"
+    elif isinstance(exc, ConfigError):
+        text = str(exc)
+    elif _raised_in_python_can(exc):
+        text = f"cannot open the CAN bus: {type(exc).__name__}: {exc}"
+    elif isinstance(exc, ValueError):
+        text = str(exc)
+    else:
+        text = f"{type(exc).__name__}: {exc}"
+    text = " ".join(text.split())
+    return text if node is None or text.startswith(f"{node}:") else f"{node}: {text}"
+
+
+def destroy(executor: SingleThreadedExecutor, nodes: Sequence[Node]) -> None:
+    """Stop the executor, destroy ``nodes`` newest first, then shut rclpy down (in that order, see above)."""
+    executor.shutdown()
+    try:
+        for node in reversed(nodes):
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
 
 
 def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> int:
-    """Init rclpy with ``args`` (default ``sys.argv``), build the nodes, spin until shutdown; exit code."""
-    rclpy.init(args=list(sys.argv if args is None else args))
-    executor = SingleThreadedExecutor()
-    nodes: list[Node] = []
-    code = 0
-    try:
-        for factory in factories:
-            nodes.append(factory())
-            executor.add_node(nodes[-1])
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        for node in reversed(nodes):
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Init rclpy with ``args`` (default ``sys.argv``), build the nodes, spin until a stop signal; exit code.
+
+    Must run in the main thread (it installs the signal handlers)."""
+    argv = list(sys.argv if args is None else args)
+    with StopSignals() as stop:
+        try:
+            extra = remove_ros_args(argv)[1:]
+            if extra:
+                raise ConfigError(f"unexpected argument(s) {' '.join(extra)}: node options go after --ros-args")
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        except STARTUP_ERRORS as exc:
+            print(f"error: {describe(exc)}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        nodes: list[Node] = []
+        failure = None
+        try:
+            for factory in factories:
+                if stop.requested:
+                    break
+                try:
+                    nodes.append(factory())
+                except STARTUP_ERRORS as exc:
+                    failure = describe(exc, getattr(factory, "NODE_NAME", None))
+                    break
+                executor.add_node(nodes[-1])
+            while failure is None and not stop.requested and executor.context.ok():
+                executor.spin_once(timeout_sec=STOP_POLL)
+        except ExternalShutdownException:
+            pass
+        finally:
+            destroy(executor, nodes)
+    if failure is not None:
+        print(f"error: {failure}", file=sys.stderr)
+        return 2
+    return 0
