@@ -32,6 +32,8 @@ JITTER_MARGIN = 1.25
 """An increment may exceed the limits by this factor: two planner steps can land in one control period."""
 APPROACH_GAIN = 10.0
 """1/s: the final approach is exponential with a 0.1 s time constant."""
+FAR = 1e6
+"""rad: a reference farther than this is approached as if it were this far (no overflow for absurd ones)."""
 CATCH_UP_TOLERANCE = 1e-4
 """rad: a limited reference this close to the incoming one (and at its velocity) rejoins pass-through."""
 
@@ -93,7 +95,7 @@ class ReferenceLimiter:
             return LimitedReference(self._position, self._velocity, acceleration, 0.0, False)
         self._passing = False
         gap = position - self._position
-        distance = np.abs(gap)
+        distance = np.minimum(np.abs(gap), FAR)
         # The fastest approach that can still stop on the target, for a velocity held constant over each step.
         braking = a_max * dt * (np.sqrt(2.0 * distance / (a_max * dt * dt) + 0.25) - 0.5)
         target = velocity + np.sign(gap) * np.minimum(APPROACH_GAIN * distance, braking)
