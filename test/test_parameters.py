@@ -85,8 +85,6 @@ def node_specs() -> dict[str, list[ParameterSpec]]:
     return tables
 
 
-@pytest.mark.xfail(strict=False, reason="fake_hardware.py: initial_arm_positions, initial_base_pose, slip_windows, "
-                                        "payload_com and calibration_com have no low/high yet")
 def test_every_float_parameter_has_a_range() -> None:
     unranged = [f"{table}.{spec.name}" for table, specs in node_specs().items() for spec in specs
                 if spec.element_type is float and spec.low is None]

@@ -68,8 +68,6 @@ def test_sim_exits_0_without_traceback_on_sigint_and_sigterm(stops: list[Stop]) 
         assert "Traceback" not in stop.stderr, f"{stop.signal.name}:\n{stop.stderr[-3000:]}"
 
 
-@pytest.mark.xfail(strict=False, reason="each can.Notifier's stop() waits out its 1 s default recv timeout, one after "
-                                        "another (can_feedback_node.py, hybrid_controller.py, fake_hardware.py)")
 def test_sim_exits_within_3_s_of_the_signal(stops: list[Stop]) -> None:
     seconds = [stop.seconds for stop in stops]
     assert max(seconds) < 3.0, f"exit times {[round(s, 2) for s in seconds]} s, median {statistics.median(seconds):.2f}"

@@ -1,10 +1,22 @@
-"""Open the CAN buses: ``socketcan`` on the robot, python-can's in-process ``virtual`` bus in tests and sim."""
+"""Open the CAN buses: ``socketcan`` on the robot, python-can's in-process ``virtual`` bus in tests and sim.
+
+Every node opens its buses and listens on them through this module, so the plumbing is the same everywhere:
+``open_buses`` opens a node's buses (all or none: one that fails closes those already open) and turns a
+bus that cannot be opened into a ``ConfigError`` naming it; ``listen`` starts a notifier whose receive
+timeout is short enough that stopping it at shutdown does not wait (python-can's default waits 1 s).
+"""
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import can
 
+from mobmanip_ros.core.errors import ConfigError
+
 REFUSED_INTERFACES = ("udp_multicast",)
 """Interfaces that would put CAN traffic on the host network."""
+NOTIFIER_TIMEOUT = 0.05
+"""s a notifier's receive waits before it looks whether it was stopped."""
 
 
 def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages: bool = False,
@@ -13,8 +25,6 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
 
     ``message_ids``: receive only these CAN Simple message ids (any node), filtered by python-can
     (in the kernel on socketcan), so a consumer is not woken for frames it does not use.
-    Error frames still arrive (python-can enables them on socketcan; they are bus health): their
-    arbitration id is an error class, so consumers pass ``msg.is_error_frame`` to ``FeedbackTracker.ingest``.
     """
     if interface in REFUSED_INTERFACES:
         raise ValueError(f"CAN interface {interface!r} multicasts on the host network; use socketcan or virtual")
@@ -23,4 +33,27 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
         kwargs["can_filters"] = [{"can_id": i, "can_mask": 0x1F, "extended": False} for i in message_ids]
     if interface not in ("socketcan", "virtual"):
         kwargs["bitrate"] = int(bitrate)
-    return can.Bus(**kwargs)
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise ConfigError(f"cannot open CAN bus {channel!r} on interface {interface!r}: "
+                          f"{type(exc).__name__}: {exc}") from exc
+
+
+def open_buses(interface: str, channels: dict[str, str], bitrate: float,
+               message_ids: tuple[int, ...] | None = None) -> dict[str, can.BusABC]:
+    """``open_bus`` for each name -> channel; if one fails, the ones already open are shut down first."""
+    buses: dict[str, can.BusABC] = {}
+    try:
+        for name, channel in channels.items():
+            buses[name] = open_bus(interface, channel, bitrate, message_ids=message_ids)
+    except Exception:
+        for bus in buses.values():
+            bus.shutdown()
+        raise
+    return buses
+
+
+def listen(bus: can.BusABC, on_message: Callable[[can.Message], None]) -> can.Notifier:
+    """A notifier thread calling ``on_message`` for every frame received on ``bus``."""
+    return can.Notifier(bus, [on_message], timeout=NOTIFIER_TIMEOUT)

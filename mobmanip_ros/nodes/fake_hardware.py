@@ -25,7 +25,7 @@ from rclpy.node import Node
 from std_srvs.srv import SetBool
 
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus import listen, open_buses
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
@@ -38,11 +38,12 @@ from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 SPECS = CAN_SPECS + [
     ParameterSpec("physics_step", 0.004, "largest plant integration sub-step (s)", 1e-4, 0.01),
     ParameterSpec("initial_arm_positions", [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
-                  "arm joint positions at start (rad)", length=6),
-    ParameterSpec("initial_base_pose", [0.0, 0.0, 0.0], "platform pose at start (x m, y m, yaw rad)", length=3),
+                  "arm joint positions at start (rad)", -6.283185307179586, 6.283185307179586, length=6),
+    ParameterSpec("initial_base_pose", [0.0, 0.0, 0.0], "platform pose at start (x m, y m, yaw rad)", -1e4, 1e4,
+                  length=3),
     ParameterSpec("slip_ratio", [0.8, 0.8, 0.8, 0.8], "slip ratio per wheel inside the slip windows (Eq. 14)",
                   -1.0, 1.0, length=4),
-    ParameterSpec("slip_windows", [], "[start, end, ...] pairs of sim time (s) with slip", array_of=float),
+    ParameterSpec("slip_windows", [], "[start, end, ...] pairs of sim time (s) with slip", 0.0, 1e7, array_of=float),
     ParameterSpec("slip_noise_std", 0.0, "std of random extra slip per wheel and period", 0.0, 1.0),
     ParameterSpec("position_noise_std", 0.0, "encoder position noise std (rad)", 0.0, 1.0),
     ParameterSpec("velocity_noise_std", 0.0, "encoder velocity noise std (rad/s)", 0.0, 10.0),
@@ -51,10 +52,12 @@ SPECS = CAN_SPECS + [
     ParameterSpec("drop_probability", 0.0, "probability that a feedback frame is lost", 0.0, 1.0),
     ParameterSpec("seed", 1, "random seed of noise, slip and frame loss", 0, 2**31 - 1),
     ParameterSpec("payload_mass", 1.5, "payload at the flange the nominal model lacks (kg)", 0.0, 10.0),
-    ParameterSpec("payload_com", [0.0, 0.0, 0.05], "payload centre of mass in the flange frame (m)", length=3),
+    ParameterSpec("payload_com", [0.0, 0.0, 0.05], "payload centre of mass in the flange frame (m)", -1.0, 1.0,
+                  length=3),
     ParameterSpec("calibration_mass", 0.0, "known extra mass at the flange for a current calibration run (kg)",
                   0.0, 10.0),
-    ParameterSpec("calibration_com", [0.08, 0.0, 0.05], "its centre of mass in the flange frame (m)", length=3),
+    ParameterSpec("calibration_com", [0.08, 0.0, 0.05], "its centre of mass in the flange frame (m)", -1.0, 1.0,
+                  length=3),
     ParameterSpec("arm_viscous_friction", [0.8, 0.8, 0.6, 0.2, 0.2, 0.2], "joint viscous friction (N m s/rad)",
                   0.0, 100.0, length=6),
     ParameterSpec("arm_coulomb_friction", [1.5, 1.5, 1.0, 0.4, 0.4, 0.4], "joint Coulomb friction (N m)",
@@ -99,12 +102,10 @@ class FakeHardware(Node):
         self.slip = SlipSchedule(np.array(p["slip_ratio"]), p["slip_windows"], p["slip_noise_std"], self._rng)
         self._slip_now = np.zeros(4)
         codec = self._codec = CanSimpleCodec()
-        self._buses: dict[str, can.BusABC] = {}
-        self._emulators: dict[str, DriveBusEmulator] = {}
-        for bus, channel in (("wheels", p["wheel_bus_channel"]), ("arm", p["arm_bus_channel"])):
-            self._buses[bus] = open_bus(p["can_interface"], channel, layout.bitrate)
-            self._emulators[bus] = DriveBusEmulator(layout.on_bus(bus), codec, layout.command_timeout,
-                                                    p["drive_velocity_gain"])
+        self._buses = open_buses(p["can_interface"], {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]},
+                                 layout.bitrate)
+        self._emulators = {bus: DriveBusEmulator(layout.on_bus(bus), codec, layout.command_timeout,
+                                                 p["drive_velocity_gain"]) for bus in self._buses}
         self._axes = [a for bus in ("wheels", "arm") for a in self._emulators[bus].axes]
         self._outbox: list[tuple[float, int, str, int, bytes]] = []
         self._sequence = 0
@@ -115,7 +116,7 @@ class FakeHardware(Node):
         self._torque_integral, self._torque_time = np.zeros(10), 0.0
         self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
         self._lock = threading.Lock()
-        self._notifiers = [can.Notifier(bus, [lambda msg, b=name: self._on_command(b, msg)])
+        self._notifiers = [listen(bus, lambda msg, b=name: self._on_command(b, msg))
                            for name, bus in self._buses.items()]
         self.context.on_shutdown(self._stop_notifiers)
         self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)

@@ -61,7 +61,7 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import minimum_boundary_layer
 from mobmanip_ros.core.stopping import StoppingTrajectory
-from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus import listen, open_buses
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
@@ -156,8 +156,7 @@ class HybridControllerNode(Node):
         self._drives = layout.drives
         self._channels = {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]}
         wanted = (MessageId.GET_ENCODER_ESTIMATES, MessageId.HEARTBEAT)
-        self._buses = {b: open_bus(p["can_interface"], channel, layout.bitrate, message_ids=wanted)
-                       for b, channel in self._channels.items()}
+        self._buses = open_buses(p["can_interface"], self._channels, layout.bitrate, message_ids=wanted)
         self._trackers = {b: FeedbackTracker(layout.on_bus(b), self._codec,
                                              joint_velocity_limits(robot, layout.on_bus(b)), feedback_period=self.dt)
                           for b in self._buses}
@@ -198,7 +197,7 @@ class HybridControllerNode(Node):
         self.create_timer(1.0 / p["watchdog_rate"], self._watchdog)
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
         self._publish_tracking()
-        self._notifiers = [can.Notifier(bus, [lambda msg, b=name: self._on_frame(b, msg)])
+        self._notifiers = [listen(bus, lambda msg, b=name: self._on_frame(b, msg))
                            for name, bus in self._buses.items()]
         self.context.on_shutdown(self._stop_notifiers)
 

@@ -20,7 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus import listen, open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
@@ -60,7 +60,7 @@ class CanFeedbackNode(Node):
         self._lock = threading.Lock()
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / self.params["diagnostics_rate"], self._check_health)
-        self._notifier = can.Notifier(self._bus, [self._on_frame])
+        self._notifier = listen(self._bus, self._on_frame)
         self.context.on_shutdown(self._notifier.stop)  # no publishing into a context that is gone
 
     def on_sample(self, sample: JointSample) -> None:

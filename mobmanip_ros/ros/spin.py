@@ -63,15 +63,6 @@ class StopSignals:
             signal.signal(signum, handler)
 
 
-def _raised_in_python_can(exc: BaseException) -> bool:
-    tb = exc.__traceback__
-    while tb is not None:
-        if tb.tb_frame.f_globals.get("__name__", "").startswith("can."):
-            return True
-        tb = tb.tb_next
-    return False
-
-
 def describe(exc: BaseException, node: str | None = None) -> str:
     """One line naming the cause of a start-up failure (and the node that was starting, if known)."""
     if isinstance(exc, _rclpy.UnknownROSArgsError):
@@ -80,8 +71,6 @@ def describe(exc: BaseException, node: str | None = None) -> str:
         text = f"cannot initialise ROS: {_RCL_LOCATION.sub('', str(exc))}"
     elif isinstance(exc, ConfigError):
         text = str(exc)
-    elif _raised_in_python_can(exc):
-        text = f"cannot open the CAN bus: {type(exc).__name__}: {exc}"
     elif isinstance(exc, ValueError):
         text = str(exc)
     else:
