@@ -15,6 +15,7 @@ from std_srvs.srv import SetBool, Trigger
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
+from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.conversions import planar_pose, seconds_from_stamp
 
 ODOM, TRUTH, DIAG = "/odom", "/fake_hardware/ground_truth/odom", "/diagnostics"
@@ -112,7 +113,8 @@ def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> No
                 errors[phase].append(aligned_error(g))
                 status = [s for a in [g.probe.latest(DIAG)] if a for s in a.status if s.name == "fake_hardware: plant"]
                 if status:
-                    reports[phase].append(status[0].level == DiagnosticStatus.WARN)
+                    reports[phase].append(status[0].level == DiagnosticStatus.WARN
+                                          and diagnostics.value(status[0], "slip_active") == "True")
         assert max(errors["before"]) < 0.01
         # Eq. 14-16: in the window the platform makes 20 % of what the wheels (and so the odometry) say, so the
         # odometry runs ahead by 0.8 of the distance it counted there.

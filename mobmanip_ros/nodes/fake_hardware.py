@@ -31,6 +31,7 @@ from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode
 from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
@@ -67,6 +68,7 @@ SPECS = CAN_SPECS + [
     ParameterSpec("torque_offset_error", [0.0] * 10, "true B_id of Eq. 38 per drive minus drives.yaml's (N m)",
                   -10.0, 10.0, length=10),
     ParameterSpec("ground_truth_rate", 50.0, "rate of the ground-truth topics (Hz)", 0.1, 1000.0),
+    ParameterSpec("diagnostics_rate", 5.0, "rate of /diagnostics (Hz)", 0.1, 100.0),
     ParameterSpec("drive_velocity_gain", 1.5, "gain of the drives' own velocity loop (N m s/rad at the joint)",
                   0.0, 100.0),
 ]
@@ -124,6 +126,8 @@ class FakeHardware(Node):
         self.create_timer(1.0 / p["control_rate"], self._tick)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / p["ground_truth_rate"], self._publish_ground_truth)
+        self._loop = LoopMonitor(p["control_rate"])
+        self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
         self._feedback_enabled = True
         self.create_service(SetBool, "~/set_feedback_enabled", self._set_feedback_enabled)
 
@@ -177,6 +181,7 @@ class FakeHardware(Node):
 
     def _tick(self) -> None:
         with self._lock:
+            self._loop.tick()
             self._advance()
             now = time.time()
             for emulator in self._emulators.values():
@@ -237,16 +242,20 @@ class FakeHardware(Node):
             tcp = conversions.pose_stamped("odom", stamp, self.plant.tcp_pose())
         self._odom_pub.publish(odom)
         self._tcp_pub.publish(tcp)
-        self._publish_diagnostics(stamp)
 
-    def _publish_diagnostics(self, stamp) -> None:
-        slipping = self.slip.active(self.plant.state.time)
-        self._diagnostics_pub.publish(diagnostics.array(stamp, diagnostics.status(
-            "fake_hardware: plant", diagnostics.WARN if slipping else diagnostics.OK,
-            "wheels slipping" if slipping else "nominal", sim_time=f"{self.plant.state.time:.3f}",
-            slip_active=slipping, slip=" ".join(f"{x:.3f}" for x in self._slip_now),
-            feedback_enabled=self._feedback_enabled,
-            drives_powered=sum(a.powered for a in self._axes))))
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            slipping = self.slip.active(self.plant.state.time)
+            loop = self._loop.report()
+            level, message = (diagnostics.WARN, "wheels slipping") if slipping else (diagnostics.OK, "nominal")
+            if loop.missing:
+                level, message = diagnostics.WARN, f"{message}; {loop.summary()}"
+            status = diagnostics.status(
+                "fake_hardware: plant", level, message, sim_time=f"{self.plant.state.time:.3f}",
+                slip_active=slipping, slip=" ".join(f"{x:.3f}" for x in self._slip_now),
+                feedback_enabled=self._feedback_enabled, drives_powered=sum(a.powered for a in self._axes),
+                **loop.values())
+        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
 
     def _set_feedback_enabled(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         """Fault injection: stop (or resume) every feedback frame, as a cut cable would."""
