@@ -1,10 +1,12 @@
 """The whole-body planner: far and near goals, the null-space identities, continuity, bad goals."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
-from mobmanip_ros.core.arbitration import GoalRejected, PlannerParameters, WholeBodyPlanner
+from mobmanip_ros.core.arbitration import GoalBounds, GoalRejected, KeepOutBox, PlannerParameters, WholeBodyPlanner
 
 POSTURE = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
 DT = 0.004
@@ -134,3 +136,77 @@ def test_track_rejects_a_bad_sample_and_keeps_the_goal(planner) -> None:
     with pytest.raises(ValueError, match="tcp velocity"):
         planner.track(bad)
     assert planner.goal is goal
+
+
+@pytest.mark.parametrize("position", [[1.2e308, 0.0, 0.6], [-1.7976931348623157e308, 0.0, 0.6], [1e200, 1e200, 0.6],
+                                      [0.5, 0.0, 1e300], [np.inf, 0.0, 0.6]])
+def test_huge_goal_is_rejected_before_anything_overflows(planner, position) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")            # an overflow on the way would be a RuntimeWarning
+        with pytest.raises(GoalRejected, match="magnitude|NaN or inf"):
+            planner.set_goal(np.array(position), np.eye(3))
+        with pytest.raises(GoalRejected, match="magnitude|NaN or inf"):
+            planner.set_goal(planner.tcp_pose().translation, np.eye(3), base_pose=np.array(position))
+    assert planner.goal is None
+
+
+def test_goal_far_but_within_the_coordinate_bound_plans_finite(planner) -> None:
+    """1e6 m away (a bounded coordinate): every step stays finite and the speed limits hold."""
+    planner.set_goal(np.array([1e6, 0.0, 0.6]), np.eye(3))
+    for _ in range(200):
+        planner.step(DT)
+        assert np.isfinite(planner.position).all() and np.isfinite(planner.velocity).all()
+    assert np.all(np.abs(planner.velocity) <= planner.velocity_limits + 1e-12)
+
+
+@pytest.mark.parametrize("rotation", [2.0 * np.eye(3), np.diag([1.0, 1.0, -1.0]), np.full((3, 3), 1e300),
+                                      np.eye(3)[:2]])
+def test_goal_orientation_must_be_a_rotation(planner, rotation) -> None:
+    with pytest.raises(GoalRejected, match="rotation"):
+        planner.set_goal(planner.tcp_pose().translation, rotation)
+
+
+def test_track_rejects_a_huge_rate(planner) -> None:
+    sample = straight_line(planner, 0.1)(0.0)
+    bad = type(sample)(sample.tcp_position, np.array([1e300, 0.0, 0.0]), sample.tcp_rotation, np.zeros(3),
+                       sample.base_pose, sample.base_velocity)
+    with pytest.raises(GoalRejected, match="tcp velocity"):
+        planner.track(bad)
+    assert planner.goal is None
+
+
+def body_point(base_pose, x: float, y: float, z: float) -> np.ndarray:
+    """Point (x, y, z) of base_link of a platform at base_pose, in odom (rotation by the yaw, then shift)."""
+    c, s = np.cos(base_pose[2]), np.sin(base_pose[2])
+    return np.array([base_pose[0] + c * x - s * y, base_pose[1] + s * x + c * y, z])
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])
+def test_keep_out_box_is_the_platform_body_plus_margin(robot_config, yaw) -> None:
+    p, margin = robot_config.platform, 0.05
+    box = KeepOutBox(p.length, p.width, p.height, margin)
+    base = np.array([2.0, -1.0, yaw])
+    hx, hy, top = p.length / 2 + margin, p.width / 2 + margin, p.height + margin
+    for x, y, z in [(0.0, 0.0, 0.2), (hx - 0.01, hy - 0.01, top - 0.01), (-hx + 0.01, 0.0, 0.0)]:
+        assert box.contains(body_point(base, x, y, z), base)
+    for x, y, z in [(hx + 0.01, 0.0, 0.2), (0.0, -hy - 0.01, 0.2), (0.0, 0.0, top + 0.01)]:
+        assert not box.contains(body_point(base, x, y, z), base)
+
+
+def test_goal_bounds_distance_and_body(planner, robot_config) -> None:
+    p = robot_config.platform
+    bounds = GoalBounds(5.0, KeepOutBox(p.length, p.width, p.height, 0.05))
+    base_now = np.array([1.0, 1.0, 0.0])
+    near = planner.checked_goal(np.array([1.0 + 3.0, 1.0 + 3.9, 0.8]), np.eye(3))     # 4.92 m away
+    bounds.check(near, base_now)
+    far = planner.checked_goal(np.array([1.0 + 3.0, 1.0 + 4.1, 0.8]), np.eye(3))      # 5.08 m away
+    with pytest.raises(GoalRejected, match="workspace bound"):
+        bounds.check(far, base_now)
+    inside = planner.checked_goal(np.array([1.0, 1.0, 0.2]), np.eye(3))
+    with pytest.raises(GoalRejected, match="inside the platform's body at the platform's current pose"):
+        bounds.check(inside, base_now)
+    # Over the centre of where a given platform goal puts the platform: fine now, inside the body there.
+    base_goal = np.array([1.5, 1.0, 0.0])
+    over = planner.checked_goal(np.array([1.5 + 0.2, 1.0, 0.2]), np.eye(3), base_pose=base_goal)
+    with pytest.raises(GoalRejected, match="at the goal's platform pose"):
+        bounds.check(over, np.array([-0.5, 1.0, 0.0]))

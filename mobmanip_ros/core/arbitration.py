@@ -27,6 +27,11 @@ the speed limits bound the error correction only, the trajectory's own rates are
 If no platform goal is given, one is derived: stay where you are when the
 target is within the arm's reach, else face the target and stand off from it
 by ``base_standoff`` so that it ends up in front of the arm.
+
+Goals are checked before anything is computed from them: finite, every coordinate and rate within
+``MAX_COORDINATE`` (so no product or square the planner forms can overflow), a proper rotation, a
+reachable height. ``GoalBounds`` adds what depends on where the platform is now: the workspace bound and
+the platform's own body (``KeepOutBox``); the node applies it, the offline loop has no use for it.
 """
 from __future__ import annotations
 
@@ -52,10 +57,77 @@ from mobmanip_ros.core.trajectories import TrajectorySample
 
 REACHED_HYSTERESIS = 2.0
 """A reached goal counts as reached until its errors exceed this many tolerances."""
+MAX_COORDINATE = 1e9
+"""m, rad, m/s, rad/s: the largest magnitude a goal coordinate or rate (or a measured state) may have. Far
+beyond any pose of this robot (1e9 rad of wheel angle is 80 000 km driven), and small enough that the
+planner's products and squares (at most ~1e18 here) stay finite: 1.2e308 m once overflowed it to NaN."""
+ROTATION_TOLERANCE = 1e-6
+"""Largest deviation of R^T R from the identity in a goal's rotation matrix."""
 
 
 class GoalRejected(ValueError):
     """A goal the robot must not try; the message is the reason."""
+
+
+def bounded_vector(name: str, value: NDArray, size: int) -> NDArray[np.float64]:
+    """``value`` as a float vector of ``size``; ``GoalRejected`` if any element is NaN, inf or beyond
+    ``MAX_COORDINATE`` (compared element by element, so nothing is computed from a huge value)."""
+    array = np.asarray(value, dtype=float).reshape(-1)
+    if array.size != size:
+        raise GoalRejected(f"{name}: expected {size} values, got {array.size}")
+    if not np.isfinite(array).all():
+        raise GoalRejected(f"{name} contains NaN or inf")
+    if not (np.abs(array) <= MAX_COORDINATE).all():
+        raise GoalRejected(f"{name} {array.tolist()} has a magnitude beyond {MAX_COORDINATE:.0e}")
+    return array
+
+
+@dataclass(frozen=True)
+class KeepOutBox:
+    """The platform's body, a box in base_link (the platform centre on the floor, x forward): |x| <= length/2,
+    |y| <= width/2, z <= height, each grown by ``margin``. A TCP goal inside it would drive the arm into the
+    platform."""
+    length: float      # m, along x
+    width: float       # m, along y
+    height: float      # m, floor to top face
+    margin: float      # m
+
+    def contains(self, point: NDArray, base_pose: NDArray) -> bool:
+        """True if ``point`` (odom) lies inside the box of a platform at ``base_pose`` (x, y, yaw)."""
+        dx, dy = point[0] - base_pose[0], point[1] - base_pose[1]
+        c, s = np.cos(base_pose[2]), np.sin(base_pose[2])
+        x, y = c * dx + s * dy, -s * dx + c * dy       # odom -> base_link, rotation by -yaw
+        return bool(abs(x) <= self.length / 2 + self.margin and abs(y) <= self.width / 2 + self.margin
+                    and point[2] <= self.height + self.margin)
+
+
+@dataclass(frozen=True)
+class GoalBounds:
+    """Where goals may lie relative to the platform as it is now. Call after ``WholeBodyPlanner.checked_goal``
+    (or on a ``bounded_vector``): the inputs are then bounded and no difference here can overflow."""
+    max_distance: float     # m, horizontal distance of a TCP or platform goal from the platform now
+    keep_out: KeepOutBox
+
+    def check_distance(self, what: str, point: NDArray, base_now: NDArray) -> None:
+        distance = float(np.hypot(point[0] - base_now[0], point[1] - base_now[1]))
+        if distance > self.max_distance:
+            raise GoalRejected(f"{what} is {distance:.3g} m from the platform; the workspace bound "
+                               f"(max_goal_distance) is {self.max_distance:g} m")
+
+    def check_keep_out(self, tcp: NDArray, base_pose: NDArray, where: str) -> None:
+        if self.keep_out.contains(tcp, base_pose):
+            raise GoalRejected(f"TCP goal {np.round(tcp, 3).tolist()} is inside the platform's body {where} "
+                               f"(keep-out box {self.keep_out.length:g} x {self.keep_out.width:g} x "
+                               f"{self.keep_out.height:g} m + {self.keep_out.margin:g} m margin)")
+
+    def check(self, goal: Goal, base_now: NDArray) -> None:
+        """Raise ``GoalRejected`` if ``goal`` is beyond the workspace bound or puts the TCP inside the platform,
+        as it is now or at the goal's platform pose."""
+        self.check_distance("TCP goal", goal.position, base_now)
+        if goal.base_given:
+            self.check_distance("platform goal", goal.base_pose, base_now)
+        self.check_keep_out(goal.position, base_now, "at the platform's current pose")
+        self.check_keep_out(goal.position, goal.base_pose, "at the goal's platform pose")
 
 
 @dataclass(frozen=True)
@@ -150,9 +222,16 @@ class WholeBodyPlanner:
         return np.array([base_pose[0] + c * x - s * y, base_pose[1] + s * x + c * y, z])
 
     def validate(self, position: NDArray, rotation: NDArray) -> None:
-        """Raise ``GoalRejected`` for a goal no base pose can reach."""
+        """Raise ``GoalRejected`` for a goal no base pose can reach, or that is not a position and a rotation."""
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(rotation))):
             raise GoalRejected("goal contains NaN or inf")
+        bounded_vector("goal position", position, 3)
+        rotation = np.asarray(rotation, dtype=float)
+        # Entries of a rotation are within [-1, 1]: checked first, so that R^T R cannot overflow.
+        if (rotation.shape != (3, 3) or not (np.abs(rotation) <= 1.0 + ROTATION_TOLERANCE).all()
+                or np.abs(rotation.T @ rotation - np.eye(3)).max() > ROTATION_TOLERANCE
+                or np.linalg.det(rotation) <= 0):
+            raise GoalRejected("goal orientation is not a rotation matrix")
         shoulder_z = self._shoulder_in_base[2]
         low, high = max(self.params.floor_clearance, shoulder_z - 0.95 * self._reach), shoulder_z + 0.95 * self._reach
         if not low <= position[2] <= high:
@@ -161,7 +240,7 @@ class WholeBodyPlanner:
 
     def set_goal(self, position: NDArray, rotation: NDArray, base_pose: NDArray | None = None) -> Goal:
         """Accept a new TCP goal (preempting any other); raises ``GoalRejected`` with the reason."""
-        goal = self._checked_goal(position, rotation, base_pose)
+        goal = self.checked_goal(position, rotation, base_pose)
         self.goal = goal
         self._tcp_time = 0.0
         self.switch.reset()
@@ -171,23 +250,23 @@ class WholeBodyPlanner:
     def track(self, sample: TrajectorySample) -> Goal:
         """Follow a moving goal: the trajectory's pose now, its rates fed forward. Unlike ``set_goal`` the
         priority switch and the motion time carry on (one continuing task, not a new goal each period)."""
-        goal = replace(self._checked_goal(sample.tcp_position, sample.tcp_rotation, sample.base_pose),
-                       velocity=finite_vector("tcp velocity", sample.tcp_velocity, 3),
-                       angular_velocity=finite_vector("tcp angular velocity", sample.tcp_angular_velocity, 3),
-                       base_velocity=finite_vector("base velocity", sample.base_velocity, 3))
+        goal = replace(self.checked_goal(sample.tcp_position, sample.tcp_rotation, sample.base_pose),
+                       velocity=bounded_vector("tcp velocity", sample.tcp_velocity, 3),
+                       angular_velocity=bounded_vector("tcp angular velocity", sample.tcp_angular_velocity, 3),
+                       base_velocity=bounded_vector("base velocity", sample.base_velocity, 3))
         if self.goal is None:
             self.status = replace(self.status, state="moving")
         self.goal = goal
         return goal
 
-    def _checked_goal(self, position: NDArray, rotation: NDArray, base_pose: NDArray | None) -> Goal:
+    def checked_goal(self, position: NDArray, rotation: NDArray, base_pose: NDArray | None = None) -> Goal:
+        """The goal ``set_goal`` would start (its platform goal given or derived), without starting it;
+        raises ``GoalRejected`` with the reason."""
         position, rotation = np.asarray(position, float), np.asarray(rotation, float)
         self.validate(position, rotation)
         if base_pose is None:
             return Goal(position, rotation, self._derived_base_goal(position), False)
-        base = np.asarray(base_pose, float)
-        if not np.all(np.isfinite(base)):
-            raise GoalRejected("platform goal contains NaN or inf")
+        base = bounded_vector("platform goal", base_pose, 3)
         shoulder = self.shoulder_position(base)
         if target_distance(shoulder, position) > 0.95 * self._reach:
             raise GoalRejected(f"TCP goal is {target_distance(shoulder, position):.2f} m from the shoulder at the "
