@@ -3,19 +3,32 @@ with message ages.
 
 task_arbitration needs: the newest measurement of every
 actuator in the robot's order, and how old it is (monotonic receive time), so
-they can refuse to act on stale data.
+they can refuse to act on stale data. A message that is not a measurement
+(a name missing, NaN or inf, a value beyond ``MAX_COORDINATE``, an orientation
+that is not a unit quaternion) is dropped and counted in ``malformed``; the
+previous value stays and ages.
 """
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from mobmanip_ros.core.arbitration import MAX_COORDINATE
 from mobmanip_ros.ros.conversions import ordered, planar_pose, planar_twist
+
+QUATERNION_NORM_TOLERANCE = 1e-2
+"""Largest | |q|^2 - 1 | of an accepted orientation: tf2's BufferCore refuses a transform beyond the same."""
+
+Guard = Callable[[str, Callable[[Any], None]], Callable[[Any], None]]
+"""Wraps a subscription callback (name, callback) -> callback, e.g. to catch and count its exceptions."""
 
 
 @dataclass
@@ -27,11 +40,25 @@ class Timed:
         return now - self.received
 
 
+def plausible(*arrays: np.ndarray) -> bool:
+    """Every value finite and within ``MAX_COORDINATE`` (element-wise comparisons: nothing can overflow)."""
+    return all(bool((np.abs(a) <= MAX_COORDINATE).all()) for a in arrays)     # NaN compares False
+
+
+def unit_quaternion(q: Quaternion) -> bool:
+    """``q`` is a unit quaternion (within ``QUATERNION_NORM_TOLERANCE``)."""
+    components = np.array([q.x, q.y, q.z, q.w])
+    # |component| <= 1 for a unit quaternion: checked first, so the square cannot overflow.
+    return bool((np.abs(components) <= 1.0 + QUATERNION_NORM_TOLERANCE).all()
+                and abs(float(components @ components) - 1.0) <= QUATERNION_NORM_TOLERANCE)
+
+
 class StateCache:
-    """Subscribes the state topics on ``node`` and keeps the newest values in actuator order."""
+    """Subscribes the state topics on ``node`` and keeps the newest values in actuator order. ``guard``, if
+    given, wraps every subscription callback (the node's exception guard)."""
 
     def __init__(self, node: Node, wheel_names: tuple[str, ...], arm_names: tuple[str, ...],
-                 with_odometry: bool = False, localization_topic: str = "") -> None:
+                 with_odometry: bool = False, localization_topic: str = "", guard: Guard | None = None) -> None:
         self.wheel_names, self.arm_names = wheel_names, arm_names
         self.arm = Timed()      # (position, velocity) arrays
         self.wheels = Timed()
@@ -39,18 +66,22 @@ class StateCache:
         self.odom_twist = np.zeros(3)      # body (v_x, v_y, omega) of the wheel odometry, with ``odom``
         self.localization = Timed()        # ((x, y, yaw), body twist) of the external localisation
         self.malformed = 0
-        node.create_subscription(JointState, "/joint_states", self._on_arm, 10)
-        node.create_subscription(JointState, "/wheel_states", self._on_wheels, 10)
+
+        def wrap(name: str, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+            return callback if guard is None else guard(name, callback)
+
+        node.create_subscription(JointState, "/joint_states", wrap("/joint_states", self._on_arm), 10)
+        node.create_subscription(JointState, "/wheel_states", wrap("/wheel_states", self._on_wheels), 10)
         if with_odometry:
-            node.create_subscription(Odometry, "/odom", self._on_odom, 10)
+            node.create_subscription(Odometry, "/odom", wrap("/odom", self._on_odom), 10)
         if localization_topic:
-            node.create_subscription(Odometry, localization_topic, self._on_localization, 10)
+            node.create_subscription(Odometry, localization_topic,
+                                     wrap(localization_topic, self._on_localization), 10)
 
     def _joint_state(self, msg: JointState, names: tuple[str, ...], slot: Timed) -> None:
         position = ordered(msg.name, msg.position, names)
         velocity = ordered(msg.name, msg.velocity, names)
-        if position is None or velocity is None or not (np.all(np.isfinite(position))
-                                                        and np.all(np.isfinite(velocity))):
+        if position is None or velocity is None or not plausible(position, velocity):
             self.malformed += 1
             return
         slot.value, slot.received = (position, velocity), time.monotonic()
@@ -61,19 +92,27 @@ class StateCache:
     def _on_wheels(self, msg: JointState) -> None:
         self._joint_state(msg, self.wheel_names, self.wheels)
 
-    def _on_odom(self, msg: Odometry) -> None:
-        pose, twist = planar_pose(msg), planar_twist(msg)
-        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
+    def _planar(self, msg: Odometry) -> tuple[np.ndarray, np.ndarray] | None:
+        """(pose, twist) of an Odometry message, or None (counted) if it is not a measurement."""
+        p = msg.pose.pose.position
+        if not (unit_quaternion(msg.pose.pose.orientation) and plausible(np.array([p.x, p.y, p.z]))):
             self.malformed += 1
-            return
-        self.odom.value, self.odom_twist, self.odom.received = pose, twist, time.monotonic()
+            return None
+        pose, twist = planar_pose(msg), planar_twist(msg)
+        if not plausible(pose, twist):
+            self.malformed += 1
+            return None
+        return pose, twist
+
+    def _on_odom(self, msg: Odometry) -> None:
+        planar = self._planar(msg)
+        if planar is not None:
+            (self.odom.value, self.odom_twist), self.odom.received = planar, time.monotonic()
 
     def _on_localization(self, msg: Odometry) -> None:
-        pose, twist = planar_pose(msg), planar_twist(msg)
-        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(twist))):
-            self.malformed += 1
-            return
-        self.localization.value, self.localization.received = (pose, twist), time.monotonic()
+        planar = self._planar(msg)
+        if planar is not None:
+            self.localization.value, self.localization.received = planar, time.monotonic()
 
     def oldest_age(self, now: float, with_odometry: bool = False, with_localization: bool = False) -> float:
         ages = [self.arm.age(now), self.wheels.age(now)] + ([self.odom.age(now)] if with_odometry else [])
