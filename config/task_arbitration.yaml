@@ -5,6 +5,12 @@ task_arbitration:
     status_rate: 10.0
     odom_frame: odom
     max_goal_age: 5.0            # s; 0 accepts any stamp
+    max_goal_future: 0.5         # s of clock skew a goal's stamp may lead the node's clock by
+    max_goal_distance: 10.0      # m, workspace bound: goal from the platform's current position (horizontal)
+    keep_out_margin: 0.05        # m around the platform body (robot.yaml length x width x height)
+    rejection_warn_time: 3.0     # s the status stays WARN after a rejection or a failed callback
+    controller_tracking_topic: /hybrid_controller/tracking   # std_msgs/Bool; "" = do not wait for a controller
+    controller_tracking_timeout: 0.5   # s
     max_state_age: 0.1           # s
     resync_threshold: 0.2        # rad / m
     tcp_gain: 1.5

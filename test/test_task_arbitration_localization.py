@@ -46,7 +46,8 @@ def traction_reported(g: RosGraph) -> float:
 
 @pytest.mark.parametrize("localized", [True, False])
 def test_traction_estimated_only_from_an_external_localisation(robot_config, localized) -> None:
-    params = {"control_rate": 100.0, "localization_topic": "/localization" if localized else ""}
+    params = {"control_rate": 100.0, "localization_topic": "/localization" if localized else "",
+              "controller_tracking_topic": ""}      # no controller here: plan without waiting for one
     with RosGraph([TaskArbitration], params) as g:
         g.probe.record("/whole_body/status", DiagnosticArray)
         g.probe.record("/tcp_pose", PoseStamped)

@@ -9,31 +9,64 @@ compensated instead of drifting;
 publishes at the control rate /whole_body/reference (one-point
 JointTrajectory of all 10 actuators), /tcp_pose (the TCP from the measured
 state), and /whole_body/status (DiagnosticArray: goal state, psi, mu,
-distances, active priority, rejections). A new goal preempts the old one; a
-reached goal is held; a bad goal is rejected with its reason and the robot
-keeps doing what it did.
+distances, active priority, rejections, loop health). A new goal preempts the
+old one; a reached goal is held; a bad goal is rejected with its reason and
+the robot keeps doing what it did.
+
+The planner moves the reference only while the controller tracks it
+(``controller_tracking_topic``, std_msgs/Bool, True and fresher than
+``controller_tracking_timeout``). Otherwise, and on the first fresh state
+after stale state, the reference is re-seeded every step from the measured
+pose at rest and published, so the controller arms on where the robot is and
+motion restarts from there within the planner's limits (no lunge); the goal
+is kept.
+
+Goals are checked before anything is computed from them: frame, stamp (not
+older than ``max_goal_age``, not ahead of the clock by more than
+``max_goal_future``), a unit quaternion, finite and bounded coordinates,
+reachable height (``WholeBodyPlanner.checked_goal``), within
+``max_goal_distance`` of the platform and outside the platform's body
+(``GoalBounds``). A platform goal beyond the workspace bound is rejected at
+once; one that is kept for the next TCP goal is cleared when that goal is
+incompatible with it. No callback lets an exception out: an unexpected one
+is logged (throttled), counted in the status, and the node carries on (the
+planner step holds the reference at the measured pose).
 """
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.core.arbitration import GoalRejected, PlannerParameters, WholeBodyPlanner
+from mobmanip_ros.core.arbitration import (
+    GoalBounds,
+    GoalRejected,
+    KeepOutBox,
+    PlannerParameters,
+    WholeBodyPlanner,
+    bounded_vector,
+)
 from mobmanip_ros.core.criteria import SwitchingParameters
+from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.core.kinematics import WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import ParameterSpec, config_path, declare
-from mobmanip_ros.ros.state_cache import StateCache
+from mobmanip_ros.ros.state_cache import StateCache, unit_quaternion
 
 P = PlannerParameters()
 S = SwitchingParameters()
@@ -44,6 +77,19 @@ SPECS = [
     ParameterSpec("odom_frame", "odom", "the only frame goals are accepted in"),
     ParameterSpec("max_goal_age", 5.0, "goals stamped longer ago than this (s) are rejected; 0 = no check",
                   0.0, 3600.0),
+    ParameterSpec("max_goal_future", 0.5, "goals stamped further ahead of the node's clock than this (s, the "
+                  "clock skew tolerated) are rejected", 0.0, 60.0),
+    ParameterSpec("max_goal_distance", 10.0, "workspace bound: largest horizontal distance (m) of a TCP or "
+                  "platform goal from the platform's current position", 0.1, 1000.0),
+    ParameterSpec("keep_out_margin", 0.05, "margin (m) around the platform's body (robot.yaml length x width x "
+                  "height about base_link) inside which TCP goals are rejected", 0.0, 1.0),
+    ParameterSpec("rejection_warn_time", 3.0, "the status stays WARN this long (s) after a rejected goal or a "
+                  "failed callback", 0.0, 600.0),
+    ParameterSpec("controller_tracking_topic", "/hybrid_controller/tracking", "std_msgs/Bool, True while the "
+                  "controller tracks the reference: the planner moves the reference only then, else holds it at "
+                  "the measured pose; empty: do not wait for a controller (excitation and test set-ups)"),
+    ParameterSpec("controller_tracking_timeout", 0.5, "a tracking message older than this (s) counts as "
+                  "not tracking", 0.01, 10.0),
     ParameterSpec("max_state_age", 0.1, "measured state older than this (s) pauses the reference", 0.001, 10.0),
     ParameterSpec("resync_threshold", 0.2, "reference-to-measurement gap (rad, m) that restarts the reference "
                   "from the measurement", 0.001, 10.0),
@@ -55,7 +101,8 @@ SPECS = [
     ParameterSpec("base_max_speed", P.base_max_speed, "platform speed limit (m/s)", 0.0, 5.0),
     ParameterSpec("base_max_yaw_rate", P.base_max_yaw_rate, "platform yaw-rate limit (rad/s)", 0.0, 10.0),
     ParameterSpec("posture_gain", P.posture_gain, "arm posture task gain (1/s)", 0.0, 100.0),
-    ParameterSpec("posture", list(P.posture), "arm posture the redundancy is drawn to (rad)", length=6),
+    ParameterSpec("posture", list(P.posture), "arm posture the redundancy is drawn to (rad), each joint within "
+                  "its position limit of robot.yaml", -2 * math.pi, 2 * math.pi, length=6),
     ParameterSpec("wheel_max_acceleration", P.wheel_max_acceleration, "wheel reference acceleration limit (rad/s^2)",
                   0.0, 1000.0),
     ParameterSpec("joint_max_acceleration", P.joint_max_acceleration, "joint reference acceleration limit (rad/s^2)",
@@ -82,6 +129,24 @@ SPECS = [
 
 WHEEL_REBASE_FACTOR = 10.0
 """A wheel this many resync thresholds (rad) behind its reference gets its reference angle moved to it."""
+TRACKING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""QoS of the controller's tracking flag (latched: a late subscriber gets the current value)."""
+STALE_STATE = "measured state stale: reference paused"
+ERROR_LOG_PERIOD = 1.0
+"""s between two log lines about failed callbacks (every failure is counted)."""
+
+
+def check_posture(posture: list[float], limits: np.ndarray) -> None:
+    """``ConfigError`` naming the parameter if a posture joint lies beyond its position limit (robot.yaml)."""
+    beyond = [i for i, (q, limit) in enumerate(zip(posture, limits, strict=True)) if not abs(q) <= limit]
+    if beyond:
+        raise ConfigError(f"task_arbitration: parameter posture = {posture} is not allowed: joint(s) {beyond} "
+                          f"beyond the arm's position limits +-{np.round(limits, 4).tolist()} (robot.yaml)")
+
+
+def rounded(values: np.ndarray) -> list[float]:
+    return np.round(values, 3).tolist()
 
 
 class TaskArbitration(Node):
@@ -91,6 +156,7 @@ class TaskArbitration(Node):
         super().__init__(self.NODE_NAME, **kwargs)
         p = self.params = declare(self, SPECS)
         robot = load_robot_config(config_path(p["robot_config"], "robot.yaml"))
+        check_posture(p["posture"], robot.arm.position_limit)
         self.names = robot.actuator_names
         pl = robot.platform
         self.kinematics = WholeBodyKinematics(RobotModel.from_config(robot),
@@ -104,71 +170,154 @@ class TaskArbitration(Node):
             p["orientation_tolerance"], p["base_standoff"], switching=switching)
         limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
         self.planner = WholeBodyPlanner(self.kinematics, params, limits, robot.arm.position_limit)
+        self.bounds = GoalBounds(p["max_goal_distance"],
+                                 KeepOutBox(pl.length, pl.width, pl.height, p["keep_out_margin"]))
+        self._callback_errors = 0
+        self._last_error, self._error_at = "none", -math.inf
         self.state = StateCache(self, pl.wheel_names, robot.arm.joint_names, with_odometry=True,
-                                localization_topic=p["localization_topic"])
+                                localization_topic=p["localization_topic"], guard=self._guarded)
         self._localized = bool(p["localization_topic"])
         self.traction = TractionEstimator(pl.half_wheelbase + pl.half_track, p["traction_time_constant"])
+        self.loop = LoopMonitor(p["control_rate"])
         self._initialized = False
+        self._stale = False
+        self._base_now: np.ndarray | None = None     # the measured platform pose of the latest step
+        self._tracking: tuple[bool, float] | None = None     # (controller tracks, monotonic receive time)
+        self._holding: str | None = None     # why the reference is held at the measured pose; None: planning
         self._pending_base: np.ndarray | None = None
-        self._last_event = "waiting for state"
+        self._last_event = "no goal yet"
         self._rejections = 0
+        self._last_rejection, self._rejected_at = "none", -math.inf
         self._dt = 1.0 / p["control_rate"]
         self._ref_pub = self.create_publisher(JointTrajectory, "/whole_body/reference", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/tcp_pose", 10)
         self._status_pub = self.create_publisher(DiagnosticArray, "/whole_body/status", 10)
-        self.create_subscription(PoseStamped, "/goal_pose", self._on_goal, 10)
-        self.create_subscription(PoseStamped, "/base_goal_pose", self._on_base_goal, 10)
-        self.create_timer(self._dt, self._step)
-        self.create_timer(1.0 / p["status_rate"], self._publish_status)
+        self.create_subscription(PoseStamped, "/goal_pose", self._guarded("/goal_pose", self._on_goal), 10)
+        self.create_subscription(PoseStamped, "/base_goal_pose",
+                                 self._guarded("/base_goal_pose", self._on_base_goal), 10)
+        if topic := p["controller_tracking_topic"]:
+            self.create_subscription(Bool, topic, self._guarded(topic, self._on_tracking), TRACKING_QOS)
+        self.create_timer(self._dt, self._guarded("planner step", self._step, self._hold_after_error))
+        self.create_timer(1.0 / p["status_rate"], self._guarded("status", self._publish_status))
+
+    # -- exception guard -----------------------------------------------------------------------------------------
+    def _guarded(self, name: str, callback: Callable[..., None],
+                 on_error: Callable[[], None] | None = None) -> Callable[..., None]:
+        """``callback`` that cannot raise: an exception is logged (throttled) with its reason and counted, then
+        ``on_error`` runs, guarded the same way."""
+        def run(*args: Any) -> None:
+            try:
+                callback(*args)
+            except Exception as exc:  # noqa: BLE001 - no input may stop the node
+                self._failed(name, exc)
+                if on_error is not None:
+                    try:
+                        on_error()
+                    except Exception as again:  # noqa: BLE001
+                        self._failed(f"{name}, holding after it", again)
+        return run
+
+    def _failed(self, name: str, exc: Exception) -> None:
+        self._callback_errors += 1
+        self._last_error, self._error_at = f"{name}: {type(exc).__name__}: {exc}", time.monotonic()
+        self.get_logger().error(f"callback failed ({self._callback_errors} so far), the node carries on: "
+                                f"{self._last_error}", throttle_duration_sec=ERROR_LOG_PERIOD)
 
     # -- goals ---------------------------------------------------------------------------------------------------
     def _check_header(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.params["odom_frame"]:
             raise GoalRejected(f"frame {msg.header.frame_id!r} is not {self.params['odom_frame']!r} "
                                "(no tf here to transform it)")
-        stamp = conversions.seconds_from_stamp(msg.header.stamp)
+        stamp = conversions.seconds_from_stamp(msg.header.stamp)    # int32 s + uint32 ns: always finite
+        if stamp < 0:
+            raise GoalRejected(f"goal stamp {stamp:.9g} s is before the clock's epoch")
+        if stamp == 0:        # unstamped: "now"
+            return
         age = self.get_clock().now().nanoseconds * 1e-9 - stamp
-        if self.params["max_goal_age"] > 0 and stamp > 0 and age > self.params["max_goal_age"]:
+        if -age > self.params["max_goal_future"]:
+            raise GoalRejected(f"goal stamped {-age:.3g} s in the future (max_goal_future "
+                               f"{self.params['max_goal_future']} s of clock skew)")
+        if self.params["max_goal_age"] > 0 and age > self.params["max_goal_age"]:
             raise GoalRejected(f"goal stamped {age:.1f} s ago (max_goal_age {self.params['max_goal_age']} s)")
+
+    @staticmethod
+    def _pose(msg: PoseStamped, what: str) -> pin.SE3:
+        """The message's pose; ``GoalRejected`` unless its orientation is a unit quaternion."""
+        o = msg.pose.orientation
+        if not unit_quaternion(o):
+            raise GoalRejected(f"{what} orientation ({o.x:.6g}, {o.y:.6g}, {o.z:.6g}, {o.w:.6g}) is not a unit "
+                               "quaternion")
+        return conversions.se3_from_pose(msg.pose)
 
     def _reject(self, what: str, reason: str) -> None:
         self._rejections += 1
-        self._last_event = f"{what} rejected: {reason}"
+        self._last_rejection = self._last_event = f"{what} rejected: {reason}"
+        self._rejected_at = time.monotonic()
         self.get_logger().warning(self._last_event)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         try:
             self._check_header(msg)
-            target = conversions.se3_from_pose(msg.pose)
-            if not self._initialized:
+            target = self._pose(msg, "goal")
+            if self._base_now is None:
                 raise GoalRejected("no measured state yet")
-            goal = self.planner.set_goal(target.translation, target.rotation, self._pending_base)
-        except (GoalRejected, ValueError) as exc:
+            goal = self.planner.checked_goal(target.translation, target.rotation)
+            self.bounds.check(goal, self._base_now)
+        except GoalRejected as exc:
             self._reject("goal", str(exc))
             return
-        self._pending_base = None
-        self._last_event = (f"goal accepted: TCP {np.round(goal.position, 3).tolist()}, platform "
-                            f"{np.round(goal.base_pose, 3).tolist()}{' (given)' if goal.base_given else ''}")
+        pending, self._pending_base = self._pending_base, None
+        if pending is not None:
+            try:
+                goal = self.planner.checked_goal(target.translation, target.rotation, pending)
+                self.bounds.check(goal, self._base_now)
+            except GoalRejected as exc:
+                self._reject("goal", f"incompatible with the pending platform goal {rounded(pending)}, which is "
+                             f"cleared: {exc}")
+                return
+        goal = self.planner.set_goal(target.translation, target.rotation, pending)
+        self._last_event = (f"goal accepted: TCP {rounded(goal.position)}, platform "
+                            f"{rounded(goal.base_pose)}{' (given)' if goal.base_given else ''}")
         self.get_logger().info(self._last_event)
 
     def _on_base_goal(self, msg: PoseStamped) -> None:
         try:
             self._check_header(msg)
-            pose = conversions.se3_from_pose(msg.pose)
-            base = np.array([pose.translation[0], pose.translation[1], pin.rpy.matrixToRpy(pose.rotation)[2]])
-            if not np.all(np.isfinite(base)):
-                raise GoalRejected("platform goal contains NaN or inf")
+            pose = self._pose(msg, "platform goal")
+            base = bounded_vector("platform goal", [pose.translation[0], pose.translation[1],
+                                                    pin.rpy.matrixToRpy(pose.rotation)[2]], 3)
+            if self._base_now is None:
+                raise GoalRejected("no measured state yet")
+            self.bounds.check_distance("platform goal", base, self._base_now)
             goal = self.planner.goal
             if goal is not None and self.planner.status.state != "reached":
+                self.bounds.check(self.planner.checked_goal(goal.position, goal.rotation, base), self._base_now)
                 self.planner.set_goal(goal.position, goal.rotation, base)
-                self._last_event = f"platform goal {np.round(base, 3).tolist()} applied to the current goal"
+                self._last_event = f"platform goal {rounded(base)} applied to the current goal"
             else:
                 self._pending_base = base
-                self._last_event = f"platform goal {np.round(base, 3).tolist()} kept for the next TCP goal"
-        except (GoalRejected, ValueError) as exc:
+                self._last_event = f"platform goal {rounded(base)} kept for the next TCP goal"
+        except GoalRejected as exc:
             self._reject("platform goal", str(exc))
             return
         self.get_logger().info(self._last_event)
+
+    def _on_tracking(self, msg: Bool) -> None:
+        self._tracking = (bool(msg.data), time.monotonic())
+
+    def _not_tracking(self) -> str | None:
+        """Why the controller does not track the reference now; None when it does (or none is waited for)."""
+        topic = self.params["controller_tracking_topic"]
+        if not topic:
+            return None
+        timeout = self.params["controller_tracking_timeout"]
+        if self._tracking is None or time.monotonic() - self._tracking[1] > timeout:
+            detail = f" (no word on {topic} within {timeout} s)"
+        elif not self._tracking[0]:
+            detail = ""
+        else:
+            return None
+        return f"controller not tracking{detail}: reference held at the measured pose"
 
     # -- cycle ---------------------------------------------------------------------------------------------------
     def _measured(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -182,47 +331,104 @@ class TaskArbitration(Node):
         return actuators[0], self.state.localization.value[0] if self._localized else self.state.odom.value
 
     def _step(self) -> None:
+        self.loop.tick()
         measured = self._measured()
         if measured is None:
-            if self._initialized:
-                self._last_event = "measured state stale: reference paused"
+            if self._initialized and not self._stale:
+                self._stale = True
+                self.get_logger().warning(STALE_STATE)
             return
         position, base = measured
+        self._base_now = base
+        hold = self._not_tracking()
+        if not self._initialized or self._stale or hold is not None:
+            # Re-seed at rest on the measurement: at start, on fresh state after stale, and while the
+            # controller does not track (so that when it does, motion starts from where the robot is).
+            if self._stale:
+                self._last_event = "measured state fresh again: reference restarted from it"
+                self.get_logger().info(self._last_event)
+            self.planner.reset(position[:4], position[4:], base)
+            self._initialized, self._stale = True, False
+        if hold != self._holding:     # rclpy wants one severity per call site: two calls
+            if hold is None:
+                self.get_logger().info("controller tracking: the reference moves on from the measured pose")
+            else:
+                self.get_logger().warning(hold)
+            self._holding = hold
+        if hold is None:
+            self._plan(position, base)
+        self._publish_reference(position, base)
+
+    def _plan(self, position: np.ndarray, base: np.ndarray) -> None:
+        """One planner step from the measured state (Eq. 24-26), restarting the reference if it strayed."""
         threshold = self.params["resync_threshold"]
         gap = max(np.max(np.abs(position[4:] - self.planner.position[4:])),
                   float(np.linalg.norm(base[:2] - self.planner.base_pose[:2])))
-        if not self._initialized or gap > threshold:
-            if self._initialized:
-                self.get_logger().warning(f"reference {gap:.3f} from the measured arm or platform: restarted from it",
-                                          throttle_duration_sec=1.0)
+        if gap > threshold:
+            self.get_logger().warning(f"reference {gap:.3f} from the measured arm or platform: restarted from it",
+                                      throttle_duration_sec=1.0)
             self.planner.reset(position[:4], position[4:], base)
-            self._initialized = True
         elif np.max(np.abs(position[:4] - self.planner.position[:4])) > WHEEL_REBASE_FACTOR * threshold:
             self.planner.rebase_wheels(position[:4])
         traction = (self.traction.update(self.state.localization.value[1], self.state.odom_twist, self._dt)
                     if self._localized else 1.0)
         self.planner.step(self._dt, measured=(base, position[4:]), traction=traction)
+
+    def _publish_reference(self, position: np.ndarray, base: np.ndarray) -> None:
         stamp = self.get_clock().now().to_msg()
         self._ref_pub.publish(conversions.trajectory_point_reference(
             stamp, self.names, self.planner.position, self.planner.velocity, self.planner.acceleration))
         self._tcp_pub.publish(conversions.pose_stamped(self.params["odom_frame"], stamp,
                                                        self.kinematics.tcp_pose(base, position[4:])))
 
+    def _hold_after_error(self) -> None:
+        """After a failed planner step: the reference at rest at the measured pose, if there is one."""
+        measured = self._measured()
+        if measured is not None:
+            position, base = measured
+            self.planner.reset(position[:4], position[4:], base)
+            self._publish_reference(position, base)
+
     def _publish_status(self) -> None:
+        """Level from the state now: STALE without fresh measurements, WARN while the reference is held, the loop
+        misses its rate, or for ``rejection_warn_time`` after a rejection or a failed callback."""
+        now = time.monotonic()
+        report = self.loop.report(now)
+        recent = self.params["rejection_warn_time"]
+        conditions: list[tuple[bytes, str]] = []
+        if not self._initialized:
+            conditions.append((diagnostics.STALE, "waiting for measured state"))
+        elif self._stale:
+            conditions.append((diagnostics.STALE, STALE_STATE))
+        elif self._holding is not None:
+            conditions.append((diagnostics.WARN, self._holding))
+        if report.missing:
+            conditions.append((diagnostics.WARN, report.summary()))
+        if now - self._error_at < recent:
+            conditions.append((diagnostics.WARN, f"callback failed: {self._last_error}"))
+        levels = [diagnostics.OK] + [level for level, _ in conditions]
+        if now - self._rejected_at < recent:
+            levels.append(diagnostics.WARN)
         s = self.planner.status
-        level = diagnostics.OK if self._initialized else diagnostics.STALE
-        if self._last_event.startswith(("goal rejected", "platform goal rejected", "measured state stale")):
-            level = diagnostics.WARN
         goal = self.planner.goal
+        tracking = ("not required" if not self.params["controller_tracking_topic"]
+                    else "no" if self._not_tracking() else "yes")
         self._status_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
-            "task_arbitration", level, self._last_event, state=s.state, psi=f"{s.psi:.3f}", priority=s.priority,
+            "task_arbitration", max(levels), "; ".join([text for _, text in conditions] + [self._last_event]),
+            state=s.state, psi=f"{s.psi:.3f}", priority=s.priority,
             mu=f"{s.mu:.2f}", tcp_error=f"{s.tcp_error:.5f}", orientation_error=f"{s.orientation_error:.4f}",
             base_error=f"{s.base_error:.4f}", tcp_distance=f"{s.tcp_distance:.4f}",
             platform_distance=f"{s.platform_distance:.4f}", primary_residual_1=f"{s.primary_residual_1:.3e}",
             primary_residual_2=f"{s.primary_residual_2:.3e}", rejected_goals=self._rejections,
+            last_rejection=self._last_rejection, controller_tracking=tracking,
+            measured_state="waiting" if not self._initialized else "stale" if self._stale else "fresh",
+            callback_errors=self._callback_errors, last_callback_error=self._last_error,
             traction=f"{self.traction.traction:.3f}",
             malformed_state_messages=self.state.malformed,
-            goal="none" if goal is None else " ".join(f"{x:.4f}" for x in goal.position))))
+            pending_platform_goal="none" if self._pending_base is None else " ".join(
+                f"{x:.4f}" for x in self._pending_base),
+            goal="none" if goal is None else " ".join(f"{x:.4f}" for x in goal.position),
+            **report.values())))
 
 
 def main(args: list[str] | None = None) -> None:
