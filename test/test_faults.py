@@ -83,6 +83,8 @@ def assert_holding_torques(g, efforts: np.ndarray, arm_dynamics, what: str) -> N
     gravity = arm_dynamics.gravity(g.nodes["fake_hardware"].plant.state.q)
     armed = np.any(efforts != 0.0, axis=1)          # periods in brake send no torque
     arm_excess = np.abs(efforts[armed, 4:] - gravity).max(axis=0) if armed.any() else np.zeros(6)
+    print(f"{what}: arm torque off gravity by at most {np.round(arm_excess, 2)} N m, wheels "
+          f"{np.abs(efforts[:, :4]).max():.2f} N m")
     assert np.all(arm_excess <= HOLD_MARGIN), f"{what}: arm torque off gravity by {np.round(arm_excess, 2)} N m"
     assert np.abs(efforts[:, :4]).max() <= WHEEL_MARGIN, f"{what}: wheel torque {np.abs(efforts[:, :4]).max():.2f}"
 
@@ -164,6 +166,8 @@ def test_a_reference_step_is_slewed_within_limits_and_reported(arm_dynamics) -> 
             efforts = efforts_between(g, t0, time.monotonic())
             assert abs(fake.plant.state.q[1] - stepped[5]) < 0.01, "the step is reached, slewed"
             limit = controller.limits[5]
+            print(f"+1 rad step: shoulder_lift torque at most {np.abs(efforts[:, 5]).max():.1f} N m, speed at most "
+                  f"{max(speeds):.2f} rad/s")
             assert np.abs(efforts[:, 5]).max() < 0.8 * limit, f"shoulder torque {np.abs(efforts[:, 5]).max():.1f}"
             assert max(speeds) <= 1.1 * np.sqrt(controller.params["reference_joint_acceleration_limit"] * 1.0)
             g.wait_for(lambda: controller_status(g) is not None and int(diagnostics.value(
