@@ -26,8 +26,10 @@ LOCALIZATION = "/localization"
 
 
 def arbitration_graph(**params: Any) -> RosGraph:
-    """task_arbitration alone at 100 Hz, not waiting for a controller unless ``params`` say so."""
-    return RosGraph([TaskArbitration], {"control_rate": 100.0, "controller_tracking_topic": "", **params})
+    """task_arbitration alone at 100 Hz, not waiting for a controller unless ``params`` say so (a parameter
+    given as None keeps the node's default)."""
+    values = {"control_rate": 100.0, "controller_tracking_topic": "", **params}
+    return RosGraph([TaskArbitration], {k: v for k, v in values.items() if v is not None})
 
 
 class StateFeeder:

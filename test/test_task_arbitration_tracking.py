@@ -24,7 +24,7 @@ from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 
-STAND_IN = "/test/tracking"
+STAND_IN, CONTROLLER_TOPIC = "/test/tracking", "/hybrid_controller/tracking"
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 WHEEL_ACCELERATION, JOINT_ACCELERATION, RATE = 8.0, 2.0, 100.0     # rad/s^2, Hz: given to the node
 TRACKING_ALLOWANCE = 1.5
@@ -61,11 +61,12 @@ def held(refs: list[JointTrajectory], position: np.ndarray) -> bool:
 
 
 def test_reference_held_without_tracking_and_resumed_within_the_limits(robot_config) -> None:
-    with running(robot_config, controller_tracking_topic=STAND_IN, controller_tracking_timeout=0.5,
+    """The node's default topic, /hybrid_controller/tracking, published here by the probe."""
+    with running(robot_config, controller_tracking_topic=None, controller_tracking_timeout=0.5,
                  control_rate=RATE, wheel_max_acceleration=WHEEL_ACCELERATION,
                  joint_max_acceleration=JOINT_ACCELERATION) as (g, state, send):
         tracking = [False]
-        stand_in = TrackingStandIn(g, STAND_IN, lambda: tracking[0])
+        stand_in = TrackingStandIn(g, CONTROLLER_TOPIC, lambda: tracking[0])
         try:
             # Nothing from a controller yet: the goal is taken, the reference stays the measurement at rest.
             send.and_wait("/goal_pose", pose_msg(g, [1.2, 0.3, 0.8]), key="goal")
@@ -107,7 +108,7 @@ def test_reference_held_without_tracking_and_resumed_within_the_limits(robot_con
             g.wait_for(lambda: held(g.probe.since(REFERENCE, time.monotonic() - 0.05), state.position), 2.0,
                        "the reference held after the tracking message timed out")
             assert time.monotonic() - t_silent >= 0.5 - 0.06, "held before controller_tracking_timeout"
-            assert "no word on /test/tracking" in status(g).message
+            assert f"no word on {CONTROLLER_TOPIC}" in status(g).message
             assert value(g, "goal") != "none", "the goal is kept while held"
         finally:
             stand_in.close()
@@ -135,18 +136,14 @@ def tcp_speeds(samples: list[tuple[float, np.ndarray]], window: float = 0.05) ->
 def test_no_lunge_after_stop_and_enable(source) -> None:
     """Mid-motion, ~/stop brakes the robot; the planner must not run on meanwhile. On ~/enable the true TCP
     (fake_hardware's plant) speeds up from rest and stays within tcp_max_speed, and the goal is still reached
-    for."""
-    topic = STAND_IN if source == "stand-in" else "/hybrid_controller/tracking"
+    for. The tracking flag from hybrid_controller itself, or from a stand-in that mirrors its mode."""
+    topic = STAND_IN if source == "stand-in" else CONTROLLER_TOPIC
     with sim_graph(controller_tracking_topic=topic) as g:
         fake, controller, node = g.nodes["fake_hardware"], g.nodes["hybrid_controller"], g.nodes["task_arbitration"]
         stand_in = TrackingStandIn(g, STAND_IN, lambda: controller.mode == "active") if source == "stand-in" else None
         try:
             if stand_in is not None:
                 stand_in.running.set()
-            elif g.probe.count_publishers(topic) == 0:
-                time.sleep(2.0)
-                if g.probe.count_publishers(topic) == 0:
-                    pytest.skip("hybrid_controller does not publish /hybrid_controller/tracking yet")
             g.probe.record("/whole_body/status", DiagnosticArray)
             g.probe.record(REFERENCE, JointTrajectory)
             g.probe.record("/wheel_states", JointState)
