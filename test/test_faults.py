@@ -98,7 +98,8 @@ def controller_status(g) -> DiagnosticArray | None:
 
 
 def test_every_mode_change_starts_where_the_arm_is(arm_dynamics) -> None:
-    """active -> hold -> active (moving 0.4 rad) -> hold -> brake (stale) -> hold -> active: no kick anywhere."""
+    """active -> hold -> active (moving 0.4 rad) -> hold -> brake (stale) -> hold -> active -> brake (~/stop) ->
+    active (~/enable): no kick anywhere."""
     with controller_graph() as g:
         record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
@@ -140,6 +141,15 @@ def test_every_mode_change_starts_where_the_arm_is(arm_dynamics) -> None:
             g.wait_for(lambda: controller.mode == "active", 1.0, "active after hold")
             time.sleep(0.4)
             assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "hold -> active")
+            # ~/stop latches brake (the arm on its brakes); ~/enable re-arms from where the brakes held it.
+            g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request())
+            assert controller.mode == "brake"
+            time.sleep(0.5)
+            t = time.monotonic()
+            assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
+            g.wait_for(lambda: controller.mode == "active", 1.0, "active after ~/enable")
+            time.sleep(0.4)
+            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "stop, enable -> active")
         finally:
             feed.close()
 
