@@ -86,8 +86,9 @@ class RosGraph:
     """Context manager: ``with RosGraph([FakeHardware, WheelOdometry], params) as g: ...``."""
 
     def __init__(self, factories: list[type[Node]], params: dict[str, Any] | None = None,
-                 per_node: dict[str, dict[str, Any]] | None = None) -> None:
+                 per_node: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None) -> None:
         self.channels = unique_channels()
+        self.domain_id = next(_domains) % 200 if domain_id is None else domain_id
         self._factories = factories
         self._params = {**self.channels, **(params or {})}
         self._per_node = per_node or {}
@@ -101,7 +102,7 @@ class RosGraph:
         gc.collect()
         gc.freeze()
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=next(_domains) % 200)
+        rclpy.init(context=self.context, domain_id=self.domain_id)
         self.executor = SingleThreadedExecutor(context=self.context)
         try:
             for factory in self._factories:

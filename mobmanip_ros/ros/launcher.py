@@ -1,0 +1,111 @@
+"""Run nodes as separate OS processes, each started as ``ros2 run mobmanip_ros <name>`` starts it.
+
+``NodeProcesses`` starts every node's executable (the console script's own ``main``, with
+``--ros-args --params-file ...``) as a child process, watches them, forwards SIGINT/SIGTERM, and
+leaves no orphan on any exit path: each child asks the kernel to send it SIGTERM when the
+launcher's thread that started it dies (``PR_SET_PDEATHSIG``; start them from the main thread), so
+even a SIGKILLed launcher takes its children along.
+When a child dies, ``dead()`` names it; ``stop()`` then ends the others in the order that keeps
+the robot safe (the controller first: its shutdown commands every drive IDLE; the fake hardware
+last), each with SIGINT, SIGKILL after ``timeout``.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+PR_SET_PDEATHSIG = 1
+STOP_ORDER = ("hybrid_controller", "task_arbitration", "bag_recorder", "wheel_odometry", "arm_joint_state",
+              "fake_hardware")
+"""Who is stopped first: the controller brakes the drives before anything it depends on goes away."""
+
+
+@dataclass(frozen=True)
+class NodeCommand:
+    """One node: the ``mobmanip_ros.nodes`` module of its console script and its ROS arguments."""
+
+    name: str
+    ros_args: tuple[str, ...] = ()
+
+    def argv(self, parent: int) -> list[str]:
+        """The child's command line: the console script's ``main`` under the executable's own name, after asking
+        for SIGTERM when ``parent`` dies (and leaving at once if it already has)."""
+        code = (f"import ctypes, os, signal, sys; "
+                f"ctypes.CDLL('libc.so.6').prctl({PR_SET_PDEATHSIG}, signal.SIGTERM); "
+                f"os.getppid() == {parent} or sys.exit(1); "
+                f"sys.argv[0] = {self.name!r}; from mobmanip_ros.nodes.{self.name} import main; main()")
+        return [sys.executable, "-c", code, *(["--ros-args", *self.ros_args] if self.ros_args else [])]
+
+
+@dataclass
+class Exited:
+    name: str
+    returncode: int
+
+
+@dataclass
+class NodeProcesses:
+    """Children started from ``commands`` with ``env``; stdout/stderr go to ``log_dir`` (one file per node) or are
+    inherited when it is None."""
+
+    commands: Sequence[NodeCommand]
+    env: dict[str, str] | None = None
+    log_dir: str | None = None
+    children: dict[str, subprocess.Popen] = field(default_factory=dict)
+
+    def start(self) -> None:
+        for command in self.commands:
+            out = open(os.path.join(self.log_dir, f"{command.name}.log"), "wb") if self.log_dir else None
+            self.children[command.name] = subprocess.Popen(
+                command.argv(os.getpid()), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None)
+
+    def dead(self) -> list[Exited]:
+        """The children that have exited, with their exit codes."""
+        return [Exited(name, p.returncode) for name, p in self.children.items() if p.poll() is not None]
+
+    def pids(self) -> dict[str, int]:
+        return {name: p.pid for name, p in self.children.items()}
+
+    def stop(self, timeout: float = 3.0) -> list[Exited]:
+        """SIGINT each live child in STOP_ORDER (waiting for each), SIGKILL what outlives ``timeout``."""
+        order = sorted(self.children, key=lambda n: STOP_ORDER.index(n) if n in STOP_ORDER else -1)
+        for name in order:
+            child = self.children[name]
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+                try:
+                    child.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+                    child.wait()
+        return self.dead()
+
+    def __enter__(self) -> NodeProcesses:
+        self._previous = {s: signal.signal(s, self._forward) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.start()
+        return self
+
+    def _forward(self, signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.stop()
+        finally:
+            for s, handler in self._previous.items():
+                signal.signal(s, handler)
+
+
+def wait_while_alive(processes: NodeProcesses, seconds: float, period: float = 0.05) -> list[Exited]:
+    """Sleep ``seconds`` unless a child dies first; the dead ones (empty if none died)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if dead := processes.dead():
+            return dead
+        time.sleep(period)
+    return []
