@@ -16,10 +16,17 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+from mobmanip_ros.resources import config_file
+
 PR_SET_PDEATHSIG = 1
+STACK = ("fake_hardware", "wheel_odometry", "arm_joint_state", "task_arbitration", "hybrid_controller")
+"""The simulated robot's nodes, in start order."""
+NODE_CONFIGS = {"fake_hardware": "fake_hardware.yaml", "task_arbitration": "task_arbitration.yaml",
+                "hybrid_controller": "hybrid_controller.yaml"}
+"""The package's own params file of each node that has one."""
 STOP_ORDER = ("hybrid_controller", "task_arbitration", "bag_recorder", "wheel_odometry", "arm_joint_state",
               "fake_hardware")
 """Who is stopped first: the controller brakes the drives before anything it depends on goes away."""
@@ -109,3 +116,35 @@ def wait_while_alive(processes: NodeProcesses, seconds: float, period: float = 0
             return dead
         time.sleep(period)
     return []
+
+
+def stack_commands(params_files: Sequence[str] = (), overrides: Mapping[str, object] | None = None,
+                   per_node: Mapping[str, Mapping[str, object]] | None = None,
+                   nodes: Sequence[str] = STACK) -> list[NodeCommand]:
+    """The simulated robot as processes: each node with its config/<node>.yaml, config/stack.yaml, then
+    ``params_files`` and ``overrides`` (every node) and ``per_node`` overrides, in that order (later wins)."""
+    commands = []
+    for name in nodes:
+        files = ([str(config_file(NODE_CONFIGS[name]))] if name in NODE_CONFIGS else []) + \
+            [str(config_file("stack.yaml")), *params_files]
+        args = [a for f in files for a in ("--params-file", f)]
+        for key, value in {**(overrides or {}), **((per_node or {}).get(name, {}))}.items():
+            args += ["-p", f"{key}:={_ros_value(value)}"]
+        commands.append(NodeCommand(name, tuple(args)))
+    return commands
+
+
+def _ros_value(value: object) -> str:
+    """A value as ``-p name:=value`` reads it (YAML)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_ros_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return value or "''"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def unique_stack_channels() -> dict[str, str]:
+    """Cross-process CAN channels of this run alone (two runs on one machine must not share a bus)."""
+    return {"wheel_bus_channel": f"wheels_{os.getpid()}", "arm_bus_channel": f"arm_{os.getpid()}"}

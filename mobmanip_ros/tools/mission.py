@@ -1,16 +1,20 @@
 """``ros2 run mobmanip_ros mission``: the README's main job, a simulated mission on the fake hardware.
 
-Starts the whole stack in this process (``sim``'s composition, config/sim.yaml),
-sends the goals of config/mission.yaml to /goal_pose one after the other,
-waits for each to be reached and held, and prints a summary per goal: time to
-settle, final TCP error against the fake hardware's ground truth, platform
-travel and the torques used. Exit code 1 if any goal was not reached.
+Starts the simulated robot as the robot runs it, every node its own process over the cross-process CAN
+bus at 250 Hz (``ros.launcher``, config/stack.yaml; ``--one-process`` composes them in this process
+instead, as ``sim --one-process`` does, at config/sim.yaml's 100 Hz), sends the goals of
+config/mission.yaml to /goal_pose one after the other, waits for each to be reached and held, and prints
+a summary per goal: time to settle, final TCP error against the fake hardware's ground truth, platform
+travel and the torques used. Exit code 1 if any goal was not reached, 2 if a node died.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,12 +22,24 @@ import pinocchio as pin
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.conversions import planar_pose
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
+from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
+
+TRUTH_TCP, TRUTH_ODOM, TRACKING = ("/fake_hardware/ground_truth/tcp_pose", "/fake_hardware/ground_truth/odom",
+                                   "/hybrid_controller/tracking")
+
+
+class NodeDied(RuntimeError):
+    """A node of the stack exited during the mission."""
 
 
 @dataclass
@@ -37,33 +53,62 @@ class GoalResult:
     torque_max: np.ndarray
 
 
-def arbitration_state(g: RosGraph) -> str | None:
-    arr = g.probe.latest("/whole_body/status")
-    return None if arr is None else diagnostics.value(arr.status[0], "state")
+class MissionView:
+    """What the mission knows of the robot: the topics (the same in both compositions) and who is alive."""
+
+    def __init__(self, g: RosGraph, processes: NodeProcesses | None) -> None:
+        self.g, self.processes = g, processes
+        for topic, kind in (("/whole_body/status", DiagnosticArray), ("/effort_command", JointState),
+                            (TRUTH_TCP, PoseStamped), (TRUTH_ODOM, Odometry)):
+            g.probe.record(topic, kind)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._tracking = False
+        g.probe.create_subscription(Bool, TRACKING, lambda m: setattr(self, "_tracking", m.data), latched)
+        self.goals = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+
+    def check_alive(self) -> None:
+        if self.processes is not None and (dead := self.processes.dead()):
+            raise NodeDied(", ".join(f"{d.name} (exit code {d.returncode})" for d in dead))
+
+    def arbitration_state(self) -> str | None:
+        arr = self.g.probe.latest("/whole_body/status")
+        return None if arr is None else diagnostics.value(arr.status[0], "state")
+
+    def ready(self) -> bool:
+        self.check_alive()
+        return (self._tracking and self.arbitration_state() is not None
+                and self.g.probe.latest(TRUTH_TCP) is not None)
+
+    def true_tcp(self) -> pin.SE3:
+        return conversions.se3_from_pose(self.g.probe.latest(TRUTH_TCP).pose)
+
+    def true_base(self) -> np.ndarray:
+        return planar_pose(self.g.probe.latest(TRUTH_ODOM))
 
 
-def run_goal(g: RosGraph, publisher, name: str, position: np.ndarray, rotation: np.ndarray, timeout: float,
+def run_goal(view: MissionView, name: str, position: np.ndarray, rotation: np.ndarray, timeout: float,
              settle: float) -> GoalResult:
-    fake = g.nodes["fake_hardware"]
-    base0 = fake.plant.state.base_pose.copy()
-    msg = conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(), pin.SE3(rotation, position))
+    base0 = view.true_base()
+    probe = view.g.probe
     t0 = time.monotonic()
-    publisher.publish(msg)
+    view.goals.publish(conversions.pose_stamped("odom", probe.get_clock().now().to_msg(), pin.SE3(rotation, position)))
     reached_since, settled_at = None, None
     while time.monotonic() - t0 < timeout:
         time.sleep(0.05)
-        if arbitration_state(g) == "reached" and time.monotonic() - t0 > 0.3:
+        view.check_alive()
+        if view.arbitration_state() == "reached" and time.monotonic() - t0 > 0.3:
             reached_since = reached_since or time.monotonic()
             if time.monotonic() - reached_since >= settle:
                 settled_at = reached_since - t0
                 break
         else:
             reached_since = None
-    efforts = np.array([m.effort for m in g.probe.since("/effort_command", t0)]) if g.probe.since(
-        "/effort_command", t0) else np.zeros((1, 10))
+    time.sleep(0.1)        # a ground-truth sample after the settle
+    efforts = np.array([m.effort for m in probe.since("/effort_command", t0)] or [np.zeros(10)])
     return GoalResult(name, settled_at is not None, settled_at if settled_at is not None else float("nan"),
-                      float(np.linalg.norm(fake.plant.tcp_pose().translation - position)),
-                      float(np.linalg.norm(fake.plant.state.base_pose[:2] - base0[:2])),
+                      float(np.linalg.norm(view.true_tcp().translation - position)),
+                      float(np.linalg.norm(view.true_base()[:2] - base0[:2])),
                       np.sqrt(np.mean(efforts**2, axis=0)), np.abs(efforts).max(axis=0))
 
 
@@ -80,34 +125,56 @@ def print_summary(results: list[GoalResult], names: tuple[str, ...]) -> None:
         print(f"  {name:26s} {a:8.2f} / {b:8.2f}")
 
 
+def start_stack(stack: ExitStack, args: argparse.Namespace) -> MissionView:
+    """The robot's nodes (as processes, or composed here) and the mission's probe on their domain."""
+    mode = {"hybrid_controller": {"mode": args.mode}} if args.mode else {}
+    if args.one_process:
+        common, per_node = params_from_file(args.params_file or str(config_file("sim.yaml")))
+        for name, values in mode.items():
+            per_node.setdefault(name, {}).update(values)
+        g = stack.enter_context(RosGraph(list(STACK), common, per_node))
+        return MissionView(g, None)
+    g = stack.enter_context(RosGraph([], domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0"))))
+    logs = args.log_dir or stack.enter_context(tempfile.TemporaryDirectory(prefix="mission_logs_"))
+    commands = stack_commands([args.params_file] if args.params_file else [],
+                              {"can_interface": "unix", **unique_stack_channels()}, mode)
+    processes = stack.enter_context(NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)},
+                                                  logs))
+    print(f"mission: {len(commands)} node processes, logs in {logs}", flush=True)
+    return MissionView(g, processes)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mission", default=None, help="mission YAML (default: the package's config/mission.yaml)")
-    parser.add_argument("--params-file", default=None, help="ROS params file (default: config/sim.yaml)")
+    parser.add_argument("--params-file", default=None, help="extra ROS params file (one-process default: "
+                        "config/sim.yaml)")
     parser.add_argument("--mode", choices=("hybrid", "smc", "pid"), default=None, help="controller law")
+    parser.add_argument("--one-process", action="store_true", help="compose every node in this process (100 Hz)")
+    parser.add_argument("--log-dir", default=None, help="where the node processes' output goes (default: a "
+                        "temporary folder)")
     args = parser.parse_args(argv)
     mission = yaml.safe_load(open(args.mission or config_file("mission.yaml")))
-    common, per_node = params_from_file(args.params_file or str(config_file("sim.yaml")))
-    if args.mode:
-        per_node.setdefault("hybrid_controller", {})["mode"] = args.mode
-    print(f"mission: {len(mission['goals'])} goals on the simulated robot (fake hardware, virtual CAN, "
-          f"{common.get('control_rate', 250):.0f} Hz)", flush=True)
-    with RosGraph(list(STACK), common, per_node) as g:
-        g.probe.record("/whole_body/status", DiagnosticArray)
-        g.probe.record("/effort_command", JointState)
-        publisher = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
-        g.wait_for(lambda: arbitration_state(g) is not None and g.nodes["hybrid_controller"].mode == "active",
-                   10.0, "the stack to come up")
-        rotation = g.nodes["fake_hardware"].plant.tcp_pose().rotation
-        results = []
-        for goal in mission["goals"]:
-            print(f"-> {goal['name']}: {goal['position']}", flush=True)
-            result = run_goal(g, publisher, goal["name"], np.array(goal["position"], float), rotation,
-                              float(mission["timeout"]), float(mission["settle_time"]))
-            print(f"   {'reached' if result.reached else 'NOT reached'} in {result.settle_time:.2f} s, "
-                  f"TCP error {1e3 * result.tcp_error:.2f} mm", flush=True)
-            results.append(result)
-        print_summary(results, g.nodes["hybrid_controller"].names)
+    print(f"mission: {len(mission['goals'])} goals on the simulated robot (fake hardware, "
+          f"{'one process, virtual CAN' if args.one_process else 'separate processes, unix CAN'})", flush=True)
+    results: list[GoalResult] = []
+    try:
+        with ExitStack() as stack:
+            view = start_stack(stack, args)
+            view.g.wait_for(view.ready, 30.0, "the stack to come up (the controller tracking)")
+            rotation = view.true_tcp().rotation
+            for goal in mission["goals"]:
+                print(f"-> {goal['name']}: {goal['position']}", flush=True)
+                result = run_goal(view, goal["name"], np.array(goal["position"], float), rotation,
+                                  float(mission["timeout"]), float(mission["settle_time"]))
+                print(f"   {'reached' if result.reached else 'NOT reached'} in {result.settle_time:.2f} s, "
+                      f"TCP error {1e3 * result.tcp_error:.2f} mm", flush=True)
+                results.append(result)
+            names = tuple(view.g.probe.latest("/effort_command").name)
+        print_summary(results, names)
+    except NodeDied as exc:
+        print(f"error: a node died during the mission: {exc}", file=sys.stderr)
+        return 2
     return 0 if all(r.reached for r in results) else 1
 
 
