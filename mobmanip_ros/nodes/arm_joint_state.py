@@ -16,6 +16,7 @@ class ArmJointState(CanFeedbackNode):
         super().__init__(self.NODE_NAME, "arm", [], **kwargs)
         self._names = self.robot.arm.joint_names
         self._pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.start_listening()
 
     def on_sample(self, sample: JointSample) -> None:
         effort = sample.effort if np.all(np.isfinite(sample.effort)) else None

@@ -62,6 +62,7 @@ class WheelOdometry(CanFeedbackNode):
         self._tf_pub = (self.create_publisher(TFMessage, "/tf", 10)
                         if TFMessage is not None and self.params["publish_tf"] else None)
         self.create_service(Trigger, "~/reset", self._reset)
+        self.start_listening()
 
     def on_sample(self, sample: JointSample) -> None:
         if self._last_position is not None:

@@ -60,6 +60,10 @@ class CanFeedbackNode(Node):
         self._lock = threading.Lock()
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / self.params["diagnostics_rate"], self._check_health)
+        self._notifier: can.Notifier | None = None
+
+    def start_listening(self) -> None:
+        """Start decoding frames: the last step of a subclass's ``__init__``, once its publishers exist."""
         self._notifier = listen(self._bus, self._on_frame)
         self.context.on_shutdown(self._notifier.stop)  # no publishing into a context that is gone
 
@@ -127,6 +131,7 @@ class CanFeedbackNode(Node):
             callback_errors=self._callback_errors, **values)))
 
     def destroy_node(self) -> None:
-        self._notifier.stop()
+        if self._notifier is not None:
+            self._notifier.stop()
         self._bus.shutdown()
         super().destroy_node()
