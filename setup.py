@@ -43,5 +43,6 @@ setup(
             "tune = mobmanip_ros.tools.tune:main",
             "bench_experiments = mobmanip_ros.tools.bench_experiments:main",
         ],
+        "can.interface": ["unix = mobmanip_ros.hardware.unix_can:UnixCanBus"],
     },
 )

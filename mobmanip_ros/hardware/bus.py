@@ -1,4 +1,5 @@
-"""Open the CAN buses: ``socketcan`` on the robot, python-can's in-process ``virtual`` bus in tests and sim.
+"""Open the CAN buses: ``socketcan`` on the robot, python-can's in-process ``virtual`` bus in tests and sim,
+``unix`` (``unix_can.UnixCanBus``) between the processes of a simulation on one machine.
 
 Every node opens its buses and listens on them through this module, so the plumbing is the same everywhere:
 ``open_buses`` opens a node's buses (all or none: one that fails closes those already open) and turns a
@@ -12,6 +13,7 @@ from collections.abc import Callable
 import can
 
 from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.hardware.unix_can import UnixCanBus
 
 REFUSED_INTERFACES = ("udp_multicast",)
 """Interfaces that would put CAN traffic on the host network."""
@@ -27,13 +29,17 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
     (in the kernel on socketcan), so a consumer is not woken for frames it does not use.
     """
     if interface in REFUSED_INTERFACES:
-        raise ValueError(f"CAN interface {interface!r} multicasts on the host network; use socketcan or virtual")
+        raise ValueError(f"CAN interface {interface!r} multicasts on the host network; "
+                         "use socketcan, virtual or unix")
     kwargs: dict = {"interface": interface, "channel": channel, "receive_own_messages": receive_own_messages}
     if message_ids is not None:
         kwargs["can_filters"] = [{"can_id": i, "can_mask": 0x1F, "extended": False} for i in message_ids]
-    if interface not in ("socketcan", "virtual"):
+    if interface not in ("socketcan", "virtual", "unix"):
         kwargs["bitrate"] = int(bitrate)
     try:
+        if interface == "unix":   # python-can finds it by its entry point only where the package is installed
+            del kwargs["interface"]
+            return UnixCanBus(**kwargs)
         return can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise ConfigError(f"cannot open CAN bus {channel!r} on interface {interface!r}: "

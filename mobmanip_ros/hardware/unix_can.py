@@ -1,0 +1,313 @@
+"""A CAN bus between processes on one machine: python-can's ``BusABC`` over Unix-domain sockets (interface ``unix``).
+
+python-can's ``virtual`` bus joins nodes of one process only, and vcan needs a kernel module. Here every bus
+instance on a channel is a listening ``SOCK_SEQPACKET`` socket ``<id>.sock`` in the channel's directory: a
+channel name such as ``sim_wheels`` is ``<tmp>/mobmanip-can-<uid>/sim_wheels/``, an absolute path is that
+directory itself. A sender connects once to every other instance it finds there and sends each frame
+to those whose filters take it: each instance publishes its ``can_filters`` in ``<id>.filters`` next
+to its socket, and senders re-read them when the directory changes, so a process is never woken for a
+frame it filtered out (a new sender wakes it once, to accept the connection).
+
+Like CAN: frames of one sender arrive in order, stamped with ``time.time()`` at send (as python-can's
+virtual bus does); a send never blocks; a receiver whose buffer is full loses frames (the kernel's
+socket buffer, about 270 frames per sender, like socketcan's), counted in ``rx_overflows``; a send
+that finds no other live instance on the channel raises ``can.CanOperationError`` (no node to
+acknowledge). A peer whose process died is noticed by the kernel (hang-up or refused connection), dropped
+and its stale files removed.
+
+Datagram sockets would be simpler, but the kernel queues at most ``net.unix.max_dgram_qlen`` datagrams per
+receiver (10 by default): one period's burst of frames already overflows it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import select
+import socket
+import struct
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+from can.typechecking import CanFilters
+
+SOCKET_SUFFIX = ".sock"
+FILTERS_SUFFIX = ".filters"
+INSTANCE_ID = re.compile(r"\d+-[0-9a-f]{8}")
+"""``<pid>-<random>``: the name of an instance's files."""
+CHANNEL_NAME = re.compile(r"[A-Za-z0-9_.-]+")
+MAX_SOCKET_PATH = 107
+"""bytes of an AF_UNIX path (108 with its terminating NUL)."""
+PACKET = struct.Struct("<QdIBB")
+"""Per connection sequence number, send time, arbitration id, flags, dlc; then the data bytes."""
+MAX_PACKET = PACKET.size + 64
+EXTENDED, REMOTE, ERROR, FD, BITRATE_SWITCH, ERROR_STATE, OWN = (1 << i for i in range(7))
+RACY_MTIME_NS = 50_000_000
+"""ns: a directory scanned this soon after its last change is scanned again (file times are coarse)."""
+CompiledFilters = tuple[tuple[int, int, bool | None], ...]
+"""(can_id, can_mask, extended or None) per filter; empty: every frame."""
+
+
+def channel_directory(channel: str) -> Path:
+    """The directory of ``channel``: itself if absolute, else a folder of the per-user default directory."""
+    if os.path.isabs(channel):
+        return Path(channel)
+    if not CHANNEL_NAME.fullmatch(channel) or channel in (".", ".."):
+        raise ValueError(f"unix CAN channel {channel!r}: use letters, digits, '_', '.', '-' or an absolute path")
+    return Path(tempfile.gettempdir()) / f"mobmanip-can-{os.getuid()}" / channel
+
+
+def _compiled(filters: CanFilters | None) -> CompiledFilters:
+    return tuple((f["can_id"], f["can_mask"], f.get("extended")) for f in filters or ())
+
+
+def _takes(filters: CompiledFilters, arbitration_id: int, is_extended: bool) -> bool:
+    """python-can's filter rule (``BusABC._matches_filters``): no filters take every frame."""
+    if not filters:
+        return True
+    return any((extended is None or extended == is_extended) and (can_id ^ arbitration_id) & can_mask == 0
+               for can_id, can_mask, extended in filters)
+
+
+@dataclass
+class _Peer:
+    """Another instance (or this one, for own messages) as a sender sees it."""
+
+    sock: socket.socket
+    is_self: bool
+    filters: CompiledFilters = ()
+    next_sequence: int = 0
+
+
+@dataclass
+class _Inbound:
+    """One sender's connection as the receiver sees it."""
+
+    sock: socket.socket
+    next_sequence: int = 0
+
+
+class UnixCanBus(can.BusABC):
+    """A python-can bus shared by the processes that open the same channel on this machine."""
+
+    def __init__(self, channel: str, can_filters: CanFilters | None = None, receive_own_messages: bool = False,
+                 **kwargs: object) -> None:
+        self.channel = channel
+        self.directory = channel_directory(channel)
+        self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if self.directory.stat().st_uid != os.getuid():
+            raise PermissionError(f"unix CAN channel directory {self.directory} belongs to another user")
+        self._id = f"{os.getpid()}-{secrets.token_hex(4)}"
+        self._socket_path = self.directory / (self._id + SOCKET_SUFFIX)
+        self._filters_path = self.directory / (self._id + FILTERS_SUFFIX)
+        if len(os.fsencode(self._socket_path)) > MAX_SOCKET_PATH:
+            raise ValueError(f"unix CAN channel directory {self.directory} is too long for a socket path")
+        self.rx_overflows = 0
+        """Frames lost because this instance's receive buffer was full (seen at the sender's next frame)."""
+        self._receive_own = receive_own_messages
+        self._peers: dict[str, _Peer] = {}
+        self._peer_by_fd: dict[int, str] = {}
+        self._hangups = select.poll()
+        self._send_lock = threading.Lock()
+        self._directory_mtime = -1
+        self._scanned_at = 0
+        self._inbound: dict[int, _Inbound] = {}
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._poller = select.epoll()
+        try:
+            self._listener.setblocking(False)
+            self._listener.bind(os.fspath(self._socket_path))
+            self._listener.listen(socket.SOMAXCONN)
+            self._poller.register(self._listener, select.EPOLLIN)
+            super().__init__(channel, can_filters=can_filters, **kwargs)   # publishes the filters
+            self.channel_info = f"unix CAN channel {channel!r} at {self.directory}"
+            with self._send_lock:
+                self._refresh_peers()
+        except BaseException:
+            self._close()
+            raise
+
+    def fileno(self) -> int:
+        """A descriptor that is readable when a frame (or a new sender) is waiting."""
+        return self._poller.fileno()
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Hand ``msg`` to every other instance whose filters take it; never waits (``timeout`` is not needed)."""
+        flags = ((EXTENDED if msg.is_extended_id else 0) | (REMOTE if msg.is_remote_frame else 0)
+                 | (ERROR if msg.is_error_frame else 0) | (FD if msg.is_fd else 0)
+                 | (BITRATE_SWITCH if msg.bitrate_switch else 0) | (ERROR_STATE if msg.error_state_indicator else 0))
+        data = bytes(msg.data)
+        with self._send_lock:
+            if self._is_shutdown:
+                raise can.CanOperationError(f"{self.channel_info} is shut down")
+            self._refresh_peers()
+            if all(peer.is_self for peer in self._peers.values()):
+                raise can.CanOperationError(f"no other node on {self.channel_info} to acknowledge the frame")
+            stamp = time.time()
+            for peer_id, peer in list(self._peers.items()):
+                if not _takes(peer.filters, msg.arbitration_id, msg.is_extended_id):
+                    continue
+                packet = PACKET.pack(peer.next_sequence, stamp, msg.arbitration_id,
+                                     flags | OWN if peer.is_self else flags, msg.dlc) + data
+                peer.next_sequence += 1
+                try:
+                    peer.sock.send(packet, socket.MSG_NOSIGNAL)
+                except BlockingIOError:
+                    pass   # its receive buffer is full: the frame is lost, and it counts the gap
+                except OSError:
+                    self._drop_peer(peer_id)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """One frame of the first ready sender (one at a time, so ``fileno()`` stays readable while any wait)."""
+        listener = self._listener.fileno()
+        while True:
+            try:
+                events = self._poller.poll(-1 if timeout is None else timeout)
+            except (OSError, ValueError) as exc:   # ValueError: closed by shutdown() while we waited
+                raise can.CanOperationError(f"{self.channel_info}: cannot receive: {exc}") from exc
+            if all(fd != listener for fd, _ in events):
+                break
+            self._accept()
+            timeout = 0     # a new sender's first frames may be waiting already
+        for fd, _ in events:
+            if (msg := self._read(self._inbound[fd])) is not None:
+                return msg, False
+        return None, False
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                sock, _ = self._listener.accept()
+            except BlockingIOError:
+                return
+            sock.setblocking(False)
+            self._inbound[sock.fileno()] = _Inbound(sock)
+            self._poller.register(sock, select.EPOLLIN)
+
+    def _read(self, inbound: _Inbound) -> can.Message | None:
+        """The sender's next frame; None at its end of file (the connection is closed then)."""
+        try:
+            packet = inbound.sock.recv(MAX_PACKET)
+        except BlockingIOError:
+            return None
+        except OSError:
+            packet = b""
+        if not packet:
+            self._poller.unregister(inbound.sock)
+            del self._inbound[inbound.sock.fileno()]
+            inbound.sock.close()
+            return None
+        sequence, stamp, arbitration_id, flags, dlc = PACKET.unpack_from(packet)
+        self.rx_overflows += sequence - inbound.next_sequence
+        inbound.next_sequence = sequence + 1
+        return can.Message(timestamp=stamp, arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
+                           is_remote_frame=bool(flags & REMOTE), is_error_frame=bool(flags & ERROR),
+                           is_fd=bool(flags & FD), bitrate_switch=bool(flags & BITRATE_SWITCH),
+                           error_state_indicator=bool(flags & ERROR_STATE), dlc=dlc, data=packet[PACKET.size:],
+                           channel=self.channel, is_rx=not flags & OWN)
+
+    def _apply_filters(self, filters: CanFilters | None) -> None:
+        """Publish the filters for the senders (atomically: they never read half a file)."""
+        temporary = self._filters_path.with_name(self._filters_path.name + ".tmp")
+        temporary.write_text(json.dumps([dict(f) for f in filters or ()]))
+        os.replace(temporary, self._filters_path)
+
+    def _refresh_peers(self) -> None:
+        """Drop peers that hung up; rescan the directory if it changed (caller holds the send lock)."""
+        for fd, _ in self._hangups.poll(0):
+            self._drop_peer(self._peer_by_fd[fd])
+        try:
+            mtime = os.stat(self.directory).st_mtime_ns
+        except OSError as exc:
+            raise can.CanOperationError(f"{self.channel_info}: {exc}") from exc
+        if mtime != self._directory_mtime or self._scanned_at - mtime < RACY_MTIME_NS:
+            self._directory_mtime, self._scanned_at = mtime, time.time_ns()
+            self._scan()
+
+    def _scan(self) -> None:
+        names = os.listdir(self.directory)
+        present = {name.removesuffix(SOCKET_SUFFIX) for name in names
+                   if name.endswith(SOCKET_SUFFIX) and INSTANCE_ID.fullmatch(name.removesuffix(SOCKET_SUFFIX))}
+        for peer_id in set(self._peers) - present:
+            self._drop_peer(peer_id)
+        for peer_id in present:
+            if peer_id == self._id and not self._receive_own:
+                continue
+            peer = self._peers.get(peer_id) or self._connect(peer_id)
+            if peer is not None:
+                peer.filters = self._read_filters(peer_id)
+        for name in names:   # files left by an instance whose socket is gone (killed while writing them)
+            owner = name.split(".", 1)[0]
+            if (not name.endswith(SOCKET_SUFFIX) and INSTANCE_ID.fullmatch(owner) and owner not in present
+                    and not (self.directory / (owner + SOCKET_SUFFIX)).exists()):
+                (self.directory / name).unlink(missing_ok=True)
+
+    def _connect(self, peer_id: str) -> _Peer | None:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        sock.setblocking(False)
+        try:
+            sock.connect(os.fspath(self.directory / (peer_id + SOCKET_SUFFIX)))
+        except ConnectionRefusedError:   # nobody listens: its process died
+            sock.close()
+            self._remove_files(peer_id)
+            return None
+        except FileNotFoundError:        # it shut down since the scan
+            sock.close()
+            return None
+        except OSError as exc:
+            sock.close()
+            raise can.CanOperationError(f"{self.channel_info}: cannot reach node {peer_id}: {exc}") from exc
+        peer = self._peers[peer_id] = _Peer(sock, is_self=peer_id == self._id)
+        self._peer_by_fd[sock.fileno()] = peer_id
+        self._hangups.register(sock, select.POLLHUP)
+        return peer
+
+    def _read_filters(self, peer_id: str) -> CompiledFilters:
+        try:
+            return _compiled(json.loads((self.directory / (peer_id + FILTERS_SUFFIX)).read_text()))
+        except (OSError, ValueError):    # not written yet, or gone: send it everything, it filters itself
+            return ()
+
+    def _drop_peer(self, peer_id: str) -> None:
+        """Forget a peer that hung up or vanished; if its process died, remove its files."""
+        peer = self._peers.pop(peer_id)
+        del self._peer_by_fd[peer.sock.fileno()]
+        self._hangups.unregister(peer.sock)
+        peer.sock.close()
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        probe.setblocking(False)
+        try:
+            probe.connect(os.fspath(self.directory / (peer_id + SOCKET_SUFFIX)))
+        except ConnectionRefusedError:
+            self._remove_files(peer_id)
+        except OSError:
+            pass   # its files are gone (it shut down), or it still listens
+        finally:
+            probe.close()
+
+    def _remove_files(self, instance_id: str) -> None:
+        for suffix in (FILTERS_SUFFIX, SOCKET_SUFFIX):
+            (self.directory / (instance_id + suffix)).unlink(missing_ok=True)
+
+    def shutdown(self) -> None:
+        """Leave the channel: the other instances see the hang-up; this instance's files are removed."""
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        self._close()
+
+    def _close(self) -> None:
+        with self._send_lock:
+            for peer in self._peers.values():
+                peer.sock.close()
+            self._peers.clear()
+        self._remove_files(self._id)
+        for inbound in self._inbound.values():
+            inbound.sock.close()
+        self._listener.close()
+        self._poller.close()
