@@ -15,9 +15,14 @@ CASES = {
                          "initial_pose = [nan, 0.0, 0.0]"),
     "inf list element in sim": ("sim", ["-p", "task_arbitration:posture:=[.inf, 0.0, 0.0, 0.0, 0.0, 0.0]"],
                                 "posture = [inf,"),
+    "inf list element in sim --one-process": ("sim --one-process",
+                                              ["-p", "task_arbitration:posture:=[.inf, 0.0, 0.0, 0.0, 0.0, 0.0]"],
+                                              "posture = [inf,"),
     "wrong type": ("hybrid_controller", ["-p", "can_interface:=virtual", "-p", "alpha:=fast"], "alpha = 'fast'"),
     "missing params file": ("hybrid_controller", ["--params-file", "{tmp}/absent.yaml"], "absent.yaml"),
     "malformed params file": ("sim", ["--params-file", "{tmp}/malformed.yaml"], "malformed.yaml"),
+    "malformed params file, one process": ("sim --one-process", ["--params-file", "{tmp}/malformed.yaml"],
+                                           "malformed.yaml"),
     "malformed robot config": ("arm_joint_state", ["-p", "can_interface:=virtual",
                                                    "-p", "robot_config:={tmp}/malformed.yaml"], "malformed.yaml"),
     "unknown can_interface": ("arm_joint_state", ["-p", "can_interface:=nosuch"], "nosuch"),
@@ -25,6 +30,7 @@ CASES = {
     "absent socketcan channel": ("arm_joint_state", ["-p", "can_interface:=socketcan",
                                                      "-p", "arm_bus_channel:=nocan9"], "CAN bus"),
     "unknown positional argument": ("sim", None, "foo"),
+    "unknown positional argument, one process": ("sim --one-process", None, "foo"),
 }
 
 
@@ -35,8 +41,9 @@ def test_bad_start_is_one_error_line_and_exit_code_2(tmp_path: Path, case: str) 
     args = ["foo"] if ros_args is None else ["--ros-args", *(a.format(tmp=tmp_path) for a in ros_args)]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_DOMAIN_ID": str(90 + os.getpid() % 30),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    done = subprocess.run([sys.executable, "-m", f"mobmanip_ros.nodes.{executable}", *args], env=env, cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60)
+    module, *options = executable.split()
+    done = subprocess.run([sys.executable, "-m", f"mobmanip_ros.nodes.{module}", *options, *args], env=env,
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr, done.stderr

@@ -6,8 +6,8 @@ leaves no orphan on any exit path: each child asks the kernel to send it SIGTERM
 launcher's thread that started it dies (``PR_SET_PDEATHSIG``; start them from the main thread), so
 even a SIGKILLed launcher takes its children along.
 When a child dies, ``dead()`` names it; ``stop()`` then ends the others in the order that keeps
-the robot safe (the controller first: its shutdown commands every drive IDLE; the fake hardware
-last), each with SIGINT, SIGKILL after ``timeout``.
+the robot safe (the controller first: its shutdown commands every drive IDLE), each with SIGINT,
+SIGKILL after ``timeout``. ``run_until_signal`` is the body of ``sim``: start, watch, stop.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -27,9 +28,10 @@ STACK = ("fake_hardware", "wheel_odometry", "arm_joint_state", "task_arbitration
 NODE_CONFIGS = {"fake_hardware": "fake_hardware.yaml", "task_arbitration": "task_arbitration.yaml",
                 "hybrid_controller": "hybrid_controller.yaml"}
 """The package's own params file of each node that has one."""
-STOP_ORDER = ("hybrid_controller", "task_arbitration", "bag_recorder", "wheel_odometry", "arm_joint_state",
-              "fake_hardware")
-"""Who is stopped first: the controller brakes the drives before anything it depends on goes away."""
+STACK_PARAMS = ("sim.yaml", "stack.yaml")
+"""The simulation's params files, after each node's own (see config/stack.yaml for why sim.yaml is there)."""
+STOP_ORDER = ("hybrid_controller",)
+"""Stopped first, alone: the controller brakes the drives before anything it depends on goes away."""
 
 
 @dataclass(frozen=True)
@@ -57,19 +59,38 @@ class Exited:
 
 @dataclass
 class NodeProcesses:
-    """Children started from ``commands`` with ``env``; stdout/stderr go to ``log_dir`` (one file per node) or are
-    inherited when it is None."""
+    """Children started from ``commands`` with ``env``; their output goes to ``log_dir`` (one file per node) or,
+    when it is None, to this process's stderr, each child's ``error:`` line kept in ``errors`` instead."""
 
     commands: Sequence[NodeCommand]
     env: dict[str, str] | None = None
     log_dir: str | None = None
     children: dict[str, subprocess.Popen] = field(default_factory=dict)
 
+    errors: dict[str, str] = field(default_factory=dict)
+    _relays: list[threading.Thread] = field(default_factory=list)
+
     def start(self) -> None:
         for command in self.commands:
-            out = open(os.path.join(self.log_dir, f"{command.name}.log"), "wb") if self.log_dir else None
-            self.children[command.name] = subprocess.Popen(
-                command.argv(os.getpid()), env=self.env, stdout=out, stderr=subprocess.STDOUT if out else None)
+            out = open(os.path.join(self.log_dir, f"{command.name}.log"), "wb") if self.log_dir else subprocess.PIPE
+            # A session of its own: a terminal's Ctrl-C reaches the launcher alone, which stops the nodes in order.
+            child = subprocess.Popen(command.argv(os.getpid()), env=self.env, stdout=out, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+            self.children[command.name] = child
+            if out is subprocess.PIPE:
+                relay = threading.Thread(target=self._relay, args=(command.name, child.stdout), daemon=True)
+                relay.start()
+                self._relays.append(relay)
+
+    def _relay(self, name: str, stream) -> None:
+        """A child's output to our stderr as it comes, except its ``error:`` line, kept for ``errors``."""
+        for raw in stream:
+            line = raw.decode(errors="replace")
+            if line.startswith("error: "):
+                self.errors[name] = line.rstrip()
+            else:
+                sys.stderr.write(line)
+                sys.stderr.flush()
 
     def dead(self) -> list[Exited]:
         """The children that have exited, with their exit codes."""
@@ -79,17 +100,22 @@ class NodeProcesses:
         return {name: p.pid for name, p in self.children.items()}
 
     def stop(self, timeout: float = 3.0) -> list[Exited]:
-        """SIGINT each live child in STOP_ORDER (waiting for each), SIGKILL what outlives ``timeout``."""
-        order = sorted(self.children, key=lambda n: STOP_ORDER.index(n) if n in STOP_ORDER else -1)
-        for name in order:
-            child = self.children[name]
-            if child.poll() is None:
+        """SIGINT the children, the controller first (waited for: it idles the drives while the buses still have
+        their other ends), then the rest together; SIGKILL what outlives ``timeout``."""
+        first = [n for n in STOP_ORDER[:1] if n in self.children]
+        for group in (first, [n for n in self.children if n not in first]):
+            live = [self.children[n] for n in group if self.children[n].poll() is None]
+            for child in live:
                 child.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + timeout
+            for child in live:
                 try:
-                    child.wait(timeout)
+                    child.wait(max(deadline - time.monotonic(), 0.0))
                 except subprocess.TimeoutExpired:
                     child.kill()
                     child.wait()
+        for relay in self._relays:
+            relay.join(timeout=1.0)
         return self.dead()
 
     def __enter__(self) -> NodeProcesses:
@@ -121,12 +147,12 @@ def wait_while_alive(processes: NodeProcesses, seconds: float, period: float = 0
 def stack_commands(params_files: Sequence[str] = (), overrides: Mapping[str, object] | None = None,
                    per_node: Mapping[str, Mapping[str, object]] | None = None,
                    nodes: Sequence[str] = STACK) -> list[NodeCommand]:
-    """The simulated robot as processes: each node with its config/<node>.yaml, config/stack.yaml, then
+    """The simulated robot as processes: each node with its config/<node>.yaml, then STACK_PARAMS, then
     ``params_files`` and ``overrides`` (every node) and ``per_node`` overrides, in that order (later wins)."""
     commands = []
     for name in nodes:
         files = ([str(config_file(NODE_CONFIGS[name]))] if name in NODE_CONFIGS else []) + \
-            [str(config_file("stack.yaml")), *params_files]
+            [str(config_file(f)) for f in STACK_PARAMS] + list(params_files)
         args = [a for f in files for a in ("--params-file", f)]
         for key, value in {**(overrides or {}), **((per_node or {}).get(name, {}))}.items():
             args += ["-p", f"{key}:={_ros_value(value)}"]
@@ -148,3 +174,20 @@ def _ros_value(value: object) -> str:
 def unique_stack_channels() -> dict[str, str]:
     """Cross-process CAN channels of this run alone (two runs on one machine must not share a bus)."""
     return {"wheel_bus_channel": f"wheels_{os.getpid()}", "arm_bus_channel": f"arm_{os.getpid()}"}
+
+
+def run_until_signal(commands: Sequence[NodeCommand]) -> int:
+    """Run ``commands`` until SIGINT/SIGTERM (exit code 0) or until a child dies (named on stderr, the others
+    stopped safely, exit code 2)."""
+    try:
+        with NodeProcesses(commands) as processes:
+            while not (dead := processes.dead()):
+                time.sleep(0.1)
+            processes.stop()
+        # After the others' shutdown output: one line per node that failed, its own reason if it gave one.
+        for d in dead:
+            print(processes.errors.get(d.name) or f"error: {d.name} died (exit code {d.returncode}); the other nodes "
+                  "were stopped", file=sys.stderr, flush=True)
+        return 2
+    except KeyboardInterrupt:
+        return 0

@@ -1,8 +1,8 @@
 """``ros2 run mobmanip_ros mission``: the README's main job, a simulated mission on the fake hardware.
 
 Starts the simulated robot as the robot runs it, every node its own process over the cross-process CAN
-bus at 250 Hz (``ros.launcher``, config/stack.yaml; ``--one-process`` composes them in this process
-instead, as ``sim --one-process`` does, at config/sim.yaml's 100 Hz), sends the goals of
+bus (``ros.launcher``, config/stack.yaml; ``--one-process`` composes them in this process instead, as
+``sim --one-process`` does), sends the goals of
 config/mission.yaml to /goal_pose one after the other, waits for each to be reached and held, and prints
 a summary per goal: time to settle, final TCP error against the fake hardware's ground truth, platform
 travel and the torques used. Exit code 1 if any goal was not reached, 2 if a node died.
@@ -136,6 +136,7 @@ def start_stack(stack: ExitStack, args: argparse.Namespace) -> MissionView:
         return MissionView(g, None)
     g = stack.enter_context(RosGraph([], domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0"))))
     logs = args.log_dir or stack.enter_context(tempfile.TemporaryDirectory(prefix="mission_logs_"))
+    os.makedirs(logs, exist_ok=True)
     commands = stack_commands([args.params_file] if args.params_file else [],
                               {"can_interface": "unix", **unique_stack_channels()}, mode)
     processes = stack.enter_context(NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)},
@@ -150,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params-file", default=None, help="extra ROS params file (one-process default: "
                         "config/sim.yaml)")
     parser.add_argument("--mode", choices=("hybrid", "smc", "pid"), default=None, help="controller law")
-    parser.add_argument("--one-process", action="store_true", help="compose every node in this process (100 Hz)")
+    parser.add_argument("--one-process", action="store_true", help="compose every node in this process")
     parser.add_argument("--log-dir", default=None, help="where the node processes' output goes (default: a "
                         "temporary folder)")
     args = parser.parse_args(argv)
