@@ -42,6 +42,7 @@ setup(
             "experiments = mobmanip_ros.tools.experiments:main",
             "tune = mobmanip_ros.tools.tune:main",
             "bench_experiments = mobmanip_ros.tools.bench_experiments:main",
+            "bench_transport = mobmanip_ros.tools.bench_transport:main",
         ],
         "can.interface": ["unix = mobmanip_ros.hardware.unix_can:UnixCanBus"],
     },
