@@ -1,0 +1,152 @@
+"""The stack as separate OS processes over the cross-process CAN bus, observed from a probe in this process:
+a goal reached against ground truth, SIGINT leaves the drives safe and no process behind, and a killed
+controller or fake hardware leaves the rest safe and reporting it (issue 11, item 6)."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.graph import RosGraph
+from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
+
+TRUTH_TCP, TRUTH_ODOM, STATUS, DIAG = ("/fake_hardware/ground_truth/tcp_pose", "/fake_hardware/ground_truth/odom",
+                                       "/whole_body/status", "/diagnostics")
+
+
+def stack(g: RosGraph, log_dir: str) -> NodeProcesses:
+    channels = unique_stack_channels()
+    commands = stack_commands(overrides={"can_interface": "unix", **channels})
+    for topic, kind in ((TRUTH_TCP, PoseStamped), (TRUTH_ODOM, Odometry), (STATUS, DiagnosticArray),
+                        (DIAG, DiagnosticArray), ("/effort_command", JointState)):
+        g.probe.record(topic, kind)
+    return NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)}, log_dir)
+
+
+def status_of(g: RosGraph, name: str, since: float = 0.0):
+    for t, arr in reversed(g.probe.messages[DIAG]):
+        if t < since:
+            return None
+        for s in arr.status:
+            if s.name == name:
+                return s
+    return None
+
+
+def plant_status(g: RosGraph, since: float = 0.0):
+    return status_of(g, "fake_hardware: plant", since)
+
+
+def wait_tracking(g: RosGraph, processes: NodeProcesses) -> None:
+    def ready() -> bool:
+        assert not processes.dead(), f"a node died: {processes.dead()}"
+        s = status_of(g, "hybrid_controller")
+        return s is not None and diagnostics.value(s, "mode") == "active" and g.probe.latest(TRUTH_TCP) is not None
+    g.wait_for(ready, 40.0, "the controller tracking")
+
+
+def true_tcp(g: RosGraph) -> np.ndarray:
+    return conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose).translation
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().split()[2]
+    except FileNotFoundError:
+        return False
+    return state not in ("Z", "X")
+
+
+def send_goal(g: RosGraph, offset) -> np.ndarray:
+    tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
+    goal = tcp.translation + np.asarray(offset, float)
+    publisher = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+    time.sleep(0.5)
+    publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp.rotation, goal)))
+    return goal
+
+
+def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path) -> None:
+    with RosGraph([]) as g:
+        processes = stack(g, str(tmp_path))
+        with processes:
+            wait_tracking(g, processes)
+            goal = send_goal(g, [0.3, 0.1, -0.05])
+
+            def reached() -> bool:
+                arr = g.probe.latest(STATUS)
+                return arr is not None and diagnostics.value(arr.status[0], "state") == "reached"
+            g.wait_for(reached, 40.0, "the goal reached")
+            time.sleep(1.5)
+            error = float(np.linalg.norm(true_tcp(g) - goal))
+            print(f"processes: TCP error against ground truth {1e3 * error:.2f} mm")
+            assert error < 0.005
+            pids = processes.pids()
+            # SIGINT the controller as the launcher does first: its shutdown idles every drive.
+            os.kill(pids["hybrid_controller"], signal.SIGINT)
+            t0 = time.monotonic()
+            g.wait_for(lambda: (s := plant_status(g, t0)) is not None
+                       and diagnostics.value(s, "drives_powered") == "0", 2.0,
+                       "every drive unpowered after the controller's SIGINT")
+            g.wait_for(lambda: any(d.name == "hybrid_controller" for d in processes.dead()), 3.0, "the controller out")
+        exited = {e.name: e.returncode for e in processes.dead()}
+        assert exited == dict.fromkeys(pids, 0), exited
+        assert not any(alive(pid) for pid in pids.values())
+        for name in pids:
+            assert "Traceback" not in (tmp_path / f"{name}.log").read_text(), name
+
+
+def test_a_killed_controller_leaves_the_drives_to_their_watchdog(tmp_path) -> None:
+    """SIGKILL mid-motion: no IDLE frames go out; the drives' 100 ms watchdog must stop them by itself."""
+    with RosGraph([]) as g:
+        processes = stack(g, str(tmp_path))
+        with processes:
+            wait_tracking(g, processes)
+            send_goal(g, [1.0, 0.0, 0.0])
+            time.sleep(2.0)
+            os.kill(processes.pids()["hybrid_controller"], signal.SIGKILL)
+            t0 = time.monotonic()
+            g.wait_for(lambda: (s := plant_status(g, t0 + 0.15)) is not None
+                       and diagnostics.value(s, "drives_powered") == "0", 2.0, "every drive unpowered")
+            assert [d.name for d in processes.dead()] == ["hybrid_controller"]
+
+
+def test_a_killed_fake_hardware_is_reported_stale_and_nothing_unsafe_is_commanded(tmp_path) -> None:
+    with RosGraph([]) as g:
+        processes = stack(g, str(tmp_path))
+        with processes:
+            wait_tracking(g, processes)
+            os.kill(processes.pids()["fake_hardware"], signal.SIGKILL)
+            t0 = time.monotonic()
+
+            def reported() -> bool:
+                controller = status_of(g, "hybrid_controller", t0 + 0.3)
+                arm = status_of(g, "arm_joint_state: CAN arm", t0 + 0.3)
+                wheels = status_of(g, "wheel_odometry: CAN wheels", t0 + 0.3)
+                return (controller is not None and diagnostics.value(controller, "mode") in ("brake", "fault")
+                        and arm is not None and arm.level == diagnostics.STALE
+                        and wheels is not None and wheels.level == diagnostics.STALE)
+            g.wait_for(reported, 3.0, "the controller braking and the state nodes STALE")
+            later = [m.effort for t, m in g.probe.messages["/effort_command"] if t > t0 + 0.3]
+            assert later and np.all(np.array(later) == 0.0), "no torque once the drives are gone"
+            assert sorted(d.name for d in processes.dead()) == ["fake_hardware"]
+
+
+@pytest.mark.parametrize("victim", ["task_arbitration"])
+def test_the_launcher_names_a_dead_node(tmp_path, victim) -> None:
+    with RosGraph([]) as g:
+        processes = stack(g, str(tmp_path))
+        with processes:
+            wait_tracking(g, processes)
+            os.kill(processes.pids()[victim], signal.SIGKILL)
+            g.wait_for(lambda: processes.dead(), 2.0, "the death noticed")
+            assert [(d.name, d.returncode) for d in processes.dead()] == [(victim, -signal.SIGKILL)]
