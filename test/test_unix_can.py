@@ -385,7 +385,7 @@ def test_open_bus_opens_unix_and_still_refuses_multicast(buses: list) -> None:
     finally:
         for bus in buses:
             bus.shutdown()
-        channel_directory(name).rmdir()
+    assert not channel_directory(name).exists(), "the last node of a named channel removes its directory"
     with pytest.raises(ValueError, match="multicast"):
         open_bus("udp_multicast", "239.0.0.1", 1e6)
     with pytest.raises(ConfigError, match="unix"):

@@ -1,12 +1,13 @@
 """A CAN bus between processes on one machine: python-can's ``BusABC`` over Unix-domain sockets (interface ``unix``).
 
 python-can's ``virtual`` bus joins nodes of one process only, and vcan needs a kernel module. Here every bus
-instance on a channel is a listening ``SOCK_SEQPACKET`` socket ``<id>.sock`` in the channel's directory: a
-channel name such as ``sim_wheels`` is ``<tmp>/mobmanip-can-<uid>/sim_wheels/``, an absolute path is that
-directory itself. A sender connects once to every other instance it finds there and sends each frame
-to those whose filters take it: each instance publishes its ``can_filters`` in ``<id>.filters`` next
-to its socket, and senders re-read them when the directory changes, so a process is never woken for a
-frame it filtered out (a new sender wakes it once, to accept the connection).
+instance on a channel is a listening ``SOCK_SEQPACKET`` socket ``<id>.sock`` in the channel's directory:
+a channel name such as ``sim_wheels`` is ``<tmp>/mobmanip-can-<uid>/sim_wheels/`` (made by its first
+node, removed by its last), an absolute path is that directory itself. A sender connects once to every
+other instance it finds there and sends each frame to those whose filters take it: each instance
+publishes its ``can_filters`` in ``<id>.filters`` next to its socket, and senders re-read them when the
+directory changes, so a process is never woken for a frame it filtered out (a new sender wakes it
+once, to accept the connection).
 
 Like CAN: frames of one sender arrive in order, stamped with ``time.time()`` at send (as python-can's
 virtual bus does); a send never blocks; a receiver whose buffer is full loses frames (the kernel's
@@ -20,6 +21,7 @@ receiver (10 by default): one period's burst of frames already overflows it.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -99,9 +101,6 @@ class UnixCanBus(can.BusABC):
                  **kwargs: object) -> None:
         self.channel = channel
         self.directory = channel_directory(channel)
-        self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if self.directory.stat().st_uid != os.getuid():
-            raise PermissionError(f"unix CAN channel directory {self.directory} belongs to another user")
         self._id = f"{os.getpid()}-{secrets.token_hex(4)}"
         self._socket_path = self.directory / (self._id + SOCKET_SUFFIX)
         self._filters_path = self.directory / (self._id + FILTERS_SUFFIX)
@@ -121,7 +120,7 @@ class UnixCanBus(can.BusABC):
         self._poller = select.epoll()
         try:
             self._listener.setblocking(False)
-            self._listener.bind(os.fspath(self._socket_path))
+            self._bind()
             self._listener.listen(socket.SOMAXCONN)
             self._poller.register(self._listener, select.EPOLLIN)
             super().__init__(channel, can_filters=can_filters, **kwargs)   # publishes the filters
@@ -131,6 +130,17 @@ class UnixCanBus(can.BusABC):
         except BaseException:
             self._close()
             raise
+
+    def _bind(self) -> None:
+        """Bind the listener in the channel directory, made if missing (the last node of a channel removes it)."""
+        while True:
+            try:
+                self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+                if self.directory.stat().st_uid != os.getuid():
+                    raise PermissionError(f"unix CAN channel directory {self.directory} belongs to another user")
+                return self._listener.bind(os.fspath(self._socket_path))
+            except FileNotFoundError:
+                continue   # the last node left and removed the directory after our mkdir
 
     def fileno(self) -> int:
         """A descriptor that is readable when a frame (or a new sender) is waiting."""
@@ -307,6 +317,9 @@ class UnixCanBus(can.BusABC):
                 peer.sock.close()
             self._peers.clear()
         self._remove_files(self._id)
+        if not os.path.isabs(self.channel):
+            with contextlib.suppress(OSError):   # other nodes are still on the channel
+                self.directory.rmdir()
         for inbound in self._inbound.values():
             inbound.sock.close()
         self._listener.close()
