@@ -5,7 +5,8 @@ bus (``ros.launcher``, config/stack.yaml; ``--one-process`` composes them in thi
 ``sim --one-process`` does), sends the goals of
 config/mission.yaml to /goal_pose one after the other, waits for each to be reached and held, and prints
 a summary per goal: time to settle, final TCP error against the fake hardware's ground truth, platform
-travel and the torques used. Exit code 1 if any goal was not reached, 2 if a node died.
+travel and the torques used. Exit code 1 if any goal was not reached, 2 if a node died or the controller
+latched a fault (the reason is printed).
 """
 from __future__ import annotations
 
@@ -42,6 +43,10 @@ class NodeDied(RuntimeError):
     """A node of the stack exited during the mission."""
 
 
+class ControllerFault(RuntimeError):
+    """The controller latched a fault: the robot is stopped until someone calls ~/enable."""
+
+
 @dataclass
 class GoalResult:
     name: str
@@ -58,7 +63,8 @@ class MissionView:
 
     def __init__(self, g: RosGraph, processes: NodeProcesses | None) -> None:
         self.g, self.processes = g, processes
-        for topic, kind in (("/whole_body/status", DiagnosticArray), ("/effort_command", JointState),
+        for topic, kind in (("/whole_body/status", DiagnosticArray), ("/diagnostics", DiagnosticArray),
+                            ("/effort_command", JointState),
                             (TRUTH_TCP, PoseStamped), (TRUTH_ODOM, Odometry)):
             g.probe.record(topic, kind)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -68,8 +74,13 @@ class MissionView:
         self.goals = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
 
     def check_alive(self) -> None:
+        """Raise if a node died or the controller latched a fault (a mission does not clear faults)."""
         if self.processes is not None and (dead := self.processes.dead()):
             raise NodeDied(", ".join(f"{d.name} (exit code {d.returncode})" for d in dead))
+        arr = self.g.probe.latest("/diagnostics")
+        for status in arr.status if arr is not None else ():
+            if status.name == "hybrid_controller" and diagnostics.value(status, "mode") == "fault":
+                raise ControllerFault(status.message)
 
     def arbitration_state(self) -> str | None:
         arr = self.g.probe.latest("/whole_body/status")
@@ -175,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
         print_summary(results, names)
     except NodeDied as exc:
         print(f"error: a node died during the mission: {exc}", file=sys.stderr)
+        return 2
+    except ControllerFault as exc:
+        print(f"error: the controller stopped the robot: {exc}", file=sys.stderr)
         return 2
     return 0 if all(r.reached for r in results) else 1
 
