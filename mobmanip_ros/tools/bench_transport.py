@@ -319,7 +319,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--transport", action="append", choices=("unix", "remote"),
                         help="transport(s) to measure (default: unix, and remote where installed)")
     args = parser.parse_args(argv)
-    transports = args.transport or ["unix"] + (["remote"] if importlib.util.find_spec("can_remote") else [])
+    remote_installed = importlib.util.find_spec("can_remote") is not None
+    if "remote" in (args.transport or []) and not remote_installed:
+        parser.error("--transport remote needs python-can-remote: pip install python-can-remote")
+    transports = args.transport or ["unix"] + (["remote"] if remote_installed else [])
     clients = stack_shape(args.rate, filtered=not args.no_filters)
     print(f"{len(clients)} processes, {args.rate:.0f} Hz, {args.duration:.0f} s per transport "
           f"({args.warmup:.0f} s warm-up), filters {'off' if args.no_filters else 'as the nodes use'}")
