@@ -42,7 +42,7 @@ def smooth_reference(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def test_a_reference_within_the_envelope_passes_unchanged() -> None:
-    limiter = ReferenceLimiter(np.array([3.0, 3.0]), np.array([4.0, 4.0]))
+    limiter = ReferenceLimiter(np.array([3.0, 3.0]), np.array([4.0, 4.0]), DT)
     p, v, _ = smooth_reference(0.0)
     limiter.reset(p, v)
     rng = np.random.default_rng(3)
@@ -57,7 +57,7 @@ def test_a_reference_within_the_envelope_passes_unchanged() -> None:
 
 def test_a_step_is_followed_within_the_velocity_and_acceleration_limits_without_overshoot() -> None:
     v_max, a_max = np.array([3.0]), np.array([4.0])
-    limiter = ReferenceLimiter(v_max, a_max)
+    limiter = ReferenceLimiter(v_max, a_max, DT)
     limiter.reset(np.zeros(1), np.zeros(1))
     target = np.array([1.0])
     positions, velocities, excess = [], [], []
@@ -81,9 +81,59 @@ def test_a_step_is_followed_within_the_velocity_and_acceleration_limits_without_
 
 
 def test_arming_far_from_the_reference_starts_at_the_measured_state() -> None:
-    limiter = ReferenceLimiter(np.full(3, 3.0), np.full(3, 4.0))
+    limiter = ReferenceLimiter(np.full(3, 3.0), np.full(3, 4.0), DT)
     measured = np.array([0.2, -0.4, 1.0])
     limiter.reset(measured, np.zeros(3))
     out = limiter.step(measured + 0.2, np.zeros(3), np.zeros(3), DT)
     assert out.limited
     assert np.all(np.abs(out.position - measured) <= 4.0 * DT * DT + 1e-12)  # one acceleration-limited step
+
+
+def test_a_planner_stepping_its_own_clock_passes_under_delivery_jitter() -> None:
+    """The planner integrates a fixed step on its own timer; the controller reads the newest at its own
+    jittered times (±1 ms and ±1.5 ms here), so it sees 0, 1 or 2 new steps per period."""
+    limiter = ReferenceLimiter(np.full(2, 3.0), np.full(2, 4.0), DT)
+    velocity = np.array([1.2, -0.8])
+    limiter.reset(np.zeros(2), velocity)
+    rng = np.random.default_rng(5)
+    planner_times = np.arange(1, 2000) * DT + rng.uniform(-1.5e-3, 1.5e-3, 1999)
+    last_read = 0.0
+    for k in range(1, 1500):
+        read = k * DT + rng.uniform(-1e-3, 1e-3)
+        steps = int(np.count_nonzero(planner_times <= read))
+        out = limiter.step(steps * velocity * DT, velocity, np.zeros(2), read - last_read)
+        last_read = read
+        assert not out.limited, k
+
+
+def test_a_static_reference_with_a_velocity_does_not_carry_the_arm_away() -> None:
+    """A rogue reference: the measured pose, with +3.14 rad/s in its velocity field (before: 1.2 rad away)."""
+    limiter = ReferenceLimiter(np.array([3.14]), np.array([4.0]), DT)
+    limiter.reset(np.zeros(1), np.zeros(1))
+    positions = [limiter.step(np.zeros(1), np.array([3.14]), np.zeros(1), DT).position[0] for _ in range(500)]
+    assert max(positions) < 0.01 and abs(positions[-1]) < 1e-3
+
+
+def test_a_reference_that_stops_but_keeps_its_velocity_is_followed_to_where_it_stopped() -> None:
+    """Positions ramp up at 2 rad/s^2 to 0.5 rad/s (passed through), stop at 1 rad; the velocity stays 0.5."""
+    limiter = ReferenceLimiter(np.array([3.14]), np.array([4.0]), DT)
+    limiter.reset(np.zeros(1), np.zeros(1))
+    positions, p, v = [], 0.0, 0.0
+    for _ in range(1500):
+        v = min(v + 2.0 * DT, 0.5)
+        p = min(p + v * DT, 1.0)
+        positions.append(limiter.step(np.array([p]), np.array([v]), np.zeros(1), DT).position[0])
+    # Detecting the disagreement takes (tolerance / v); then it brakes from v: v^2 / (2 a).
+    bound = (0.05 + 2 * 3.14 * DT) + 0.5**2 / (2 * 4.0)
+    assert max(positions) <= 1.0 + bound, max(positions)
+    assert abs(positions[-1] - 1.0) < 0.01
+
+
+def test_after_a_step_a_moving_reference_is_caught_and_passed_through_again() -> None:
+    limiter = ReferenceLimiter(np.array([3.0]), np.array([4.0]), DT)
+    limiter.reset(np.zeros(1), np.zeros(1))
+    start, limited = 0.3, []
+    for k in range(600):
+        position = start + 0.5 * k * DT                  # 0.3 rad ahead at once, then 0.5 rad/s
+        limited.append(limiter.step(np.array([position]), np.array([0.5]), np.zeros(1), DT).limited)
+    assert limited[0] and not any(limited[-100:]), "rejoined pass-through once caught up"

@@ -6,13 +6,16 @@ publisher, a planner restarted elsewhere, or a resynchronisation can step it.
 ``ReferenceLimiter`` passes a reference through unchanged while it moves within
 the envelope (each increment within the velocity limit and each velocity change
 within the acceleration limit over the time since the last one, with a margin
-for delivery jitter). When it does not, the limiter leaves pass-through and
-moves its own reference towards the incoming one with bounded velocity and
-acceleration, on a profile that brakes in time not to overshoot,
+for delivery jitter, and its positions moving as its velocity says). When it
+does not, the limiter leaves pass-through and moves its own reference towards
+the incoming one with bounded velocity and acceleration, on a profile that
+brakes in time not to overshoot,
 
-    v_target = v_ref + sign(d) min(k |d|, v_brake(|d|)),  d = p_ref - p,
+    v_target = v_ff + sign(d) min(k |d|, v_brake(|d|)),  d = p_ref - p,
 
-with v_brake the discrete-time form of sqrt(2 a_max |d|) (the speed from which
+with v_ff the reference's velocity where its positions bear it out, else the
+rate of its positions (a velocity that disagrees with them is not followed), and
+v_brake the discrete-time form of sqrt(2 a_max |d|) (the speed from which
 a_max still stops within |d|, for a velocity held over each step),
 
 clipped to the velocity limit and slewed at the acceleration limit; it rejoins
@@ -34,6 +37,10 @@ APPROACH_GAIN = 10.0
 """1/s: the final approach is exponential with a 0.1 s time constant."""
 FAR = 1e6
 """rad: a reference farther than this is approached as if it were this far (no overflow for absurd ones)."""
+DRIFT_TIME = 0.2
+"""s: the memory of the check that a reference's velocity matches its positions."""
+DRIFT_TOLERANCE = 0.05
+"""rad: how far (plus two periods at the velocity limit) positions may lag or lead their velocity."""
 CATCH_UP_TOLERANCE = 1e-4
 """rad: a limited reference this close to the incoming one (and at its velocity) rejoins pass-through."""
 
@@ -48,17 +55,21 @@ class LimitedReference:
 
 
 class ReferenceLimiter:
-    """Limits n actuators' reference to ``velocity_limit`` (rad/s) and ``acceleration_limit`` (rad/s^2)."""
+    """Limits n actuators' reference to ``velocity_limit`` (rad/s) and ``acceleration_limit`` (rad/s^2); ``period``
+    (s) is the nominal time between steps, the least time an increment is judged over (two references can
+    arrive within one period)."""
 
-    def __init__(self, velocity_limit: NDArray, acceleration_limit: NDArray) -> None:
+    def __init__(self, velocity_limit: NDArray, acceleration_limit: NDArray, period: float) -> None:
         self.velocity_limit = finite_vector("velocity_limit", velocity_limit)
         n = self.velocity_limit.size
         self.acceleration_limit = finite_vector("acceleration_limit", acceleration_limit, n)
-        if np.any(self.velocity_limit <= 0) or np.any(self.acceleration_limit <= 0):
-            raise ValueError("reference limits must be > 0")
+        if np.any(self.velocity_limit <= 0) or np.any(self.acceleration_limit <= 0) or not period > 0:
+            raise ValueError("reference limits and period must be > 0")
+        self.period = period
         self._position: NDArray[np.float64] | None = None
         self._velocity = np.zeros(n)
         self._incoming = (np.zeros(n), np.zeros(n))
+        self._drift = np.zeros(n)
         self._passing = False
 
     def reset(self, position: NDArray, velocity: NDArray) -> None:
@@ -69,6 +80,7 @@ class ReferenceLimiter:
                                  self.velocity_limit)
         # The measured state counts as the last reference: one within the envelope of it passes at once.
         self._incoming = (self._position.copy(), self._velocity.copy())
+        self._drift = np.zeros(n)
         self._passing = True
 
     def step(self, position: NDArray, velocity: NDArray, acceleration: NDArray, dt: float) -> LimitedReference:
@@ -78,30 +90,40 @@ class ReferenceLimiter:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         v_max, a_max = self.velocity_limit, self.acceleration_limit
+        last_position, last_velocity = self._incoming
+        increment = position - last_position
+        self._incoming = (position.copy(), velocity.copy())
+        # Does the reference move the way its velocity says? The leaky sum of the difference stays within a few
+        # periods' motion for a consistent one, whatever the delivery jitter; a claimed velocity the positions do
+        # not follow grows it to v * DRIFT_TIME.
+        self._drift = self._drift * max(0.0, 1.0 - dt / DRIFT_TIME) + 0.5 * (velocity + last_velocity) * dt - increment
+        span = max(dt, self.period)
+        consistent = np.abs(self._drift) <= DRIFT_TOLERANCE + 2.0 * v_max * span
+        predicted = self._position + self._velocity * dt
         if self._passing:
             # Increments of the incoming reference itself, with room for delivery jitter.
-            last_position, last_velocity = self._incoming
-            within = (np.all(np.abs(position - last_position) <= JITTER_MARGIN * v_max * dt + CATCH_UP_TOLERANCE)
-                      and np.all(np.abs(velocity - last_velocity) <= JITTER_MARGIN * a_max * dt))
+            within = (np.all(np.abs(increment) <= JITTER_MARGIN * v_max * span + CATCH_UP_TOLERANCE)
+                      and np.all(np.abs(velocity - last_velocity) <= JITTER_MARGIN * a_max * span))
         else:
-            # Rejoining: only where the limited reference already is.
-            within = (np.all(np.abs(position - self._position) <= CATCH_UP_TOLERANCE)
+            # Rejoining: only where the limited reference already is, at its velocity.
+            within = (np.all(np.abs(position - predicted) <= CATCH_UP_TOLERANCE + a_max * dt * dt)
                       and np.all(np.abs(velocity - self._velocity) <= a_max * dt))
-        within = within and np.all(np.abs(velocity) <= v_max) and np.all(np.abs(acceleration) <= JITTER_MARGIN * a_max)
-        self._incoming = (position, velocity)
+        within = (within and consistent.all() and np.all(np.abs(velocity) <= v_max)
+                  and np.all(np.abs(acceleration) <= JITTER_MARGIN * a_max))
         if within:
             self._passing = True
             self._position, self._velocity = position.copy(), velocity.copy()
             return LimitedReference(self._position, self._velocity, acceleration, 0.0, False)
         self._passing = False
-        gap = position - self._position
+        # Follow the reference's own motion: its velocity where the positions bear it out, else their increments.
+        feed_forward = np.where(consistent, velocity, np.clip(increment / dt, -v_max, v_max))
+        gap = position - predicted
         distance = np.minimum(np.abs(gap), FAR)
         # The fastest approach that can still stop on the target, for a velocity held constant over each step.
         braking = a_max * dt * (np.sqrt(2.0 * distance / (a_max * dt * dt) + 0.25) - 0.5)
-        target = velocity + np.sign(gap) * np.minimum(APPROACH_GAIN * distance, braking)
-        target = np.clip(target, -v_max, v_max)
+        target = np.clip(feed_forward + np.sign(gap) * np.minimum(APPROACH_GAIN * distance, braking), -v_max, v_max)
         change = np.clip(target - self._velocity, -a_max * dt, a_max * dt)
         self._velocity = self._velocity + change
-        self._position = self._position + self._velocity * dt
+        self._position = predicted + change * dt
         excess = float(np.max(np.abs(position - self._position)))
         return LimitedReference(self._position.copy(), self._velocity.copy(), change / dt, excess, True)

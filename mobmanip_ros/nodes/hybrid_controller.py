@@ -147,7 +147,8 @@ class HybridControllerNode(Node):
         self.names = robot.actuator_names
         velocity_limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
         self.limiter = ReferenceLimiter(velocity_limits, np.concatenate([
-            np.full(4, p["reference_wheel_acceleration_limit"]), np.full(6, p["reference_joint_acceleration_limit"])]))
+            np.full(4, p["reference_wheel_acceleration_limit"]), np.full(6, p["reference_joint_acceleration_limit"])]),
+            self.dt)
         self._stop_deceleration = np.concatenate([np.full(4, p["wheel_stop_deceleration"]),
                                                   np.full(6, p["joint_stop_deceleration"])])
         self._hold_kp, self._hold_kd = np.array(p["hold_kp"]), np.array(p["hold_kd"])
