@@ -145,6 +145,7 @@ def test_every_mode_change_starts_where_the_arm_is(arm_dynamics) -> None:
             g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request())
             assert controller.mode == "brake"
             time.sleep(0.5)
+            feed.play(still(start_position(fake)))        # as the planner does: the reference where the robot is
             t = time.monotonic()
             assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
             g.wait_for(lambda: controller.mode == "active", 1.0, "active after ~/enable")
@@ -413,5 +414,31 @@ def test_a_loop_that_misses_its_rate_is_reported() -> None:
             s = controller_status(g)
             assert s.level == diagnostics.WARN
             assert float(diagnostics.value(s, "achieved_rate_hz")) == pytest.approx(82.0, abs=4.0)
+        finally:
+            feed.close()
+
+
+def test_an_encoder_that_jumps_latches_a_fault_instead_of_being_tracked() -> None:
+    """The elbow's drive reports +0.5 rad from one frame on (an encoder offset): before, the tracker adopted it
+    after five frames and the law drove the real elbow 0.5 rad at 150 N m."""
+    with controller_graph() as g:
+        record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = armed_graph(g, controller, fake)
+        try:
+            time.sleep(0.3)
+            q0 = fake.plant.state.q.copy()
+            offsets = np.zeros(10)
+            offsets[6] = 0.5
+            t0 = time.monotonic()
+            fake.encoder_offsets = offsets
+            g.wait_for(lambda: controller.mode == "fault", 1.0, "fault on the jump")
+            assert "elbow_joint" in controller.reason and "re-baselined" in controller.reason
+            time.sleep(0.5)
+            moved = np.abs(fake.plant.state.q - q0).max()
+            efforts = efforts_between(g, t0, time.monotonic())
+            print(f"encoder jump: arm moved {moved * 1e3:.1f} mrad, elbow torque at most "
+                  f"{np.abs(efforts[:, 6]).max():.1f} N m")
+            assert moved < 0.01 and np.abs(efforts[:, 6]).max() < 0.5 * controller.limits[6]
         finally:
             feed.close()

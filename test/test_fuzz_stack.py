@@ -101,10 +101,10 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         transitions: list[tuple[float, str, str, np.ndarray]] = []    # (time, from, to, true arm posture)
         enter = controller._enter
 
-        def observed_enter(mode, reason, now):          # observation only: when the controller arms
+        def observed_enter(mode, reason, now, **kwargs):          # observation only: when the controller arms
             if mode != controller.mode:
                 transitions.append((time.monotonic(), controller.mode, mode, fake.plant.state.q.copy()))
-            enter(mode, reason, now)
+            enter(mode, reason, now, **kwargs)
         controller._enter = observed_enter
         goals = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
         base_goals = g.probe.create_publisher(PoseStamped, "/base_goal_pose", 10)

@@ -40,6 +40,10 @@ class StoppingTrajectory:
         """s until every actuator rests."""
         return float(self._stop_time.max(initial=0.0))
 
+    def duration_of(self, indices: slice) -> float:
+        """s until the actuators ``indices`` rest."""
+        return float(self._stop_time[indices].max(initial=0.0))
+
     def sample(self, t: float) -> StopSample:
         """The trajectory ``t`` s after its start (t < 0 reads as 0)."""
         t = max(t, 0.0)

@@ -129,6 +129,7 @@ class FakeHardware(Node):
         self._loop = LoopMonitor(p["control_rate"])
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
         self._feedback_enabled = True
+        self.encoder_offsets = np.zeros(10)     # fault injection (tests): rad added to what each encoder reports
         self.create_service(SetBool, "~/set_feedback_enabled", self._set_feedback_enabled)
 
     def applied_torques(self) -> np.ndarray:
@@ -198,7 +199,7 @@ class FakeHardware(Node):
         p, s = self.params, self.plant.state
         position = np.concatenate([s.wheel_angle, s.q])
         velocity = np.concatenate([s.wheel_rate, s.q_dot])
-        position = position + self._noise("position_noise_std")
+        position = position + self._noise("position_noise_std") + self.encoder_offsets
         velocity = velocity + self._noise("velocity_noise_std")
         current_noise = self._noise("current_noise_std")
         due = now + p["feedback_latency"]

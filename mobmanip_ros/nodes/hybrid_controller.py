@@ -54,6 +54,7 @@ from mobmanip_ros.core.controllers import (
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
+from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.reference_limiter import ReferenceLimiter
@@ -114,6 +115,8 @@ SPECS = CAN_SPECS + [
                   1.0, 2000.0),
 ]
 BRAKE, HOLD, ACTIVE, FAULT = "brake", "hold", "active", "fault"
+WHEELS, ARM = slice(0, 4), slice(4, 10)
+"""The actuators of each bus in the 10-actuator order."""
 ARMED_MODES = (HOLD, ACTIVE)
 STOP_SETTLE = 0.2
 """s the wheels are held at zero speed after their ramp ends, before they go IDLE."""
@@ -121,6 +124,8 @@ ARMING_GRACE_HEARTBEATS = 2.5
 """A drive's heartbeat this many heartbeat periods after it was armed must say CLOSED_LOOP_CONTROL."""
 STOP_REASON = "stopped by ~/stop; call ~/enable to resume"
 ARMING = "arming"
+SHUTDOWN_STOP_LIMIT = 3.0
+"""s the shutdown waits at most for the wheels' ramp (30 rad/s at the slowest deceleration allowed takes longer)."""
 
 
 class HybridControllerNode(Node):
@@ -138,6 +143,11 @@ class HybridControllerNode(Node):
         for warning in check_bus_load(layout, p["control_rate"]):
             self.get_logger().warning(warning)
         self.dt = 1.0 / p["control_rate"]
+        detection = p["max_state_age"] + 1.0 / p["watchdog_rate"]
+        if detection >= layout.command_timeout:
+            raise ConfigError(f"hybrid_controller: max_state_age + 1/watchdog_rate = {detection:.3f} s must be below "
+                              f"the drives' command_timeout ({layout.command_timeout} s, drives.yaml): the drives "
+                              "would time out and coast before the controller noticed stale feedback")
         pl = robot.platform
         self.arm = ArmDynamics(RobotModel.from_config(robot).arm)
         combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(pl.wheel_radius, pl.half_wheelbase,
@@ -221,6 +231,8 @@ class HybridControllerNode(Node):
         try:
             if len(msg.points) != 1:
                 raise ValueError(f"{len(msg.points)} points (need 1)")
+            if len(set(msg.joint_names)) != len(msg.joint_names):
+                raise ValueError("duplicate joint names")
             point = msg.points[0]
             arrays = [conversions.ordered(msg.joint_names, values, self.names)
                       for values in (point.positions, point.velocities, point.accelerations)]
@@ -243,6 +255,9 @@ class HybridControllerNode(Node):
         """The one way out of a latched stop or fault: clear the drives' errors, re-arm on trusted inputs."""
         with self._lock:
             was = self._latch or "; ".join(self._drive_faults.values())
+            if not was:
+                response.success, response.message = True, "not stopped: nothing to enable"
+                return response
             self._latch = None
             self._drive_faults = {}
             self._failed_send_periods = 0
@@ -252,7 +267,7 @@ class HybridControllerNode(Node):
             self._good_periods = 0
         response.success = True
         response.message = (f"re-enabled after: {was}; errors cleared, re-arms after {self.params['rearm_periods']} "
-                            "periods of fresh state and reference") if was else "not stopped: nothing to enable"
+                            "periods of fresh state and reference")
         self.get_logger().info(response.message)
         return response
 
@@ -281,30 +296,49 @@ class HybridControllerNode(Node):
                           for d in self._drives if d.bus == bus]})
         self._armed[bus], self._armed_at[bus] = False, float("inf")
 
-    def _start_wheel_stop(self, now: float) -> None:
-        """Wheels to velocity control, ramped down from their last measured speed by their own loop."""
+    def _start_stop(self, now: float, arm_controlled: bool) -> None:
+        """The brake's stop from the last measured state: the wheels to velocity control, ramped down by their own
+        loop; the arm either along the same stop under torque (``arm_controlled``) or IDLE on its brakes now."""
         position, velocity = self._last_state
-        self._stop = StoppingTrajectory(position, np.concatenate([velocity[:4], np.zeros(6)]), self._stop_deceleration)
+        self._stop = StoppingTrajectory(position, velocity, self._stop_deceleration)
         self._stop_started = now
-        self._send({"wheels": [self._codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL)
-                               for d in self._drives if d.bus == "wheels"]})
-        self._continue_wheel_stop(now)      # the first setpoint at once: the speed the wheels have
+        if not arm_controlled:
+            self._disarm("arm")
+        if self._armed["wheels"]:
+            self._send({"wheels": [self._codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL)
+                                   for d in self._drives if d.bus == "wheels"]})
+        self._continue_stop(now, self._last_state if arm_controlled else None)
 
-    def _continue_wheel_stop(self, now: float) -> None:
-        """One period of the brake's wheel ramp; IDLE once the wheels have been at rest for STOP_SETTLE."""
-        if self._stop is None or not self._armed["wheels"]:
-            return
+    def _continue_stop(self, now: float, actuators: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """One period of the brake's stop; each group goes IDLE once at rest for STOP_SETTLE (an arm that was at
+        rest, or whose state is not fresh, at once). Returns the arm torques sent (zeros when none)."""
+        torque = np.zeros(10)
+        if self._stop is None:
+            return torque
         t = now - self._stop_started
-        if t > self._stop.duration + STOP_SETTLE:
-            self._disarm("wheels")
+        if self._armed["arm"]:
+            arm_stop = self._stop.duration_of(ARM)
+            if actuators is None or t > arm_stop + (STOP_SETTLE if arm_stop > self.dt else 0.0):
+                self._disarm("arm")
+            else:
+                torque[ARM] = self._hold_torque(*actuators, now)[ARM]
+                self._send({"arm": [self._codec.encode_torque(d.node_id, d.motor_torque(float(tau)))
+                                    for d, tau in zip(self._drives[ARM], torque[ARM], strict=True)]})
+        if self._armed["wheels"]:
+            if t > self._stop.duration_of(WHEELS) + STOP_SETTLE:
+                self._disarm("wheels")
+            else:
+                speed = self._stop.sample(t).velocity
+                self._send({"wheels": [self._codec.encode_velocity(d.node_id, d.motor_turns(float(v)))
+                                       for d, v in zip(self._drives[WHEELS], speed[WHEELS], strict=True)]})
+        if not (self._armed["arm"] or self._armed["wheels"]):
             self._stop = None
-            return
-        speed = self._stop.sample(t).velocity
-        self._send({"wheels": [self._codec.encode_velocity(d.node_id, d.motor_turns(float(v)))
-                               for d, v in zip(self._drives[:4], speed[:4], strict=True)]})
+        return torque
 
-    def _enter(self, mode: str, reason: str, now: float) -> None:
-        """Change mode, starting the new one from the measured state (one transition per period at most)."""
+    def _enter(self, mode: str, reason: str, now: float, state_fresh: bool = False) -> None:
+        """Change mode, starting the new one from the measured state (one transition per period at most).
+        Brake from an armed mode with fresh state stops the arm under control (then IDLE); without fresh state,
+        and in a fault, the arm goes IDLE on its brakes at once."""
         if mode != self.mode or (reason != self.reason and not reason.startswith(ARMING)):
             if mode == ACTIVE:
                 self.get_logger().info(f"{mode}: {reason}")
@@ -325,12 +359,10 @@ class HybridControllerNode(Node):
             else:
                 self._stop = StoppingTrajectory(position, velocity, self._stop_deceleration)
                 self._stop_started = now
-        else:
-            self._disarm("arm")
-            if self._armed["wheels"] and previous in ARMED_MODES:
-                self._start_wheel_stop(now)
-            elif self._armed["wheels"] and self._stop is None:
-                self._disarm("wheels")
+        elif previous in ARMED_MODES:
+            self._start_stop(now, arm_controlled=mode == BRAKE and state_fresh)
+        elif mode == FAULT and self._armed["arm"]:
+            self._disarm("arm")             # a fault during a controlled stop ends it on the brakes
         self._publish_tracking()
 
     def _send_torques(self, torque: np.ndarray) -> None:
@@ -348,12 +380,22 @@ class HybridControllerNode(Node):
             tracker = self._trackers[bus]
             if tracker.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp, is_extended=msg.is_extended_id,
                               is_remote=msg.is_remote_frame, is_error_frame=msg.is_error_frame):
-                self._samples[bus] = tracker.take_sample()
+                sample = self._samples[bus] = tracker.take_sample()
+                if sample.rebaselined.any():
+                    self._position_jumped(bus, sample)
                 if bus == "arm":
                     self._cycle()
         except Exception as exc:  # noqa: BLE001 - the notifier thread must survive; the watchdog brakes
             self.callback_errors += 1
             self.get_logger().error(f"control cycle failed: {exc!r}", throttle_duration_sec=1.0)
+
+    def _position_jumped(self, bus: str, sample: JointSample) -> None:
+        """A drive's position jumped and its tracker adopted the new one: its encoder cannot be trusted."""
+        with self._lock:
+            for d, jumped in zip([d for d in self._drives if d.bus == bus], sample.rebaselined, strict=True):
+                if jumped:
+                    self._drive_faults[d.joint] = (f"{d.joint} ({self._channels[bus]}:{d.node_id}): position jumped "
+                                                   "and was re-baselined; its encoder cannot be trusted")
 
     def _measured(self, now: float) -> tuple[np.ndarray, np.ndarray] | None:
         """(positions, velocities) of the 10 actuators if both buses' samples are fresh, else None."""
@@ -437,7 +479,7 @@ class HybridControllerNode(Node):
             if self._good_periods < needed:
                 mode, reason = self.mode, f"{ARMING}: inputs trusted for {self._good_periods} of {needed} periods"
         changed = mode != self.mode
-        self._enter(mode, reason, now)
+        self._enter(mode, reason, now, state_fresh=actuators is not None)
         if mode == BRAKE:
             self._refusal = ""
         torque = np.zeros(10)
@@ -449,7 +491,7 @@ class HybridControllerNode(Node):
             self._law_sample_stamp = self._samples["arm"].stamp
             torque = self._armed_torque(actuators, now, elapsed)
         elif not changed:
-            self._continue_wheel_stop(now)
+            torque = self._continue_stop(now, actuators)
         self._effort_pub.publish(conversions.joint_state(self.get_clock().now().to_msg(), self.names,
                                                          effort=torque))
         self._cycle_times.append(time.perf_counter() - start)
@@ -513,13 +555,19 @@ class HybridControllerNode(Node):
                         f"hybrid_controller: drive {joint}", diagnostics.ERROR if fault else diagnostics.OK,
                         fault or "ok", hardware_id=f"{self._channels[bus]}:{d.node_id}", axis_state=state,
                         axis_error=f"0x{error:x}", armed=self._armed[bus]))
+            self._publish_tracking()        # under the lock: a mode change cannot be overwritten by an old one
         self._diagnostics_pub.publish(diagnostics.array(stamp, *statuses))
-        self._publish_tracking()
 
     def destroy_node(self) -> None:
-        """Brake every drive before going away."""
+        """Stop before going away: the arm on its brakes, the wheels ramped to rest by their own loop, then IDLE."""
         self._stop_notifiers()
         with self._lock:
+            now = time.monotonic()
+            if self._armed["wheels"]:
+                self._start_stop(now, arm_controlled=False)
+                while self._stop is not None and time.monotonic() - now < SHUTDOWN_STOP_LIMIT:
+                    time.sleep(self.dt)
+                    self._continue_stop(time.monotonic(), None)
             for bus in self._buses:
                 self._disarm(bus)
         for bus in self._buses.values():
