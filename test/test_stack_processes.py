@@ -15,7 +15,9 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
+from mobmanip_ros.nodes.hybrid_controller import SPECS
 from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.conversions import planar_pose
 from mobmanip_ros.ros.graph import RosGraph
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
 
@@ -150,3 +152,27 @@ def test_the_launcher_names_a_dead_node(tmp_path, victim) -> None:
             os.kill(processes.pids()[victim], signal.SIGKILL)
             g.wait_for(lambda: processes.dead(), 2.0, "the death noticed")
             assert [(d.name, d.returncode) for d in processes.dead()] == [(victim, -signal.SIGKILL)]
+
+
+def test_sigint_of_the_controller_while_driving_stops_the_platform(tmp_path, robot_config) -> None:
+    """Before: its shutdown idled the wheels and the platform coasted 0.42 m from 0.38 m/s."""
+    with RosGraph([]) as g:
+        processes = stack(g, str(tmp_path))
+        with processes:
+            wait_tracking(g, processes)
+            send_goal(g, [2.5, 0.0, 0.0])
+            time.sleep(4.0)
+            twist = g.probe.latest(TRUTH_ODOM).twist.twist.linear
+            speed = float(np.hypot(twist.x, twist.y))
+            t0 = time.monotonic()
+            os.kill(processes.pids()["hybrid_controller"], signal.SIGINT)
+            g.wait_for(lambda: any(d.name == "hybrid_controller" for d in processes.dead()), 5.0, "controller out")
+            time.sleep(0.5)
+            poses = [planar_pose(m)[:2] for t, m in g.probe.messages[TRUTH_ODOM] if t >= t0]
+            distance = float(np.linalg.norm(poses[-1] - poses[0]))
+            deceleration = next(p.default for p in SPECS if p.name == "wheel_stop_deceleration")
+            rim = deceleration * robot_config.platform.wheel_radius
+            bound = 1.5 * (speed**2 / (2 * rim) + speed * 0.05)
+            print(f"SIGINT while driving at {speed:.2f} m/s: stopped in {distance:.3f} m (bound {bound:.3f} m)")
+            assert speed > 0.2, "the platform was not moving"
+            assert distance < bound
