@@ -29,7 +29,7 @@ from mobmanip_ros.hardware.bus import listen, open_buses
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
-from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode
+from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode, MessageId
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
@@ -72,8 +72,13 @@ SPECS = CAN_SPECS + [
     ParameterSpec("drive_velocity_gain", 1.5, "gain of the drives' own velocity loop (N m s/rad at the joint)",
                   0.0, 100.0),
 ]
-MAX_CATCH_UP = 0.05
-"""s: a longer stall of the executor is not integrated in one go (the plant would jump)."""
+HOST_COMMANDS = (MessageId.SET_AXIS_STATE, MessageId.SET_CONTROLLER_MODE, MessageId.SET_INPUT_VEL,
+                 MessageId.SET_INPUT_TORQUE, MessageId.CLEAR_ERRORS)
+"""What a drive listens to: not woken for the other drives' feedback (a third of the fake's wake-ups)."""
+MAX_CATCH_UP = 0.2
+"""s: a longer stall of the executor is not integrated in one go (the plant would jump). Shorter ones are, in
+physics sub-steps: real time does not stop for the fake's executor, and if the plant's clock fell behind the
+frames' timestamps, the encoders would seem to move slower than their own velocity estimates say."""
 MIN_ADVANCE_FRACTION = 0.5
 """A command within this fraction of a control period of the last plant step applies without a new step."""
 
@@ -105,7 +110,7 @@ class FakeHardware(Node):
         self._slip_now = np.zeros(4)
         codec = self._codec = CanSimpleCodec()
         self._buses = open_buses(p["can_interface"], {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]},
-                                 layout.bitrate)
+                                 layout.bitrate, message_ids=HOST_COMMANDS)
         self._emulators = {bus: DriveBusEmulator(layout.on_bus(bus), codec, layout.command_timeout,
                                                  p["drive_velocity_gain"]) for bus in self._buses}
         self._axes = [a for bus in ("wheels", "arm") for a in self._emulators[bus].axes]

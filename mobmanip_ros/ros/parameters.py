@@ -137,7 +137,8 @@ def config_path(value: str, default_name: str) -> str:
 CAN_SPECS = [
     ParameterSpec("robot_config", "", "robot description YAML; empty: the package's config/robot.yaml"),
     ParameterSpec("drives_config", "", "drive layout YAML; empty: the package's config/drives.yaml"),
-    ParameterSpec("can_interface", "socketcan", "python-can interface: socketcan on the robot, virtual in sim"),
+    ParameterSpec("can_interface", "socketcan", "python-can interface: socketcan on the robot (or vcan), unix "
+                  "between processes on one machine, virtual within one process"),
     ParameterSpec("wheel_bus_channel", "can0", "CAN channel of the wheel drives"),
     ParameterSpec("arm_bus_channel", "can1", "CAN channel of the arm drives"),
     ParameterSpec("control_rate", 250.0, "control and feedback rate (Hz), for the bus-load check", 1.0, 2000.0),
