@@ -104,10 +104,8 @@ def test_every_mode_change_starts_where_the_arm_is(arm_dynamics) -> None:
         record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
         a = start_position(fake)
-        feed = ReferenceFeed(g, controller.names, still(a))
+        feed = armed_graph(g, controller, fake)
         try:
-            feed.play()
-            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
             time.sleep(0.5)
             t = time.monotonic()
             feed.pause()
@@ -161,10 +159,8 @@ def test_a_reference_step_is_slewed_within_limits_and_reported(arm_dynamics) -> 
         record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
         a = start_position(fake)
-        feed = ReferenceFeed(g, controller.names, still(a))
+        feed = armed_graph(g, controller, fake)
         try:
-            feed.play()
-            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
             time.sleep(0.3)
             stepped = a.copy()
             stepped[5] += 1.0
