@@ -120,6 +120,34 @@ def test_saturate_and_non_finite(combined) -> None:
         HybridController(combined).compute(bad, ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10)), 0.004)
 
 
+@pytest.mark.parametrize("culprit", ["measured position", "measured velocity", "reference position",
+                                     "reference velocity", "reference acceleration"])
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_each_non_finite_input_is_named(combined, culprit, value) -> None:
+    vectors = {name: np.zeros(10) for name in ("measured position", "measured velocity", "reference position",
+                                               "reference velocity", "reference acceleration")}
+    vectors[culprit][3] = value
+    state = ActuatorState(vectors["measured position"], vectors["measured velocity"])
+    ref = ActuatorReference(vectors["reference position"], vectors["reference velocity"],
+                            vectors["reference acceleration"])
+    with pytest.raises(NonFiniteInputError, match=culprit):
+        HybridController(combined).compute(state, ref, 0.004)
+    laws = (SlidingModeController(np.ones(10)), PidController(*np.ones((4, 10))))
+    for law in laws if culprit != "reference acceleration" else ():     # only the feed-forward reads it
+        with pytest.raises(NonFiniteInputError, match=culprit):
+            law.compute(state, ref, 0.004)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in matmul:RuntimeWarning")
+def test_finite_inputs_whose_products_overflow_are_not_refused() -> None:
+    # The single finiteness check squares errors and rates: an overflow there (1e160^2) is no bad input.
+    q = np.concatenate([np.full(4, 1e160), np.zeros(6)])
+    out = SlidingModeController(np.ones(10)).compute(ActuatorState(q, np.full(10, 1e160)),
+                                                     ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10)),
+                                                     0.004)
+    assert np.isfinite(out.feedback).all()
+
+
 def test_controller_settings_round_trip_through_node_parameters() -> None:
     from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
     from mobmanip_ros.core.sliding_mode import SlidingModeGains

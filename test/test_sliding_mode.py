@@ -74,3 +74,21 @@ def test_sig_and_bad_gains() -> None:
     np.testing.assert_allclose(sig(np.array([-4.0, 4.0]), 0.5), [-2.0, 2.0])
     with pytest.raises(ValueError):
         SlidingModeGains(gamma=0.5)
+
+
+def test_acceleration_is_eq44_written_out(rng) -> None:
+    # The law from its definition, term by term, across |e| = 0, inside and outside epsilon, both signs.
+    g = SlidingModeGains(epsilon=1e-3)
+    e = np.concatenate([[0.0, 1e-3, -1e-3], rng.choice([-1, 1], 30) * 10 ** rng.uniform(-6, 0, 30)])
+    e_dot = rng.normal(size=e.size)
+    inside = np.abs(e) < g.epsilon
+    phi = np.where(inside, g.epsilon ** (g.rho - 1) * e, np.sign(e) * np.abs(e) ** g.rho)
+    with np.errstate(divide="ignore"):
+        phi_slope = np.where(inside, g.epsilon ** (g.rho - 1), g.rho * np.abs(e) ** (g.rho - 1))
+    s = e_dot + g.alpha * np.sign(e) * np.abs(e) ** g.gamma + g.beta * phi
+    expected = (-(g.alpha * g.gamma * np.abs(e) ** (g.gamma - 1) + g.beta * phi_slope) * e_dot
+                - g.k0 * np.clip(s / g.boundary_layer, -1, 1) - g.kp * s - g.kd * e_dot)
+    a, s_out = sliding_mode_acceleration(e, e_dot, g)
+    np.testing.assert_allclose(s_out, s, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(s_out, sliding_surface(e, e_dot, g), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a, expected, rtol=1e-12, atol=1e-10)

@@ -14,6 +14,7 @@ All return the torque split into feed-forward and feedback parts for logging
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -59,11 +60,20 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
 
-def _errors(state: ActuatorState, reference: ActuatorReference) -> tuple[np.ndarray, np.ndarray]:
-    q = finite_vector("measured position", state.position, N)
-    v = finite_vector("measured velocity", state.velocity, N)
-    return q - finite_vector("reference position", reference.position, N), \
-        v - finite_vector("reference velocity", reference.velocity, N)
+def _errors(state: ActuatorState, reference: ActuatorReference
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(q, q_dot, q_dot_d, e, e_dot) as float vectors of N; ``ValueError`` naming the input that is not N finite
+    values. One check of the differences stands for four (a difference is finite only if both sides are); the
+    per-input checks run only when it fails, to name the culprit (or to pass what was an overflow)."""
+    q, v = np.asarray(state.position, dtype=float), np.asarray(state.velocity, dtype=float)
+    q_d, v_d = np.asarray(reference.position, dtype=float), np.asarray(reference.velocity, dtype=float)
+    if q.shape == v.shape == q_d.shape == v_d.shape == (N,):
+        e, e_dot = q - q_d, v - v_d
+        if math.isfinite(e @ e + e_dot @ e_dot):      # NaN or inf anywhere makes this sum of squares so
+            return q, v, v_d, e, e_dot
+    q, v = finite_vector("measured position", q, N), finite_vector("measured velocity", v, N)
+    q_d, v_d = finite_vector("reference position", q_d, N), finite_vector("reference velocity", v_d, N)
+    return q, v, v_d, q - q_d, v - v_d
 
 
 @dataclass
@@ -75,25 +85,18 @@ class HybridController:
     identified_arm: ArmDynamics | None = None
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
-        e, e_dot = _errors(state, reference)
-        q_arm, v_arm = state.position[4:], state.velocity[4:]
-        v_d, a_d = reference.velocity, finite_vector("reference acceleration", reference.acceleration, N)
-        arm = self.feedforward_arm
-        h = arm.mass_matrix(q_arm)
-        feedforward = np.concatenate([
-            self.dynamics.platform.inverse_dynamics(v_d[:4], a_d[:4]),
-            h @ a_d[4:] + arm.coriolis_matrix(q_arm, v_arm) @ v_d[4:] + arm.gravity(q_arm) + arm.friction(v_d[4:]),
-        ])
+        q, v, v_d, e, e_dot = _errors(state, reference)
+        a_d = np.asarray(reference.acceleration, dtype=float)
+        if not (a_d.shape == (N,) and math.isfinite(a_d @ a_d)):
+            a_d = finite_vector("reference acceleration", a_d, N)
+        arm, nominal = self.feedforward_arm, self.dynamics.arm
+        h, arm_torque = arm.feedforward_unchecked(q[4:], v[4:], v_d[4:], a_d[4:])
+        feedforward = np.concatenate([self.dynamics.platform.inverse_dynamics_unchecked(v_d[:4], a_d[:4]),
+                                      arm_torque])
         a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
         # The law's inertia is the nominal one; with the nominal feed-forward its H is reused.
-        inertia = self.dynamics.mass_matrix(q_arm) if arm is not self.dynamics.arm else self._block(h)
-        return ControlOutput(feedforward, inertia @ a_smc)
-
-    def _block(self, arm_inertia: NDArray[np.float64]) -> NDArray[np.float64]:
-        out = np.zeros((N, N))
-        out[:4, :4] = self.dynamics.platform.mass_matrix()
-        out[4:, 4:] = arm_inertia
-        return out
+        nominal_h = h if arm is nominal else nominal.mass_matrix_unchecked(q[4:])
+        return ControlOutput(feedforward, self.dynamics.inertia_times_unchecked(nominal_h, a_smc))
 
     @property
     def feedforward_arm(self) -> ArmDynamics:
@@ -112,7 +115,7 @@ class SlidingModeController:
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
-        e, e_dot = _errors(state, reference)
+        e, e_dot = _errors(state, reference)[3:]
         a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
         return ControlOutput(np.zeros(N), self.inertia_diagonal * a_smc)
 
@@ -129,9 +132,9 @@ class PidController:
     _integral: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
-        e, e_dot = _errors(state, reference)
+        e, e_dot = _errors(state, reference)[3:]
         bound = np.where(self.ki > 0, self.integral_limit / np.maximum(self.ki, 1e-12), 0.0)
-        self._integral = np.clip(self._integral - e * dt, -bound, bound)
+        self._integral = np.minimum(np.maximum(self._integral - e * dt, -bound), bound)
         return ControlOutput(np.zeros(N), -self.kp * e + self.ki * self._integral - self.kd * e_dot)
 
     def reset(self) -> None:

@@ -22,7 +22,8 @@ class ArmDynamics:
     """Eq. 8: tau = H(q) q_dd + C(q, q_d) q_d + G(q), the regressor of Eq. 31, and joint friction.
 
     Friction (viscous F_v and Coulomb F_c per joint) is zero on the nominal model;
-    an identified model (``with_parameters``) carries the identified values.
+    an identified model (``with_parameters``) carries the identified values. It is fixed at construction
+    (read-only copies), so the hot path knows once whether there is any.
     """
 
     def __init__(self, model: pin.Model, viscous_friction: ArrayLike | None = None,
@@ -30,11 +31,12 @@ class ArmDynamics:
         self.model = model
         self.data = model.createData()
         self.n = model.nv
-        self.viscous_friction = np.zeros(self.n) if viscous_friction is None else finite_vector(
-            "viscous_friction", viscous_friction, self.n)
-        self.coulomb_friction = np.zeros(self.n) if coulomb_friction is None else finite_vector(
-            "coulomb_friction", coulomb_friction, self.n)
+        self.viscous_friction = _fixed(np.zeros(self.n) if viscous_friction is None else finite_vector(
+            "viscous_friction", viscous_friction, self.n))
+        self.coulomb_friction = _fixed(np.zeros(self.n) if coulomb_friction is None else finite_vector(
+            "coulomb_friction", coulomb_friction, self.n))
         self.sign_velocity = sign_velocity
+        self._frictionless = not (self.viscous_friction.any() or self.coulomb_friction.any())
 
     def with_parameters(self, inertial_parameters: ArrayLike, viscous_friction: ArrayLike,
                         coulomb_friction: ArrayLike) -> ArmDynamics:
@@ -49,8 +51,10 @@ class ArmDynamics:
 
     def friction(self, v: ArrayLike) -> NDArray[np.float64]:
         """F_v q_d + F_c sign(q_d), the sign smoothed by tanh over ``sign_velocity``."""
-        vv = finite_vector("q_dot", v, self.n)
-        return self.viscous_friction * vv + self.coulomb_friction * np.tanh(vv / self.sign_velocity)
+        return self._friction(finite_vector("q_dot", v, self.n))
+
+    def _friction(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.viscous_friction * v + self.coulomb_friction * np.tanh(v / self.sign_velocity)
 
     def _state(self, q: ArrayLike, v: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         qv = finite_vector("q", q, self.n)
@@ -59,9 +63,22 @@ class ArmDynamics:
 
     def mass_matrix(self, q: ArrayLike) -> NDArray[np.float64]:
         """H(q), symmetric positive definite (CRBA fills the upper triangle)."""
-        qv, _ = self._state(q)
-        h = pin.crba(self.model, self.data, qv)
-        return np.triu(h) + np.triu(h, 1).T
+        return self.mass_matrix_unchecked(finite_vector("q", q, self.n))
+
+    def mass_matrix_unchecked(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``mass_matrix`` of the caller's finite float vector of n (not checked: the control law's hot path).
+        pinocchio's Python ``crba`` returns a new array with the lower triangle filled in from the upper."""
+        return pin.crba(self.model, self.data, q)
+
+    def feedforward_unchecked(self, q: NDArray[np.float64], v: NDArray[np.float64], v_ref: NDArray[np.float64],
+                              a_ref: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(H(q), H(q) a_ref + C(q, v) v_ref + G(q) + friction(v_ref)): Eq. 8 along a reference, the Coriolis
+        matrix at the measured rate v (the hybrid law's feed-forward, Eq. 11), for the caller's finite float
+        vectors of n (not checked: the control law's hot path)."""
+        h = self.mass_matrix_unchecked(q)
+        tau = (h @ a_ref + pin.computeCoriolisMatrix(self.model, self.data, q, v) @ v_ref
+               + pin.computeGeneralizedGravity(self.model, self.data, q))
+        return h, tau if self._frictionless else tau + self._friction(v_ref)
 
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
         """C(q, q_d) such that H_dot - 2C is skew-symmetric."""
@@ -138,16 +155,24 @@ class PlatformDynamics:
 
     def resistance(self, wheel_rates: ArrayLike, manipulator_force: float = 0.0) -> NDArray[np.float64]:
         """N of Eq. 10: rolling resistance plus R F_rd / 4 of the arm's push along the motion (Eq. 9)."""
-        rates = finite_vector("wheel_rates", wheel_rates, 4)
-        return (self.rolling_torque * np.tanh(rates / self.sign_velocity)
-                + self.wheel_radius * manipulator_force / 4.0)
+        return self._resistance(finite_vector("wheel_rates", wheel_rates, 4), manipulator_force)
+
+    def _resistance(self, rates: NDArray[np.float64], manipulator_force: float) -> NDArray[np.float64]:
+        return self.rolling_torque * np.tanh(rates / self.sign_velocity) + self.wheel_radius * manipulator_force / 4.0
 
     def inverse_dynamics(self, wheel_rates: ArrayLike, wheel_accelerations: ArrayLike,
                          manipulator_force: float = 0.0) -> NDArray[np.float64]:
         """Wheel torques T_M (N m) of Eq. 10."""
         rates = finite_vector("wheel_rates", wheel_rates, 4)
         acc = finite_vector("wheel_accelerations", wheel_accelerations, 4)
-        return self._mass @ acc + self.viscous_friction * rates + self.resistance(rates, manipulator_force)
+        return self._mass @ acc + self.viscous_friction * rates + self._resistance(rates, manipulator_force)
+
+    def inverse_dynamics_unchecked(self, wheel_rates: NDArray[np.float64],
+                                   wheel_accelerations: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``inverse_dynamics`` without the arm's push, for the caller's finite float vectors of 4 (not checked:
+        the control law's hot path)."""
+        return (self._mass @ wheel_accelerations + self.viscous_friction * wheel_rates
+                + self.rolling_torque * np.tanh(wheel_rates / self.sign_velocity))
 
 
 class CombinedDynamics:
@@ -171,3 +196,14 @@ class CombinedDynamics:
         out[:4, :4] = self.platform.mass_matrix()
         out[4:, 4:] = self.arm.mass_matrix(q_arm)
         return out
+
+    def inertia_times_unchecked(self, arm_inertia: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """M a for the block-diagonal M of Eq. 11 whose arm block ``arm_inertia`` the caller has (not checked)."""
+        return np.concatenate([self.platform._mass @ a[:4], arm_inertia @ a[4:]])
+
+
+def _fixed(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A read-only copy."""
+    out = np.array(values, dtype=float)
+    out.setflags(write=False)
+    return out

@@ -81,9 +81,17 @@ def sliding_surface(e: NDArray[np.float64], e_dot: NDArray[np.float64], g: Slidi
 
 def sliding_mode_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64],
                               g: SlidingModeGains) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(commanded acceleration, s): Eq. 44's equivalent term plus the saturated reaching law."""
-    phi_value, phi_slope = _phi(e, g)
-    s = e_dot + g.alpha * sig(e, g.gamma) + g.beta * phi_value
-    equivalent = -(g.alpha * g.gamma * np.abs(e) ** (g.gamma - 1.0) + g.beta * phi_slope) * e_dot
-    reaching = -g.k0 * np.clip(s / g.boundary_layer, -1.0, 1.0) - g.kp * s - g.kd * e_dot
-    return equivalent + reaching, s
+    """(commanded acceleration, s): Eq. 44's equivalent term plus the saturated reaching law.
+
+    One power per exponent (this runs every period on all actuators): sig(e)^gamma = e |e|^(gamma-1), and with
+    m = max(|e|, epsilon), phi(e) = e m^(rho-1) and phi'(e) = m^(rho-1) inside |e| < epsilon, rho m^(rho-1) outside;
+    K0 sat(s / Phi) = (K0 / Phi) clip(s, -Phi, Phi).
+    """
+    magnitude = np.abs(e)
+    alpha_power = g.alpha * magnitude ** (g.gamma - 1.0)
+    beta_power = g.beta * np.maximum(magnitude, g.epsilon) ** (g.rho - 1.0)
+    s = e_dot + e * (alpha_power + beta_power)
+    # -(alpha gamma |e|^(gamma-1) + beta phi'(e)) e_dot of Eq. 44, with the damping -k_D e_dot.
+    slope = g.gamma * alpha_power + beta_power * np.where(magnitude < g.epsilon, 1.0, g.rho) + g.kd
+    layer = np.minimum(np.maximum(s, -g.boundary_layer), g.boundary_layer)
+    return (-g.k0 / g.boundary_layer) * layer - g.kp * s - slope * e_dot, s
