@@ -49,3 +49,17 @@ def test_singularity_and_time_criteria_hand_over_to_platform() -> None:
     assert switch.update(reading(0.3, mu=450.0), 0.01) == 0.0        # still inside the hysteresis band
     assert switch.update(reading(0.3, mu=200.0), 0.01) == 1.0
     assert switch.update(reading(0.3, t=6.0), 0.01) == 0.0 and "too long" in switch.reason
+
+
+@pytest.mark.parametrize("spread", [1.0, 1e-2, 1e-4, 1e-6])
+def test_eq28_closed_form_meets_lapack_near_singularities_and_double_eigenvalues(rng, spread) -> None:
+    # The 3 x 3 closed form must agree with LAPACK where mu is large and where two eigenvalues (nearly) coincide.
+    for _ in range(200):
+        u, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        v, _ = np.linalg.qr(rng.normal(size=(6, 3)))
+        sigma = np.sort(rng.uniform(spread, 1.0, 3))[::-1]
+        if rng.uniform() < 0.3:
+            sigma[2] = sigma[1] * (1 + 1e-9 * rng.normal())     # a double eigenvalue
+        j = u @ np.diag(sigma) @ v.T
+        expected = (sigma[0] / sigma[2]) ** 2
+        assert manipulability_ratio(j) == pytest.approx(expected, rel=1e-7)

@@ -5,7 +5,10 @@ before the hot-path work (commit ed3124b) gave for them: the planner step (Eq. 1
 10 periods each (far and near goals, given platform goals, moving goals, no goal, goals already held,
 measured and unmeasured, traction down to 0.2, near-singular arms, the motion-time criterion, psi anywhere),
 and the Hybrid (nominal and identified feed-forward), SMC and PID laws (Eq. 41-44) on 300 states with
-errors from 0 through the boundary of phi's linear part to 0.5 rad. The replay must match to 1e-9.
+errors from 0 through the boundary of phi's linear part to 0.5 rad. The replay must match to 1e-9 (absolute
+and relative); the acceleration as what it changes the velocity by in its period (it is that change / dt).
+For scale: moving the frozen implementation's own inputs by one ulp moves its velocities by up to 1.4e-10
+rad/s (near-singular arms), its accelerations by 3.5e-8 rad/s^2.
 
 Regenerate only on purpose, from the implementation to freeze: ``python test/test_hot_path_equivalence.py --write``.
 """
@@ -198,8 +201,11 @@ def test_planner_step_matches_the_frozen_outputs(reference) -> None:
     assert len(set(expected["priority"])) == 5                              # and every reason for psi
     for name in ("state", "priority"):
         np.testing.assert_array_equal(got[name], expected[name], err_msg=name)
-    for name in ("position", "velocity", "acceleration", "base_pose", "status"):
+    for name in ("position", "velocity", "base_pose", "status"):
         np.testing.assert_allclose(got[name], expected[name], **TOLERANCE, err_msg=name)
+    dt = split(reference, "planner_in_")["dt"].reshape(-1, 1)
+    np.testing.assert_allclose(got["acceleration"] * dt, expected["acceleration"] * dt, **TOLERANCE,
+                               err_msg="acceleration * dt")
 
 
 def test_control_laws_match_the_frozen_outputs(reference) -> None:

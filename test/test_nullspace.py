@@ -4,7 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mobmanip_ros.core.nullspace import blend, damped_pseudo_inverse, null_space_projector, prioritized_velocities
+from mobmanip_ros.core.nullspace import (
+    blend,
+    both_orders_unchecked,
+    damped_pseudo_inverse,
+    null_space_projector,
+    prioritized_solution,
+    prioritized_solution_unchecked,
+    prioritized_velocities,
+)
 
 
 def test_full_rank_pseudo_inverse_satisfies_penrose_eq20(rng) -> None:
@@ -80,3 +88,51 @@ def test_under_conflict_psi_hands_the_exact_task_over_linearly(rng) -> None:
         assert np.linalg.norm(j1 @ q - x1) == pytest.approx((1 - psi) * miss_1, abs=1e-6)
     with pytest.raises(ValueError):
         blend(1.5, q1, q2)
+
+
+def reference_damped_pinv(j: np.ndarray, threshold: float = 1e-2, max_damping: float = 1e-2) -> np.ndarray:
+    """Damped least squares from the SVD (Maciejewski & Klein): sigma / (sigma^2 + lambda^2) per singular value."""
+    u, sigma, vt = np.linalg.svd(j, full_matrices=False)
+    lam2 = max_damping**2 * (1 - (sigma[-1] / threshold) ** 2) if sigma[-1] < threshold else 0.0
+    return vt.T @ np.diag(sigma / (sigma**2 + lam2)) @ u.T
+
+
+@pytest.mark.parametrize("smallest", [1.0, 2e-2, 1e-2 * (1 + 1e-9), 1e-2 * (1 - 1e-9), 5e-3, 1e-7, 0.0])
+def test_pseudo_inverse_across_the_damping_threshold_matches_the_svd_form(rng, smallest) -> None:
+    # The Cholesky certificate (no damping) and the damped solve must meet the SVD definition on both sides.
+    for m in (3, 6):
+        u, _ = np.linalg.qr(rng.normal(size=(m, m)))
+        v, _ = np.linalg.qr(rng.normal(size=(10, m)))
+        j = u @ np.diag(np.linspace(1.0, smallest, m)) @ v.T
+        np.testing.assert_allclose(damped_pseudo_inverse(j), reference_damped_pinv(j), atol=1e-9)
+
+
+def test_unchecked_recursion_tracks_the_free_rank_and_meets_the_checked_one(rng) -> None:
+    j1, j2, j3 = rng.normal(size=(3, 10)), rng.normal(size=(3, 10)), rng.normal(size=(3, 10))
+    x1, x2, x3, x4 = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), rng.normal(size=6)
+    posture = np.hstack([np.zeros((6, 4)), np.eye(6)])       # more rows than the one free dimension left
+    q, n, free = prioritized_solution_unchecked([(j1, x1), (j2, x2), (j3, x3)])
+    assert free == 1 and np.linalg.matrix_rank(n, tol=1e-9) == 1
+    # The rank-1 closed form of the posture task against the generic damped solution of the checked path.
+    fast = prioritized_solution_unchecked([(posture, x4)], start=(q, n, free), final_projector=False)
+    slow = prioritized_solution([(posture, x4)], start=(q, n))
+    assert fast[1] is None
+    np.testing.assert_allclose(fast[0], slow[0], atol=1e-10)
+    # Once a task is damped the rank is unknown.
+    j_conflict = np.vstack([j1[:2], j1[0] + 1e-9 * rng.normal(size=10)])
+    assert prioritized_solution_unchecked([(j_conflict, x1)])[2] is None
+
+
+@pytest.mark.parametrize("conflict", [False, True])
+def test_both_orders_match_the_two_recursions(rng, conflict) -> None:
+    j1, j2 = rng.normal(size=(3, 10)), rng.normal(size=(3, 10))
+    if conflict:
+        j2[0] = j1[0]                                        # the orders disagree: damped, recursions run
+    x1, x2 = rng.normal(size=3), rng.normal(size=3)
+    (q1, n1, f1), (q2, n2, f2) = both_orders_unchecked(np.vstack([j1, j2]), np.concatenate([x1, x2]), 3)
+    for (q, n), tasks in (((q1, n1), [(j1, x1), (j2, x2)]), ((q2, n2), [(j2, x2), (j1, x1)])):
+        ref_q, ref_n = prioritized_solution(tasks)
+        np.testing.assert_allclose(q, ref_q, atol=1e-10)
+        np.testing.assert_allclose(n, ref_n, atol=1e-10)
+    assert (f1, f2) == ((None, None) if conflict else (4, 4))
+    assert (q1 is q2) != conflict

@@ -35,6 +35,7 @@ the platform's own body (``KeepOutBox``); the node applies it, the offline loop 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -50,8 +51,8 @@ from mobmanip_ros.core.criteria import (
 )
 from mobmanip_ros.core.errors import finite_vector
 from mobmanip_ros.core.kinematics import N_ARM, N_WHEELS, WholeBodyKinematics
-from mobmanip_ros.core.nullspace import blend, prioritized_solution
-from mobmanip_ros.core.odometry import integrate_twist, wrap_angle
+from mobmanip_ros.core.nullspace import blend, both_orders_unchecked, prioritized_solution_unchecked
+from mobmanip_ros.core.odometry import arc_step, wrap_angle
 from mobmanip_ros.core.robot_model import placement_se3
 from mobmanip_ros.core.trajectories import TrajectorySample
 
@@ -194,6 +195,10 @@ class WholeBodyPlanner:
         mount = placement_se3(cfg.arm.mount)
         self._shoulder_in_base = mount.act(np.array([0.0, 0.0, cfg.arm.dh_d[0]]))
         self._reach = float(abs(cfg.arm.dh_a[1]) + abs(cfg.arm.dh_a[2]) + cfg.arm.dh_d[4] + cfg.arm.dh_d[5])
+        # Constant per planner: the posture task's target and Jacobian [0, I], J_c of Eq. 1.
+        self._posture = np.asarray(params.posture, dtype=float)
+        self._posture_jacobian = np.hstack([np.zeros((N_ARM, N_WHEELS)), np.eye(N_ARM)])
+        self._forward = kinematics.mecanum.forward_matrix
         self.goal: Goal | None = None
         self.position = np.zeros(10)
         self.velocity = np.zeros(10)
@@ -285,26 +290,30 @@ class WholeBodyPlanner:
         """The reference's TCP in odom."""
         return self.kin.tcp_pose(self.base_pose, self.position[N_WHEELS:])
 
-    def _task_rates(self, goal: Goal, tcp: pin.SE3, base_pose: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    def _task_rates(self, goal: Goal, tcp: pin.SE3, base_pose: NDArray
+                    ) -> tuple[NDArray[np.float64], tuple[float, float, float]]:
+        """x_dot of R1 (TCP position), R2 (platform pose) and the TCP orientation, one after the other, and the
+        norms of their errors. (On 3-vectors plain float arithmetic is faster than numpy's small calls.)"""
         p = self.params
-        e1 = goal.position - tcp.translation
-        e2 = goal.base_pose - base_pose
-        e2[2] = wrap_angle(e2[2])
-        e3 = pin.log3(goal.rotation @ tcp.rotation.T)
+        (gx, gy, gz), (tx, ty, tz) = goal.position.tolist(), tcp.translation.tolist()
+        (bx, by, byaw), (x, y, yaw) = goal.base_pose.tolist(), base_pose.tolist()
+        e1 = (gx - tx, gy - ty, gz - tz)
+        e2 = (bx - x, by - y)
+        e3 = pin.log3(goal.rotation @ tcp.rotation.T).tolist()
+        yaw_rate = min(max(p.base_gain * wrap_angle(byaw - yaw), -p.base_max_yaw_rate), p.base_max_yaw_rate)
         # The limits bound how fast errors are corrected; a moving goal's own rates come on top.
-        x1 = goal.velocity + _saturate(p.tcp_gain * e1, p.tcp_max_speed)
-        x2 = goal.base_velocity + np.concatenate([
-            _saturate(p.base_gain * e2[:2], p.base_max_speed),
-            np.clip([p.base_gain * e2[2]], -p.base_max_yaw_rate, p.base_max_yaw_rate)])
-        x3 = goal.angular_velocity + _saturate(p.orientation_gain * e3, p.orientation_max_speed)
-        return x1, x2, x3, np.array([np.linalg.norm(e1), np.linalg.norm(e2[:2]), np.linalg.norm(e3)])
+        corrections = (_saturate([p.tcp_gain * e for e in e1], p.tcp_max_speed)
+                       + _saturate([p.base_gain * e for e in e2], p.base_max_speed) + [yaw_rate]
+                       + _saturate([p.orientation_gain * e for e in e3], p.orientation_max_speed))
+        rates = np.concatenate([goal.velocity, goal.base_velocity, goal.angular_velocity]) + corrections
+        return rates, (math.hypot(*e1), math.hypot(*e2), math.hypot(*e3))
 
     def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None, traction: float = 1.0
              ) -> PlannerStatus:
         """Advance the reference by ``dt`` seconds; ``measured`` = (platform pose, arm joints) closes the outer loop.
         ``traction`` (``core/traction``, 1 = no slip) scales what the wheels do to the platform (Eq. 16 with
         equal slip), so a slipping platform gets the wheel speed it needs instead of the arm over-reaching."""
-        if not np.isfinite(dt) or dt <= 0:
+        if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be finite and > 0, got {dt}")
         if not 0.0 < traction <= 1.0:
             raise ValueError(f"traction must lie in (0, 1], got {traction}")
@@ -313,38 +322,45 @@ class WholeBodyPlanner:
         # The Jacobians are taken where the platform is: the reference's own pose drifts from it when the
         # wheels slip, and a wrong heading would send the platform the wrong way.
         base_now = self.base_pose if measured is None else finite_vector("measured base pose", measured[0], 3)
-        jmm = self.kin.whole_body_jacobian(base_now, q_arm)
-        jmm[:, :N_WHEELS] *= traction
-        j1, j3 = jmm[:3], jmm[3:]
-        j2 = traction * self.kin.platform_pose_jacobian(base_now[2])
-        j4 = np.hstack([np.zeros((N_ARM, N_WHEELS)), np.eye(N_ARM)])
-        x4 = self.params.posture_gain * (np.asarray(self.params.posture) - q_arm)
-        mu = manipulability_ratio(jmm[:3, N_WHEELS:])
+        jacobians = self.kin.task_jacobians_unchecked(base_now, q_arm, traction)
+        j1, j12, j3 = jacobians[:3], jacobians[:6], jacobians[6:]      # R1, [R1; R2], the TCP orientation
+        mu = manipulability_ratio(j1[:, N_WHEELS:])
         goal = self.goal
         if goal is None:
             wanted = np.zeros(10)
-            state, priority, errors, r1, r2, d_tcp, d_c = "idle", "no goal", np.zeros(3), 0.0, 0.0, 0.0, 0.0
+            state, priority, errors, r1, r2, d_tcp, d_c = "idle", "no goal", (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
         else:
-            tcp = self.tcp_pose() if measured is None else self.kin.tcp_pose(base_now, measured[1])
-            x1, x2, x3, errors = self._task_rates(goal, tcp, base_now)
-            q1, n1 = prioritized_solution([(j1, x1), (j2, x2)])
-            q2, n2 = prioritized_solution([(j2, x2), (j1, x1)])
-            d_tcp = target_distance(tcp.translation, goal.position)
-            d_c = target_distance(self.shoulder_position(base_now), goal.position)
+            q_tcp = q_arm if measured is None else finite_vector("q_arm", measured[1], N_ARM)
+            rates, errors = self._task_rates(goal, self.kin.tcp_pose_unchecked(base_now, q_tcp), base_now)
+            x12, x3 = rates[:6], rates[6:]
+            (q1, n1, free1), (q2, n2, free2) = both_orders_unchecked(j12, x12, 3)      # Eq. 24, Eq. 25
+            d_tcp = errors[0]      # Eq. 27: |TCP - target| is the TCP task's error
+            d_c = math.dist(self._shoulder(base_now), goal.position.tolist())
             psi = self.switch.update(CriteriaReading(d_tcp, d_c, mu, self._tcp_time), dt)
             self._tcp_time += dt if psi > 0.5 else 0.0
-            top = blend(psi, q1, q2)
-            wanted, _ = prioritized_solution([(j3, x3), (j4, x4)], start=(top, n1 if psi >= 0.5 else n2))
-            r1, r2 = float(np.linalg.norm(j1 @ q1 - x1)), float(np.linalg.norm(j2 @ q2 - x2))
+            top = q1 if q1 is q2 else blend(psi, q1, q2)     # the same solution when neither order damps
+            x4 = self.params.posture_gain * (self._posture - q_arm)
+            wanted = prioritized_solution_unchecked([(j3, x3), (self._posture_jacobian, x4)],
+                                                    start=(top, n1, free1) if psi >= 0.5 else (top, n2, free2),
+                                                    final_projector=False)[0]
+            misses = (j12 @ q1 - x12 if q1 is q2 else np.concatenate([j1 @ q1, jacobians[3:6] @ q2]) - x12).tolist()
+            r1, r2 = math.hypot(*misses[:3]), math.hypot(*misses[3:])     # each order's primary task
             # Hysteresis: a reached goal stays reached until its error doubles, so the state does not flicker.
             scale = REACHED_HYSTERESIS if self.status.state == "reached" else 1.0
             tol, tol_o = scale * self.params.position_tolerance, scale * self.params.orientation_tolerance
             reached = (errors[0] < tol and errors[2] < tol_o and (not goal.base_given or errors[1] < 10 * tol))
             state, priority = ("reached" if reached else "moving"), self.switch.reason
         self._integrate(_scale_to(wanted, self.velocity_limits), dt)
-        self.status = PlannerStatus(state, self.switch.psi, priority, mu, float(errors[0]), float(errors[2]),
-                                    float(errors[1]), d_tcp, d_c, r1, r2)
+        self.status = PlannerStatus(state, self.switch.psi, priority, mu, errors[0], errors[2], errors[1], d_tcp, d_c,
+                                    r1, r2)
         return self.status
+
+    def _shoulder(self, base_pose: NDArray) -> list[float]:
+        """``shoulder_position`` as floats."""
+        x, y, yaw = base_pose.tolist()
+        c, s = math.cos(yaw), math.sin(yaw)
+        sx, sy, sz = self._shoulder_in_base.tolist()
+        return [x + c * sx - s * sy, y + s * sx + c * sy, sz]
 
     def _integrate(self, wanted: NDArray, dt: float) -> None:
         change = _scale_to(wanted - self.velocity, self.acceleration_limits * dt)
@@ -352,18 +368,20 @@ class WholeBodyPlanner:
         self.velocity = self.velocity + change
         self.position = self.position + self.velocity * dt
         arm = self.position[N_WHEELS:]
-        np.clip(arm, -self.arm_position_limits, self.arm_position_limits, out=arm)
-        twist = self._traction * self.kin.mecanum.body_twist(self.velocity[:N_WHEELS])
-        self.base_pose = integrate_twist(self.base_pose, twist, dt)
+        np.minimum(np.maximum(arm, -self.arm_position_limits, out=arm), self.arm_position_limits, out=arm)
+        # Eq. 1-2: the platform's body twist from the wheels (scaled by the traction), integrated along its arc.
+        vx, vy, omega = (self._forward @ self.velocity[:N_WHEELS]).tolist()
+        k = self._traction
+        self.base_pose = np.array(arc_step(*self.base_pose.tolist(), k * vx * dt, k * vy * dt, k * omega * dt))
 
 
-def _saturate(v: NDArray, limit: float) -> NDArray[np.float64]:
+def _saturate(v: list[float], limit: float) -> list[float]:
     """v scaled down to norm ``limit`` if longer."""
-    norm = float(np.linalg.norm(v))
-    return v if norm <= limit else v * (limit / norm)
+    norm = math.hypot(*v)
+    return v if norm <= limit else [x * (limit / norm) for x in v]
 
 
 def _scale_to(v: NDArray, limits: NDArray) -> NDArray[np.float64]:
     """v scaled uniformly so that |v_i| <= limits_i for all i (keeps its direction)."""
-    ratio = float(np.max(np.abs(v) / limits))
+    ratio = float(np.maximum.reduce(np.abs(v) / limits))
     return v / ratio if ratio > 1.0 else v

@@ -11,6 +11,7 @@ the blended reference never jumps.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,9 +25,34 @@ def target_distance(point: ArrayLike, target: ArrayLike) -> float:
 
 def manipulability_ratio(j: NDArray[np.float64]) -> float:
     """Eq. 28: mu = lambda_max / lambda_min of J J^T (>= 1; infinite at a singularity)."""
-    eigenvalues = np.linalg.eigvalsh(j @ j.T)
-    smallest = eigenvalues[0]
-    return float(eigenvalues[-1] / smallest) if smallest > 1e-12 * max(eigenvalues[-1], 1e-300) else float("inf")
+    gram = j @ j.T
+    extremes = _extreme_eigenvalues_3x3(gram) if gram.shape == (3, 3) else None
+    if extremes is None:
+        eigenvalues = np.linalg.eigvalsh(gram)
+        extremes = eigenvalues[0], eigenvalues[-1]
+    smallest, largest = extremes
+    return float(largest / smallest) if smallest > 1e-12 * max(largest, 1e-300) else float("inf")
+
+
+def _extreme_eigenvalues_3x3(gram: NDArray[np.float64]) -> tuple[float, float] | None:
+    """(lambda_min, lambda_max) of a symmetric 3x3 in closed form (Smith 1961: the eigenvalues are
+    q + 2 p cos(phi + 2 pi k / 3) with phi = acos(det((A - q I) / p) / 2) / 3), to about 10 eps |A| like
+    LAPACK's. None where that does not hold: not finite, or two eigenvalues so close that acos, near +-1,
+    loses half the digits."""
+    (a, b, c), (_, d, e), (_, _, f) = gram.tolist()
+    off = b * b + c * c + e * e
+    if not math.isfinite(off + a + d + f):
+        return None
+    if off == 0.0:
+        return min(a, d, f), max(a, d, f)
+    q = (a + d + f) / 3.0
+    a, d, f = a - q, d - q, f - q
+    p = math.sqrt((a * a + d * d + f * f + 2.0 * off) / 6.0)
+    r = (a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)) / (2.0 * p * p * p)
+    if abs(r) > 1.0 - 1e-4:
+        return None
+    phi = math.acos(r) / 3.0
+    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0), q + 2.0 * p * math.cos(phi)
 
 
 @dataclass(frozen=True)
@@ -82,5 +108,5 @@ class PrioritySwitch:
         else:
             target, self.reason = 1.0, "target within reach: TCP first"
         step = p.psi_rate * dt
-        self.psi = float(np.clip(target, self.psi - step, self.psi + step))
+        self.psi = float(min(max(target, self.psi - step), self.psi + step))
         return self.psi

@@ -6,6 +6,8 @@ Actuator order is the robot's: wheel rates A-D (rad/s), then arm joint rates
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
@@ -35,6 +37,10 @@ class WholeBodyKinematics:
         self._arm = model.arm
         self._arm_data = model.arm_data
         self.mecanum = mecanum
+        # For the unchecked methods (the planner's hot path): constants looked up once, a configuration buffer.
+        self._tcp_frame = model.tcp_frame_id
+        self._forward = mecanum.forward_matrix
+        self._q = np.zeros(3 + N_ARM)
 
     @property
     def model(self) -> RobotModel:
@@ -79,3 +85,34 @@ class WholeBodyKinematics:
     def platform_pose_jacobian(self, yaw: float) -> NDArray[np.float64]:
         """3x10 Jacobian of R2 = platform (x, y, yaw) (Eq. 19) w.r.t. the actuators: [R(yaw) J_c, 0]."""
         return self.actuator_to_configuration_rates(yaw)[:3]
+
+    def task_jacobians_unchecked(self, base_pose: NDArray[np.float64], q_arm: NDArray[np.float64],
+                                 traction: float = 1.0) -> NDArray[np.float64]:
+        """The 9 x 10 Jacobian of (TCP position, platform pose, TCP orientation) w.r.t. the actuators at
+        (x, y, yaw, q_arm): R1 and R2 of Eq. 19 (``tcp_position_jacobian``, ``platform_pose_jacobian``), then the
+        angular rows of J_MM (Eq. 18), the wheel columns scaled by ``traction`` (Eq. 16 with equal slip). One
+        pinocchio pass, for the caller's finite float vectors of 3 and 6 (not checked: the planner's hot path)."""
+        q = self._q
+        q[:3] = base_pose
+        q[3:] = q_arm
+        jacobian = pin.computeFrameJacobian(self._pin, self._data, q, self._tcp_frame,
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        yaw = float(base_pose[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        out = np.zeros((9, N_ACTUATORS))
+        wheels = out[3:6, :N_WHEELS]          # R2: R(yaw) J_c (Eq. 13)
+        np.matmul(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), self._forward, out=wheels)
+        if traction != 1.0:
+            wheels *= traction
+        tcp = jacobian[:, :3] @ wheels        # J(phi) J_c of Eq. 18
+        out[:3, :N_WHEELS], out[6:, :N_WHEELS] = tcp[:3], tcp[3:]
+        out[:3, N_WHEELS:], out[6:, N_WHEELS:] = jacobian[:3, 3:], jacobian[3:, 3:]
+        return out
+
+    def tcp_pose_unchecked(self, base_pose: NDArray[np.float64], q_arm: NDArray[np.float64]) -> pin.SE3:
+        """``tcp_pose`` for the caller's finite float vectors of 3 and 6 (not checked), updating the TCP frame only."""
+        q = self._q
+        q[:3] = base_pose
+        q[3:] = q_arm
+        pin.forwardKinematics(self._pin, self._data, q)
+        return pin.updateFramePlacement(self._pin, self._data, self._tcp_frame).copy()

@@ -29,15 +29,18 @@ def apply_body_displacement(pose: ArrayLike, displacement: ArrayLike) -> NDArray
     This is ``pose * exp(displacement)`` on SE(2) (Eq. 3 with the rotation the
     right way round): the body moves along the chord of the arc, V(dyaw) (dx, dy).
     """
-    x, y, yaw = finite_vector("pose", pose, 3)
-    dx, dy, dyaw = finite_vector("displacement", displacement, 3)
+    return np.array(arc_step(*finite_vector("pose", pose, 3), *finite_vector("displacement", displacement, 3)))
+
+
+def arc_step(x: float, y: float, yaw: float, dx: float, dy: float, dyaw: float) -> tuple[float, float, float]:
+    """``apply_body_displacement`` on finite scalars (no checks: the planner's own state, every period)."""
     if abs(dyaw) < 1e-6:        # series of sin(a)/a and (1 - cos(a))/a
         a, b = 1.0 - dyaw * dyaw / 6.0, dyaw / 2.0
     else:
         a, b = math.sin(dyaw) / dyaw, (1.0 - math.cos(dyaw)) / dyaw
     tx, ty = a * dx - b * dy, b * dx + a * dy
     c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([x + c * tx - s * ty, y + s * tx + c * ty, wrap_angle(yaw + dyaw)])
+    return x + c * tx - s * ty, y + s * tx + c * ty, wrap_angle(yaw + dyaw)
 
 
 def integrate_twist(pose: ArrayLike, twist: ArrayLike, dt: float) -> NDArray[np.float64]:
