@@ -43,6 +43,7 @@ setup(
             "tune = mobmanip_ros.tools.tune:main",
             "bench_experiments = mobmanip_ros.tools.bench_experiments:main",
             "bench_transport = mobmanip_ros.tools.bench_transport:main",
+            "bench_realtime = mobmanip_ros.tools.bench_realtime:main",
         ],
         "can.interface": ["unix = mobmanip_ros.hardware.unix_can:UnixCanBus"],
     },

@@ -259,10 +259,12 @@ def test_flickering_feedback_does_not_toggle_the_drives() -> None:
             feed.play()
             g.wait_for(lambda: controller.mode == "active", 5.0, "active")
             t0 = time.monotonic()
-            for _ in range(25):             # 60 ms off, 60 ms on: never trusted for rearm_periods in a row
-                g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
+            # 60 ms off, 60 ms on: never trusted for rearm_periods (0.25 s) in a row. Toggled directly (what the
+            # set_feedback_enabled service sets), so the phases keep their length under load.
+            for _ in range(25):
+                fake._feedback_enabled = False
                 time.sleep(0.06)
-                g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
+                fake._feedback_enabled = True
                 time.sleep(0.06)
             t1 = time.monotonic()
             g.wait_for(lambda: controller.mode == "active", 2.0, "re-armed once the feedback is steady")

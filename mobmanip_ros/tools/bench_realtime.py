@@ -1,0 +1,259 @@
+"""``bench_realtime``: the stack as it runs, one process vs separate processes, at 100 and 250 Hz.
+
+Each case starts the simulated robot (``--one-process``: composed in this process on the virtual bus;
+otherwise every node its own process on the unix bus, as ``sim`` and the mission start it), holds still
+for ``--hold`` s, then drives a goal 0.3 m away and lets it settle. At 100 Hz the controller runs
+config/sim.yaml's softened gains, at 250 Hz the package's (the paper's §5) gains. Printed per case:
+
+- the controller's loop: achieved rate, late cycles (> 1.5 periods apart), worst gap (its /diagnostics);
+- CAN arm encoder frame -> torque frame on the bus, and frame -> /joint_states and /odom in another
+  process (the probe's receive time against the message's stamp, the frame's time): median, p99, max;
+- CPU (% of one core over the measured window) and RSS per process;
+- the hold: the largest arm joint error (measured vs reference) over the hold's last second;
+- the goal: the true TCP's distance from it after it settled (or the timeout).
+
+    python -m mobmanip_ros.tools.bench_realtime [--cases processes:100 processes:250 one-process:100 ...]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.protocol import MessageId, split_arbitration_id
+from mobmanip_ros.nodes.sim import STACK
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros.graph import RosGraph, params_from_file
+from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
+
+TRUTH_TCP = "/fake_hardware/ground_truth/tcp_pose"
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+PAPER_RATE = 250.0
+
+
+@dataclass
+class CaseResult:
+    case: str
+    achieved_rate: float = float("nan")
+    late_cycles: int = 0
+    cycles: int = 0
+    worst_gap_ms: float = float("nan")
+    feedback_to_torque_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    to_joint_states_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    to_odom_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cpu: dict[str, float] = field(default_factory=dict)       # % of a core
+    rss_mb: dict[str, float] = field(default_factory=dict)
+    hold_error_mrad: float = float("nan")
+    goal_error_mm: float = float("nan")
+    reached: bool = False
+
+
+class BusTimes:
+    """Another host on the arm bus: the times of the arm's encoder frames and of the torque commands."""
+
+    def __init__(self, interface: str, channel: str) -> None:
+        self.bus = open_bus(interface, channel, 1e6)
+        self.encoder: list[float] = []
+        self.torque: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self.bus.recv(0.05)
+            if msg is None:
+                continue
+            node, message = split_arbitration_id(msg.arbitration_id)
+            if message == MessageId.GET_ENCODER_ESTIMATES:
+                self.encoder.append(msg.timestamp)
+            elif message == MessageId.SET_INPUT_TORQUE and node == 0:
+                self.torque.append(msg.timestamp)
+
+    def latencies_ms(self, since: float) -> np.ndarray:
+        """Per torque command, the time since the newest encoder frame before it."""
+        encoder = np.array(self.encoder)
+        out = []
+        for t in self.torque:
+            if t < since:
+                continue
+            k = np.searchsorted(encoder, t) - 1
+            if k >= 0:
+                out.append(1e3 * (t - encoder[k]))
+        return np.array(out)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.bus.shutdown()
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def rss_mb(pid: int) -> float:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def stamp_latencies_ms(messages) -> np.ndarray:
+    return np.array([1e3 * (t - conversions.seconds_from_stamp(m.header.stamp)) for t, m in messages])
+
+
+def start(stack: ExitStack, mode: str, rate: float) -> tuple[RosGraph, dict[str, int], str, str]:
+    """(probe graph, pid per process, CAN interface, arm channel) of a started case."""
+    softened = rate < PAPER_RATE
+    if mode == "one-process":
+        common, per_node = params_from_file(str(config_file("sim.yaml")), {"control_rate": rate})
+        if not softened:
+            per_node["hybrid_controller"] = {"control_rate": rate}
+        g = stack.enter_context(RosGraph(list(STACK), common, per_node))
+        return g, {"one process": os.getpid()}, "virtual", g.channels["arm_bus_channel"]
+    g = stack.enter_context(RosGraph([], domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0"))))
+    channels = unique_stack_channels()
+    files = ("sim.yaml", "stack.yaml") if softened else ("stack.yaml",)
+    commands = stack_commands(overrides={"can_interface": "unix", "control_rate": rate, **channels},
+                              stack_params=files)
+    logs = stack.enter_context(tempfile.TemporaryDirectory(prefix="bench_realtime_"))
+    processes = stack.enter_context(NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)},
+                                                  logs))
+    return g, processes.pids(), "unix", channels["arm_bus_channel"]
+
+
+def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseResult:
+    result = CaseResult(f"{mode} {rate:.0f} Hz")
+    with ExitStack() as stack:
+        g, pids, interface, arm_channel = start(stack, mode, rate)
+        for topic, kind in (("/diagnostics", DiagnosticArray), ("/whole_body/status", DiagnosticArray),
+                            (TRUTH_TCP, PoseStamped), ("/whole_body/reference", JointTrajectory)):
+            g.probe.record(topic, kind)
+        for topic, kind in (("/joint_states", JointState), ("/odom", Odometry)):
+            g.probe.record_wall(topic, kind)
+
+        def controller_status():
+            arr = g.probe.latest("/diagnostics")
+            return next((s for s in (arr.status if arr else ()) if s.name == "hybrid_controller"), None)
+
+        g.wait_for(lambda: (s := controller_status()) is not None and diagnostics.value(s, "mode") == "active"
+                   and g.probe.latest(TRUTH_TCP) is not None, 40.0, "the controller tracking")
+        bus = BusTimes(interface, arm_channel)
+        stack.callback(bus.close)
+        time.sleep(1.0)
+        t0, wall0 = time.monotonic(), time.time()
+        cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        time.sleep(hold)
+        result.hold_error_mrad = hold_error(g, wall0 + hold - 1.0)
+        tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
+        goal = tcp.translation + np.array([0.3, 0.1, -0.05])
+        publisher = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+        time.sleep(0.3)
+        publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
+                                                   pin.SE3(tcp.rotation, goal)))
+        result.reached = wait_reached(g, goal_timeout)
+        result.goal_error_mm = 1e3 * float(np.linalg.norm(
+            conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose).translation - goal))
+        elapsed = time.monotonic() - t0
+        result.cpu = {name: 100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
+        result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
+        loop_statistics(g, t0, result)
+        result.feedback_to_torque_ms = bus.latencies_ms(wall0)
+        result.to_joint_states_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/joint_states"]
+                                                        if m[0] >= wall0])
+        result.to_odom_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/odom"] if m[0] >= wall0])
+    return result
+
+
+def hold_error(g: RosGraph, wall_since: float) -> float:
+    """mrad: the largest arm joint's median |measured - reference| since ``wall_since`` (time.time())."""
+    reference_msg = g.probe.latest("/whole_body/reference")
+    if reference_msg is None:
+        return float("nan")
+    reference = dict(zip(reference_msg.joint_names, reference_msg.points[0].positions, strict=True))
+    errors = [[abs(q - reference[name]) for name, q in zip(m.name, m.position, strict=True)]
+              for t, m in g.probe.messages_wall["/joint_states"] if t >= wall_since]
+    return 1e3 * float(np.max(np.median(errors, axis=0))) if errors else float("nan")
+
+
+def wait_reached(g: RosGraph, timeout: float, settle: float = 1.0) -> bool:
+    deadline, since = time.monotonic() + timeout, None
+    time.sleep(0.3)
+    while time.monotonic() < deadline:
+        arr = g.probe.latest("/whole_body/status")
+        reached = arr is not None and diagnostics.value(arr.status[0], "state") == "reached"
+        since = (since or time.monotonic()) if reached else None
+        if since is not None and time.monotonic() - since >= settle:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def loop_statistics(g: RosGraph, since: float, result: CaseResult) -> None:
+    """Sum the controller's loop reports since ``since``."""
+    rates, gaps = [], []
+    for t, arr in g.probe.messages["/diagnostics"]:
+        for s in arr.status if t >= since else ():
+            if s.name == "hybrid_controller" and diagnostics.value(s, "cycles") is not None:
+                result.cycles += int(diagnostics.value(s, "cycles"))
+                result.late_cycles += int(diagnostics.value(s, "late_cycles"))
+                rates.append(float(diagnostics.value(s, "achieved_rate_hz")))
+                gaps.append(float(diagnostics.value(s, "worst_gap_ms")))
+    result.achieved_rate = float(np.median(rates)) if rates else float("nan")
+    result.worst_gap_ms = max(gaps) if gaps else float("nan")
+
+
+def spread(values: np.ndarray) -> str:
+    if not values.size:
+        return "n/a"
+    return f"{np.median(values):.2f} / {np.percentile(values, 99):.2f} / {values.max():.1f}"
+
+
+def print_results(results: list[CaseResult]) -> None:
+    print(f"\n{'case':22s} {'rate Hz':>8s} {'late %':>7s} {'gap ms':>7s} {'fb->torque ms':>18s} "
+          f"{'->joint_states ms':>18s} {'->odom ms':>18s} {'hold mrad':>9s} {'goal mm':>8s}")
+    for r in results:
+        late = 100.0 * r.late_cycles / max(r.cycles, 1)
+        print(f"{r.case:22s} {r.achieved_rate:8.1f} {late:7.2f} {r.worst_gap_ms:7.1f} "
+              f"{spread(r.feedback_to_torque_ms):>18s} {spread(r.to_joint_states_ms):>18s} {spread(r.to_odom_ms):>18s} "
+              f"{r.hold_error_mrad:9.2f} {r.goal_error_mm:8.2f}{'' if r.reached else ' (not reached)'}")
+    print("\n(latencies: median / p99 / max)\nCPU, % of one core (RSS MB):")
+    for r in results:
+        total = sum(r.cpu.values())
+        parts = ", ".join(f"{n} {c:.0f} % ({r.rss_mb[n]:.0f})" for n, c in r.cpu.items())
+        print(f"  {r.case:22s} total {total:5.0f} %: {parts}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--cases", nargs="+", default=["one-process:100", "processes:100", "one-process:250",
+                                                        "processes:250"], help="mode:rate, mode one-process|processes")
+    parser.add_argument("--hold", type=float, default=4.0, help="s holding still before the goal")
+    parser.add_argument("--goal-timeout", type=float, default=25.0, help="s for the goal to be reached")
+    args = parser.parse_args(argv)
+    results = []
+    for case in args.cases:
+        mode, rate = case.split(":")
+        print(f"bench_realtime: {mode} at {rate} Hz ...", flush=True)
+        results.append(run_case(mode, float(rate), args.hold, args.goal_timeout))
+    print_results(results)
+
+
+if __name__ == "__main__":
+    main()
