@@ -139,25 +139,21 @@ def test_rejects_non_finite(arm_dynamics) -> None:
         arm_dynamics.inverse_dynamics(np.zeros(6), [0, 0, 0, np.nan, 0, 0], np.zeros(6))
 
 
-def test_feedforward_terms_are_eq8_with_the_coriolis_matrix_at_the_measured_rate(arm_dynamics, rng) -> None:
+def test_hot_path_terms_are_eq11_with_the_coriolis_matrix_at_the_measured_rate(platform_dynamics, arm_dynamics,
+                                                                               rng) -> None:
+    combined = CombinedDynamics(platform_dynamics, arm_dynamics)
     q, v, a = random_state(rng)
-    v_ref = rng.normal(size=6)
+    rates, v_ref = rng.normal(size=4), rng.normal(size=6)
     friction = arm_dynamics.with_parameters(arm_dynamics.inertial_parameters(), np.full(6, 0.3), np.full(6, 0.7))
     for arm in (arm_dynamics, friction):
-        h, tau = arm.feedforward_unchecked(q, v, v_ref, a)
-        np.testing.assert_array_equal(h, arm.mass_matrix(q))
-        expected = h @ a + arm.coriolis_matrix(q, v) @ v_ref + arm.gravity(q) + arm.friction(v_ref)
-        np.testing.assert_allclose(tau, expected, atol=1e-12)
+        m = combined.mass_matrix_unchecked(q, arm)
+        np.testing.assert_array_equal(m[4:, 4:], arm.mass_matrix(q))
+        np.testing.assert_array_equal(m[:4, :4], platform_dynamics.mass_matrix())
+        assert np.all(m[:4, 4:] == 0) and np.all(m[4:, :4] == 0)
+        bias = combined.bias_unchecked(q, v, np.concatenate([rates, v_ref]), arm)
+        np.testing.assert_allclose(bias[4:], arm.coriolis_matrix(q, v) @ v_ref + arm.gravity(q) + arm.friction(v_ref),
+                                   atol=1e-12)
+        np.testing.assert_allclose(bias[:4], platform_dynamics.inverse_dynamics(rates, np.zeros(4)), atol=1e-12)
+    np.testing.assert_array_equal(combined.mass_matrix_unchecked(q), combined.mass_matrix(q))
     with pytest.raises(ValueError):           # fixed at construction: the hot path's "no friction" stays true
         arm_dynamics.viscous_friction[0] = 1.0
-
-
-def test_unchecked_platform_and_block_inertia(platform_dynamics, arm_dynamics, rng) -> None:
-    rates, acc = rng.normal(size=4), rng.normal(size=4)
-    np.testing.assert_allclose(platform_dynamics.inverse_dynamics_unchecked(rates, acc),
-                               platform_dynamics.inverse_dynamics(rates, acc), atol=1e-12)
-    combined = CombinedDynamics(platform_dynamics, arm_dynamics)
-    q, _, _ = random_state(rng)
-    a = rng.normal(size=10)
-    np.testing.assert_allclose(combined.inertia_times_unchecked(arm_dynamics.mass_matrix(q), a),
-                               combined.mass_matrix(q) @ a, atol=1e-12)

@@ -89,14 +89,13 @@ class HybridController:
         a_d = np.asarray(reference.acceleration, dtype=float)
         if not (a_d.shape == (N,) and math.isfinite(a_d @ a_d)):
             a_d = finite_vector("reference acceleration", a_d, N)
-        arm, nominal = self.feedforward_arm, self.dynamics.arm
-        h, arm_torque = arm.feedforward_unchecked(q[4:], v[4:], v_d[4:], a_d[4:])
-        feedforward = np.concatenate([self.dynamics.platform.inverse_dynamics_unchecked(v_d[:4], a_d[:4]),
-                                      arm_torque])
+        q_arm, arm, model = q[4:], self.feedforward_arm, self.dynamics
+        inertia = model.mass_matrix_unchecked(q_arm, arm)
+        feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
         a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
-        # The law's inertia is the nominal one; with the nominal feed-forward its H is reused.
-        nominal_h = h if arm is nominal else nominal.mass_matrix_unchecked(q[4:])
-        return ControlOutput(feedforward, self.dynamics.inertia_times_unchecked(nominal_h, a_smc))
+        # The law's inertia is the nominal one; with the nominal feed-forward it is the same matrix.
+        nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
+        return ControlOutput(feedforward, nominal @ a_smc)
 
     @property
     def feedforward_arm(self) -> ArmDynamics:

@@ -70,15 +70,14 @@ class ArmDynamics:
         pinocchio's Python ``crba`` returns a new array with the lower triangle filled in from the upper."""
         return pin.crba(self.model, self.data, q)
 
-    def feedforward_unchecked(self, q: NDArray[np.float64], v: NDArray[np.float64], v_ref: NDArray[np.float64],
-                              a_ref: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(H(q), H(q) a_ref + C(q, v) v_ref + G(q) + friction(v_ref)): Eq. 8 along a reference, the Coriolis
-        matrix at the measured rate v (the hybrid law's feed-forward, Eq. 11), for the caller's finite float
-        vectors of n (not checked: the control law's hot path)."""
-        h = self.mass_matrix_unchecked(q)
-        tau = (h @ a_ref + pin.computeCoriolisMatrix(self.model, self.data, q, v) @ v_ref
+    def bias_unchecked(self, q: NDArray[np.float64], v: NDArray[np.float64],
+                       v_ref: NDArray[np.float64]) -> NDArray[np.float64]:
+        """C(q, v) v_ref + G(q) + friction(v_ref): Eq. 8 beyond H q_dd along a reference, the Coriolis matrix at the
+        measured rate v (the hybrid law's feed-forward, Eq. 11), for the caller's finite float vectors of n (not
+        checked: the control law's hot path)."""
+        tau = (pin.computeCoriolisMatrix(self.model, self.data, q, v) @ v_ref
                + pin.computeGeneralizedGravity(self.model, self.data, q))
-        return h, tau if self._frictionless else tau + self._friction(v_ref)
+        return tau if self._frictionless else tau + self._friction(v_ref)
 
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> NDArray[np.float64]:
         """C(q, q_d) such that H_dot - 2C is skew-symmetric."""
@@ -167,12 +166,10 @@ class PlatformDynamics:
         acc = finite_vector("wheel_accelerations", wheel_accelerations, 4)
         return self._mass @ acc + self.viscous_friction * rates + self._resistance(rates, manipulator_force)
 
-    def inverse_dynamics_unchecked(self, wheel_rates: NDArray[np.float64],
-                                   wheel_accelerations: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``inverse_dynamics`` without the arm's push, for the caller's finite float vectors of 4 (not checked:
+    def bias_unchecked(self, wheel_rates: NDArray[np.float64]) -> NDArray[np.float64]:
+        """f theta_d + N of Eq. 10 without the arm's push, for the caller's finite float vector of 4 (not checked:
         the control law's hot path)."""
-        return (self._mass @ wheel_accelerations + self.viscous_friction * wheel_rates
-                + self.rolling_torque * np.tanh(wheel_rates / self.sign_velocity))
+        return self.viscous_friction * wheel_rates + self.rolling_torque * np.tanh(wheel_rates / self.sign_velocity)
 
 
 class CombinedDynamics:
@@ -197,9 +194,20 @@ class CombinedDynamics:
         out[4:, 4:] = self.arm.mass_matrix(q_arm)
         return out
 
-    def inertia_times_unchecked(self, arm_inertia: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
-        """M a for the block-diagonal M of Eq. 11 whose arm block ``arm_inertia`` the caller has (not checked)."""
-        return np.concatenate([self.platform._mass @ a[:4], arm_inertia @ a[4:]])
+    def mass_matrix_unchecked(self, q_arm: NDArray[np.float64], arm: ArmDynamics | None = None) -> NDArray[np.float64]:
+        """``mass_matrix`` with the H(q) of ``arm`` (default: this model's), for the caller's finite float vector of 6
+        (not checked: the control law's hot path)."""
+        out = np.zeros((10, 10))
+        out[:4, :4] = self.platform._mass
+        out[4:, 4:] = (arm or self.arm).mass_matrix_unchecked(q_arm)
+        return out
+
+    def bias_unchecked(self, q_arm: NDArray[np.float64], v_arm: NDArray[np.float64], v_ref: NDArray[np.float64],
+                       arm: ArmDynamics | None = None) -> NDArray[np.float64]:
+        """Eq. 11 beyond M a along the actuator rates ``v_ref`` (10): the wheels' f theta_d + N (Eq. 10), the arm's
+        C(q, v) v_ref + G(q) + friction (Eq. 8, ``arm``'s, default this model's); not checked."""
+        return np.concatenate([self.platform.bias_unchecked(v_ref[:4]),
+                               (arm or self.arm).bias_unchecked(q_arm, v_arm, v_ref[4:])])
 
 
 def _fixed(values: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -83,15 +83,24 @@ def sliding_mode_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64]
                               g: SlidingModeGains) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(commanded acceleration, s): Eq. 44's equivalent term plus the saturated reaching law.
 
-    One power per exponent (this runs every period on all actuators): sig(e)^gamma = e |e|^(gamma-1), and with
-    m = max(|e|, epsilon), phi(e) = e m^(rho-1) and phi'(e) = m^(rho-1) inside |e| < epsilon, rho m^(rho-1) outside;
-    K0 sat(s / Phi) = (K0 / Phi) clip(s, -Phi, Phi).
+    Per actuator in floats (for the robot's 10 that is faster than numpy's small calls), one power per exponent:
+    sig(e)^gamma = e |e|^(gamma-1); with m = max(|e|, epsilon), phi(e) = e m^(rho-1) and phi'(e) = m^(rho-1)
+    inside |e| < epsilon, rho m^(rho-1) outside; K0 sat(s / Phi) = (K0 / Phi) clip(s, -Phi, Phi).
     """
-    magnitude = np.abs(e)
-    alpha_power = g.alpha * magnitude ** (g.gamma - 1.0)
-    beta_power = g.beta * np.maximum(magnitude, g.epsilon) ** (g.rho - 1.0)
-    s = e_dot + e * (alpha_power + beta_power)
-    # -(alpha gamma |e|^(gamma-1) + beta phi'(e)) e_dot of Eq. 44, with the damping -k_D e_dot.
-    slope = g.gamma * alpha_power + beta_power * np.where(magnitude < g.epsilon, 1.0, g.rho) + g.kd
-    layer = np.minimum(np.maximum(s, -g.boundary_layer), g.boundary_layer)
-    return (-g.k0 / g.boundary_layer) * layer - g.kp * s - slope * e_dot, s
+    alpha, beta, gamma, rho, epsilon, layer = g.alpha, g.beta, g.gamma, g.rho, g.epsilon, g.boundary_layer
+    inside_power = beta * epsilon ** (rho - 1.0)
+    k0, kp, kd = g.k0 / layer, g.kp, g.kd
+    acceleration, surface = [], []
+    for x, x_dot in zip(e.tolist(), e_dot.tolist(), strict=True):
+        magnitude = abs(x)
+        alpha_power = alpha * magnitude ** (gamma - 1.0)
+        if magnitude < epsilon:
+            beta_power = inside_power
+            slope = gamma * alpha_power + beta_power + kd        # Eq. 44's factor of e_dot, with the damping k_D
+        else:
+            beta_power = beta * magnitude ** (rho - 1.0)
+            slope = gamma * alpha_power + beta_power * rho + kd
+        s = x_dot + x * (alpha_power + beta_power)
+        acceleration.append(-k0 * min(max(s, -layer), layer) - kp * s - slope * x_dot)
+        surface.append(s)
+    return np.array(acceleration), np.array(surface)
