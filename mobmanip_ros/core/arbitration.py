@@ -1,9 +1,11 @@
 """Whole-body reference from a TCP goal: null-space task arbitration (paper §3, Eq. 19-28).
 
-Each step solves the tasks twice by priority (``nullspace.prioritized_solution``):
+Each step solves the tasks twice by priority (``nullspace.both_orders_unchecked``):
 
 * q_dot_1, TCP first (Eq. 24): R1 = TCP position, then R2 = platform pose,
 * q_dot_2, platform first (Eq. 25): R2, then R1,
+
+(one solve while neither order damps a task: both are then the same minimum-norm solution),
 
 blended by Eq. 26 with psi from ``criteria.PrioritySwitch``, then two lower
 tasks the paper leaves free fill what remains: TCP orientation, then an arm
@@ -222,9 +224,8 @@ class WholeBodyPlanner:
         self.acceleration = np.zeros(10)
 
     def shoulder_position(self, base_pose: NDArray) -> NDArray[np.float64]:
-        c, s = np.cos(base_pose[2]), np.sin(base_pose[2])
-        x, y, z = self._shoulder_in_base
-        return np.array([base_pose[0] + c * x - s * y, base_pose[1] + s * x + c * y, z])
+        """The arm's shoulder (on joint 1's axis, at DH d_1) in odom for a platform pose (x, y, yaw)."""
+        return np.array(self._shoulder(np.asarray(base_pose, dtype=float)))
 
     def validate(self, position: NDArray, rotation: NDArray) -> None:
         """Raise ``GoalRejected`` for a goal no base pose can reach, or that is not a position and a rotation."""
@@ -355,8 +356,8 @@ class WholeBodyPlanner:
                                     r1, r2)
         return self.status
 
-    def _shoulder(self, base_pose: NDArray) -> list[float]:
-        """``shoulder_position`` as floats."""
+    def _shoulder(self, base_pose: NDArray[np.float64]) -> list[float]:
+        """``shoulder_position`` of a float vector, as floats."""
         x, y, yaw = base_pose.tolist()
         c, s = math.cos(yaw), math.sin(yaw)
         sx, sy, sz = self._shoulder_in_base.tolist()
