@@ -26,8 +26,6 @@ Profile = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 def sim_graph(stack=STACK, per_node: dict[str, dict] | None = None, **overrides) -> RosGraph:
     """The nodes of ``stack`` composed as ``sim`` composes them (config/sim.yaml), with ``overrides`` for all."""
     common, sections = params_from_file(str(config_file("sim.yaml")))
-    for key in ("wheel_bus_channel", "arm_bus_channel"):
-        common.pop(key)         # each graph's own virtual channels (RosGraph.channels), so tests can join them
     common.update(overrides)
     for name, values in (per_node or {}).items():
         sections.setdefault(name, {}).update(values)

@@ -111,7 +111,8 @@ def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> No
                     continue                  # too close to a window edge to say which side the sample is on
                 phase = "before" if t < start else "inside" if t < end else "after"
                 errors[phase].append(aligned_error(g))
-                status = [s for a in [g.probe.latest(DIAG)] if a for s in a.status if s.name == "fake_hardware: plant"]
+                status = [s for _, a in reversed(g.probe.messages[DIAG][-10:]) for s in a.status
+                          if s.name == "fake_hardware: plant"][:1]
                 if status:
                     reports[phase].append(status[0].level == DiagnosticStatus.WARN
                                           and diagnostics.value(status[0], "slip_active") == "True")

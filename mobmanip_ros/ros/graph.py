@@ -90,7 +90,9 @@ class RosGraph:
         self.channels = unique_channels()
         self.domain_id = next(_domains) % 200 if domain_id is None else domain_id
         self._factories = factories
-        self._params = {**self.channels, **(params or {})}
+        # The graph's own channels win over any params file's: two graphs in one process never share a bus, and
+        # other hosts in a test can join this one's.
+        self._params = {**(params or {}), **self.channels}
         self._per_node = per_node or {}
         self.nodes: dict[str, Node] = {}
 
