@@ -43,6 +43,8 @@ from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stac
 TRUTH_TCP = "/fake_hardware/ground_truth/tcp_pose"
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 PAPER_RATE = 250.0
+START_TIMEOUT = 20.0
+"""s for the controller to track; a case whose controller never does is reported with its last reason."""
 
 
 @dataclass
@@ -60,6 +62,7 @@ class CaseResult:
     hold_error_mrad: float = float("nan")
     goal_error_mm: float = float("nan")
     reached: bool = False
+    note: str = ""
 
 
 class BusTimes:
@@ -152,8 +155,12 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
             arr = g.probe.latest("/diagnostics")
             return next((s for s in (arr.status if arr else ()) if s.name == "hybrid_controller"), None)
 
-        g.wait_for(lambda: (s := controller_status()) is not None and diagnostics.value(s, "mode") == "active"
-                   and g.probe.latest(TRUTH_TCP) is not None, 40.0, "the controller tracking")
+        try:
+            g.wait_for(lambda: (s := controller_status()) is not None and diagnostics.value(s, "mode") == "active"
+                       and g.probe.latest(TRUTH_TCP) is not None, START_TIMEOUT, "the controller tracking")
+        except AssertionError:
+            status = controller_status()
+            result.note = f"never tracked: {status.message if status else 'no controller status'}"
         bus = BusTimes(interface, arm_channel)
         stack.callback(bus.close)
         time.sleep(1.0)
@@ -161,6 +168,8 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
         cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
         time.sleep(hold)
         result.hold_error_mrad = hold_error(g, wall0 + hold - 1.0)
+        if result.note or g.probe.latest(TRUTH_TCP) is None:
+            return finish(result, g, bus, pids, cpu0, t0, wall0)
         tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
         goal = tcp.translation + np.array([0.3, 0.1, -0.05])
         publisher = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
@@ -170,14 +179,20 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
         result.reached = wait_reached(g, goal_timeout)
         result.goal_error_mm = 1e3 * float(np.linalg.norm(
             conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose).translation - goal))
-        elapsed = time.monotonic() - t0
-        result.cpu = {name: 100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
-        result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
-        loop_statistics(g, t0, result)
-        result.feedback_to_torque_ms = bus.latencies_ms(wall0)
-        result.to_joint_states_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/joint_states"]
-                                                        if m[0] >= wall0])
-        result.to_odom_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/odom"] if m[0] >= wall0])
+        return finish(result, g, bus, pids, cpu0, t0, wall0)
+
+
+def finish(result: CaseResult, g: RosGraph, bus: BusTimes, pids: dict[str, int], cpu0: dict[str, float],
+           t0: float, wall0: float) -> CaseResult:
+    """The figures measured since ``t0`` (monotonic) / ``wall0`` (time.time())."""
+    elapsed = time.monotonic() - t0
+    result.cpu = {name: 100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
+    result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
+    loop_statistics(g, t0, result)
+    result.feedback_to_torque_ms = bus.latencies_ms(wall0)
+    result.to_joint_states_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/joint_states"]
+                                                    if m[0] >= wall0])
+    result.to_odom_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/odom"] if m[0] >= wall0])
     return result
 
 
@@ -233,6 +248,8 @@ def print_results(results: list[CaseResult]) -> None:
         print(f"{r.case:22s} {r.achieved_rate:8.1f} {late:7.2f} {r.worst_gap_ms:7.1f} "
               f"{spread(r.feedback_to_torque_ms):>18s} {spread(r.to_joint_states_ms):>18s} {spread(r.to_odom_ms):>18s} "
               f"{r.hold_error_mrad:9.2f} {r.goal_error_mm:8.2f}{'' if r.reached else ' (not reached)'}")
+        if r.note:
+            print(f"{'':22s} {r.note}")
     print("\n(latencies: median / p99 / max)\nCPU, % of one core (RSS MB):")
     for r in results:
         total = sum(r.cpu.values())
