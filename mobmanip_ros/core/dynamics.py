@@ -62,7 +62,7 @@ class ArmDynamics:
         return qv, vv
 
     def mass_matrix(self, q: ArrayLike) -> NDArray[np.float64]:
-        """H(q), symmetric positive definite (CRBA fills the upper triangle)."""
+        """H(q), symmetric positive definite (CRBA)."""
         return self.mass_matrix_unchecked(finite_vector("q", q, self.n))
 
     def mass_matrix_unchecked(self, q: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -83,7 +83,8 @@ def sliding_mode_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64]
                               g: SlidingModeGains) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(commanded acceleration, s): Eq. 44's equivalent term plus the saturated reaching law.
 
-    Per actuator in floats (for the robot's 10 that is faster than numpy's small calls), one power per exponent:
+    Per actuator of the 1-D e, e_dot, in floats (for the robot's 10 faster than numpy's small calls), one power per
+    exponent:
     sig(e)^gamma = e |e|^(gamma-1); with m = max(|e|, epsilon), phi(e) = e m^(rho-1) and phi'(e) = m^(rho-1)
     inside |e| < epsilon, rho m^(rho-1) outside; K0 sat(s / Phi) = (K0 / Phi) clip(s, -Phi, Phi).
     """
