@@ -17,7 +17,8 @@ from types import FrameType
 
 import can
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -79,7 +80,7 @@ def describe(exc: BaseException, node: str | None = None) -> str:
     return text if node is None or text.startswith(f"{node}:") else f"{node}: {text}"
 
 
-def destroy(executor: SingleThreadedExecutor, nodes: Sequence[Node]) -> None:
+def destroy(executor: EventsExecutor, nodes: Sequence[Node]) -> None:
     """Stop the executor, destroy ``nodes`` newest first, then shut rclpy down (in that order, see above)."""
     executor.shutdown()
     try:
@@ -103,7 +104,10 @@ def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> in
         except STARTUP_ERRORS as exc:
             print(f"error: {describe(exc)}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        # rclpy's events executor: measured here it halves the executor's cost per callback (a 250 Hz timer
+        # publishing six JointStates: 31 % of a core with SingleThreadedExecutor, 13 % with it); with the five
+        # nodes as processes at 100 Hz, 77 % of a core in all against 91-108 %.
+        executor = EventsExecutor()
         nodes: list[Node] = []
         failure = None
         try:

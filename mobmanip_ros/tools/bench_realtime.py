@@ -152,8 +152,8 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
             g.probe.record_wall(topic, kind)
 
         def controller_status():
-            arr = g.probe.latest("/diagnostics")
-            return next((s for s in (arr.status if arr else ()) if s.name == "hybrid_controller"), None)
+            return next((s for _, arr in reversed(g.probe.messages["/diagnostics"][-20:]) for s in arr.status
+                         if s.name == "hybrid_controller"), None)
 
         try:
             g.wait_for(lambda: (s := controller_status()) is not None and diagnostics.value(s, "mode") == "active"
