@@ -89,7 +89,10 @@ def test_far_goal_is_reached_by_platform_and_arm() -> None:
         v = np.array([r.points[0].velocities for r in refs])
         limits = g.nodes["task_arbitration"].planner.acceleration_limits
         dt = 1.0 / g.nodes["task_arbitration"].params["control_rate"]
-        consecutive = np.diff(stamps) < 1.5 * dt
+        # Not into a held reference: while the controller does not track (a brake under load), the planner holds
+        # its reference at the measured pose, at rest, and the motion restarts from there.
+        held = np.all(v[1:] == 0.0, axis=1)
+        consecutive = (np.diff(stamps) < 1.5 * dt) & ~held
         assert consecutive.sum() > 100
         assert np.all(np.abs(np.diff(v, axis=0))[consecutive] <= limits * dt * 1.001 + 1e-9)
 

@@ -178,6 +178,7 @@ class HybridControllerNode(Node):
         self.reason = "waiting for state and reference"
         self._latch: str | None = None          # why brake or fault is latched until ~/enable
         self._good_periods = 0
+        self._trusted_stamp = float("-inf")      # the arm sample the debounce counted last
         self._armed = {"wheels": False, "arm": False}       # drives asked for closed loop (wall time below)
         self._armed_at = {"wheels": float("inf"), "arm": float("inf")}
         self._errors_cleared_at = float("-inf")
@@ -440,6 +441,17 @@ class HybridControllerNode(Node):
         with self._lock:
             self._cycle_locked()
 
+    def _count_trusted_sample(self) -> None:
+        """Debounce: one more trusted period per new arm sample that came within max_state_age of the one before;
+        a longer gap starts the count again (a watchdog cycle in a gap is not a trusted period, and a gap between
+        two of them would otherwise go unseen)."""
+        stamp = self._samples["arm"].stamp
+        if stamp == self._trusted_stamp:
+            return
+        gap = stamp - self._trusted_stamp
+        self._good_periods = self._good_periods + 1 if gap <= self.params["max_state_age"] else 1
+        self._trusted_stamp = stamp
+
     def _wanted_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
         if self._drive_faults:
             return FAULT, "; ".join(self._drive_faults.values()) + "; call ~/enable to clear and re-arm"
@@ -474,7 +486,7 @@ class HybridControllerNode(Node):
         if mode not in ARMED_MODES:
             self._good_periods = 0
         elif self.mode not in ARMED_MODES:
-            self._good_periods += 1
+            self._count_trusted_sample()
             needed = self.params["rearm_periods"]
             if self._good_periods < needed:
                 mode, reason = self.mode, f"{ARMING}: inputs trusted for {self._good_periods} of {needed} periods"
