@@ -1,6 +1,6 @@
 """``ros2 run mobmanip_ros bench_control``: figures of the control path (a benchmark, not a test).
 
-1. Compute per cycle (median, p99) of the planner and of each control law, offline.
+1. Compute per cycle (median, p99, max) of the planner and of each control law, offline (``bench_hot_paths``).
 2. The composed loop (every node in one process, virtual CAN): achieved control rate and deadline
    misses (controller cycles more than 1.5 periods apart) at 100, 250 and 500 Hz.
 3. Tracking of Hybrid vs SMC vs PID on the same goal sequence, the same plant (the fake hardware's
@@ -20,42 +20,22 @@ import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
-from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.tools import bench_hot_paths
 
 GOALS = [np.array([2.29, 0.13, 0.74]), np.array([2.30, 0.90, 0.95]), np.array([2.20, 0.80, 0.80])]
 
 
-def percentiles(samples: list[float]) -> str:
-    a = np.array(samples) * 1e3
-    return f"median {np.median(a):7.3f} ms  p99 {np.percentile(a, 99):7.3f} ms"
-
-
-def compute_per_cycle(robot) -> None:
-    print("1. compute per cycle (offline, along a 1.5 m whole-body motion)")
-    controller, _ = make_controller("hybrid", robot)
-    loop = OfflineLoop(robot, controller, fake_hardware_plant())
-    loop.planner.set_goal(GOALS[0], loop.plant.tcp_pose().rotation)
-    planner_times, laws = [], {m: (make_controller(m, robot)[0], []) for m in ("hybrid", "smc", "pid")}
-    for _ in range(1500):
-        t = time.perf_counter()
-        loop.planner.step(loop.dt, measured=(loop.plant.state.base_pose, loop.plant.state.q))
-        planner_times.append(time.perf_counter() - t)
-        state = loop._measured()
-        ref = ActuatorReference(loop.planner.position, loop.planner.velocity, loop.planner.acceleration)
-        for law, times in laws.values():
-            t = time.perf_counter()
-            law.compute(state, ref, loop.dt)
-            times.append(time.perf_counter() - t)
-        loop._advance_plant(loop.time + loop.dt)
-    print(f"   planner (two priority orders, blend, 4 tasks)  {percentiles(planner_times)}")
-    for mode, (_, times) in laws.items():
-        print(f"   controller {mode:6s}                             {percentiles(times)}")
+def compute_per_cycle() -> None:
+    print("1. compute per cycle (offline, a 2.3 m whole-body motion then goals within reach; bench_hot_paths)")
+    print(f"   {'us per call':14s} {'calls':>6s} {'median':>9s} {'p99':>9s} {'max':>9s}")
+    for name, seconds in bench_hot_paths.measure(4000).items():
+        print("   " + bench_hot_paths.summary(name, seconds))
 
 
 def composed_loop(rates: list[float], seconds: float) -> None:
@@ -127,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     robot = load_robot_config(config_file("robot.yaml"))
-    compute_per_cycle(robot)
+    compute_per_cycle()
     composed_loop([100.0, 250.0, 500.0], args.seconds)
     tracking_comparison(robot)
     memory()
