@@ -116,7 +116,7 @@ class ReferenceLimiter:
             return LimitedReference(self._position, self._velocity, acceleration, 0.0, False)
         self._passing = False
         # Follow the reference's own motion: its velocity where the positions bear it out, else their increments.
-        feed_forward = np.where(consistent, velocity, np.clip(increment / dt, -v_max, v_max))
+        feed_forward = np.where(consistent, velocity, np.clip(np.clip(increment, -FAR, FAR) / dt, -v_max, v_max))
         gap = position - predicted
         distance = np.minimum(np.abs(gap), FAR)
         # The fastest approach that can still stop on the target, for a velocity held constant over each step.

@@ -11,6 +11,7 @@ SIGKILL after ``timeout``. ``run_until_signal`` is the body of ``sim``: start, w
 """
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -172,9 +173,14 @@ def _ros_value(value: object) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
+_stacks = itertools.count()
+
+
 def unique_stack_channels() -> dict[str, str]:
-    """Cross-process CAN channels of this run alone (two runs on one machine must not share a bus)."""
-    return {"wheel_bus_channel": f"wheels_{os.getpid()}", "arm_bus_channel": f"arm_{os.getpid()}"}
+    """Cross-process CAN channels of this stack alone (two stacks on one machine, or one after another in a
+    process, must not share a bus)."""
+    n = next(_stacks)
+    return {"wheel_bus_channel": f"wheels_{os.getpid()}_{n}", "arm_bus_channel": f"arm_{os.getpid()}_{n}"}
 
 
 def run_until_signal(commands: Sequence[NodeCommand]) -> int:
