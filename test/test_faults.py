@@ -258,6 +258,7 @@ def test_flickering_feedback_does_not_toggle_the_drives() -> None:
         try:
             feed.play()
             g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            time.sleep(0.2)             # the mode changes before its arming frames go out: let them pass
             t0 = time.monotonic()
             # 60 ms off, 60 ms on: never trusted for rearm_periods (0.25 s) in a row. Toggled directly (what the
             # set_feedback_enabled service sets), so the phases keep their length under load.
@@ -392,8 +393,9 @@ def test_error_and_remote_frames_change_nothing(arm_dynamics) -> None:
                 time.sleep(0.002)
             assert controller.mode == "active"
             assert_holding_torques(g, efforts_between(g, t0, time.monotonic()), arm_dynamics, "under junk frames")
-            health = controller._trackers["arm"].health()
-            assert health.rejected["error_frame"] >= 1000 and health.rejected["remote_frame"] >= 1000
+            tracker = controller._trackers["arm"]
+            g.wait_for(lambda: tracker.health().rejected["error_frame"] >= 1000
+                       and tracker.health().rejected["remote_frame"] >= 1000, 2.0, "every junk frame counted")
         finally:
             for bus in buses:
                 bus.shutdown()

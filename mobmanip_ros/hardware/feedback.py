@@ -162,8 +162,8 @@ class FeedbackTracker:
                    velocities: tuple[float, float] | None = None) -> bool:
         """Could drive ``i`` move from one position to the other between the stamps within its bound? With
         ``velocities`` (the drive's own estimates at both ends), also: did it move as they say (trapezoid rule,
-        within the margin and one period at the velocity limit, for stamp jitter)? An offset jump beyond that
-        fails at any speed.
+        within the margin, one period at the velocity limit, and its speed times any stamp delay)? An offset
+        jump beyond that fails, on a standing drive at once.
         The elapsed time is at least one feedback period, so stamp jitter cannot shrink the bound."""
         elapsed = stamp - from_stamp
         if not elapsed >= self._period:     # also NaN stamps
@@ -171,8 +171,13 @@ class FeedbackTracker:
         moved = position - from_position
         if abs(moved) > self._max_velocity[i] * elapsed + self._margin:
             return False
-        return velocities is None or abs(moved - 0.5 * (velocities[0] + velocities[1]) * elapsed) <= (
-            self._margin + self._max_velocity[i] * self._period)
+        if velocities is None:
+            return True
+        # A frame stamped late (a stamp is the time it was sent, or received) moved less than its speed times the
+        # stamps' gap: allow the speed times the gap beyond one period, which a standing drive does not have.
+        speed = 0.5 * (velocities[0] + velocities[1])
+        return abs(moved - speed * elapsed) <= (self._margin + self._max_velocity[i] * self._period
+                                                + abs(speed) * (elapsed - self._period))
 
     def _implausible(self, i: int, position: float, velocity: float, stamp: float) -> str | None:
         """Rejection reason of an encoder estimate, or None to accept it (lock held). A jumped frame
