@@ -23,7 +23,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 GIL_SWITCH_INTERVAL = 2e-4
 """s. CPython hands the GIL to a waiting thread after 5 ms by default; with the CAN notifier threads and the
 executor in one process that alone adds milliseconds to the feedback-to-torque path (measured: 9.4 -> 7.1 ms)."""
@@ -103,6 +102,9 @@ class RosGraph:
         # freeze what exists, so later collections only scan what the graph itself allocates.
         gc.collect()
         gc.freeze()
+        # A graph is a simulation on this machine: its discovery stays on loopback (set when a graph starts,
+        # never at import, so importing the package on a robot changes nothing).
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         self.executor = SingleThreadedExecutor(context=self.context)
