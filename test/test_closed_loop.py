@@ -134,7 +134,8 @@ def test_stop_brakes_at_once_and_enable_resumes() -> None:
         fake = g.nodes["fake_hardware"]
         assert g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request()).success
         assert g.nodes["hybrid_controller"].mode == "brake"       # the safe command went out with the reply
-        g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes[4:]), 0.1, "every arm drive idle")
+        # ~/stop is a controlled stop: an arm still settling is stopped under torque, then put on its brakes.
+        g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes[4:]), 1.0, "every arm drive idle")
         # The wheels, at rest here, are held at zero speed for the stop's settling time, then idle too.
         g.wait_for(lambda: all(a.state == AxisState.IDLE for a in fake._axes[:4]), 1.0, "every wheel drive idle")
         held = fake.plant.state.q.copy()
