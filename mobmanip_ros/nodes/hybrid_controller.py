@@ -185,6 +185,7 @@ class HybridControllerNode(Node):
         self._drive_faults: dict[str, str] = {}
         self._refusal = ""                       # the law refused its input last period
         self._law_sample_stamp = float("nan")    # the arm sample the law last ran on
+        self._sent_torque = np.zeros(10)         # the torque of the law's last run
         self._failed_send_periods = 0
         self._send_failed = ""                  # this period's failed send, if any
         self._last_send_error = ""
@@ -350,6 +351,7 @@ class HybridControllerNode(Node):
             return
         position, velocity = self._last_state
         if mode in ARMED_MODES:
+            self._law_sample_stamp = float("nan")        # the new mode's first cycle runs the law
             for bus in self._buses:
                 if previous not in ARMED_MODES or not self._armed[bus]:
                     self._arm(bus)
@@ -497,8 +499,11 @@ class HybridControllerNode(Node):
         torque = np.zeros(10)
         if mode in ARMED_MODES:
             # The law runs on new samples only: a watchdog cycle between samples would extrapolate nothing and
-            # push on an error that grows only because the state is old (the drives keep the last command).
+            # push on an error that grows only because the state is old. It repeats the last command instead (what
+            # the drives apply anyway), which keeps their watchdogs fed until this controller decides the state is
+            # stale: a stall of a process is the controller's to handle, not a drive fault.
             if self._samples["arm"].stamp == self._law_sample_stamp:
+                self._send_torques(self._sent_torque)
                 return
             self._law_sample_stamp = self._samples["arm"].stamp
             torque = self._armed_torque(actuators, now, elapsed)
@@ -529,13 +534,14 @@ class HybridControllerNode(Node):
         torque, clipped = saturate(torque, self.limits)
         self._saturated += clipped
         self._send_torques(torque)
+        self._sent_torque = torque
         return torque
 
     def _refuse(self, reason: str) -> np.ndarray:
         """The law cannot be trusted with this input: zero torque now, brake from the next period (one transition
         per period), re-arm after the debounce as after stale data."""
         self._refusal = reason
-        torque = np.zeros(10)
+        torque = self._sent_torque = np.zeros(10)
         self._send_torques(torque)
         return torque
 
