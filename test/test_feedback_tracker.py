@@ -139,10 +139,9 @@ def test_motion_faster_than_the_factor_allows_is_rejected(wheels, wheel_limit) -
 
 
 def test_the_jump_allowance_grows_with_the_time_between_frames(wheels, wheel_limit) -> None:
-    # After 0.1 s without frames (frames lost) the wheel may have turned 0.1 s worth at its limit (at the speed
-    # its drive reports at both ends).
+    # After 0.1 s without frames (frames lost) the wheel may have turned 0.1 s worth at its limit.
     tracker = tracker_for(wheels, wheel_limit)
-    feed_all(tracker, [0.0] * 4, [wheel_limit] * 4, 0.0)
+    feed_all(tracker, [0.0] * 4, [0.0] * 4, 0.0)
     tracker.take_sample()
     assert feed_all(tracker, [wheel_limit * 0.1] * 4, [wheel_limit] * 4, 0.1)
     assert not tracker.health().rejected
@@ -250,13 +249,3 @@ def test_fuzzed_frames_never_raise_nor_make_an_implausible_sample(steps, gear_ra
         previous = sample
     assert tracker.health().frames == frames
 
-
-def test_an_offset_jump_its_own_velocity_cannot_explain_is_rejected(wheels, wheel_limit) -> None:
-    """A 0.1 rad arm-sized offset on a slow drive: within the velocity bound after two periods, but the drive
-    says it stood still (before: accepted on the second frame)."""
-    tracker = tracker_for(wheels, wheel_limit)
-    feed_all(tracker, [0.0] * 4, [0.0] * 4, 0.0)
-    tracker.take_sample()
-    jump = 0.01 + FACTOR * wheel_limit * PERIOD + 0.05          # beyond the consistency allowance
-    assert not tracker.ingest(*encoder(wheels[0], jump, 0.0), 2 * PERIOD)
-    assert tracker.health().rejected["implausible_jump"] == 1

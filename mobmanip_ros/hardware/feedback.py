@@ -158,26 +158,13 @@ class FeedbackTracker:
                 self._health.ignored += 1
             return False
 
-    def _reachable(self, i: int, from_position: float, from_stamp: float, position: float, stamp: float,
-                   velocities: tuple[float, float] | None = None) -> bool:
-        """Could drive ``i`` move from one position to the other between the stamps within its bound? With
-        ``velocities`` (the drive's own estimates at both ends), also: did it move as they say (trapezoid rule,
-        within the margin, one period at the velocity limit, and its speed times any stamp delay)? An offset
-        jump beyond that fails, on a standing drive at once.
+    def _reachable(self, i: int, from_position: float, from_stamp: float, position: float, stamp: float) -> bool:
+        """Could drive ``i`` move from one position to the other between the stamps within its bound?
         The elapsed time is at least one feedback period, so stamp jitter cannot shrink the bound."""
         elapsed = stamp - from_stamp
         if not elapsed >= self._period:     # also NaN stamps
             elapsed = self._period
-        moved = position - from_position
-        if abs(moved) > self._max_velocity[i] * elapsed + self._margin:
-            return False
-        if velocities is None:
-            return True
-        # A frame stamped late (a stamp is the time it was sent, or received) moved less than its speed times the
-        # stamps' gap: allow the speed times the gap beyond one period, which a standing drive does not have.
-        speed = 0.5 * (velocities[0] + velocities[1])
-        return abs(moved - speed * elapsed) <= (self._margin + self._max_velocity[i] * self._period
-                                                + abs(speed) * (elapsed - self._period))
+        return abs(position - from_position) <= self._max_velocity[i] * elapsed + self._margin
 
     def _implausible(self, i: int, position: float, velocity: float, stamp: float) -> str | None:
         """Rejection reason of an encoder estimate, or None to accept it (lock held). A jumped frame
@@ -187,8 +174,7 @@ class FeedbackTracker:
         if abs(velocity) > self._max_velocity[i]:
             return "implausible_velocity"
         state = self._state[i]
-        if math.isnan(state.position) or self._reachable(i, state.position, state.encoder_stamp, position, stamp,
-                                                         (state.velocity, velocity)):
+        if math.isnan(state.position) or self._reachable(i, state.position, state.encoder_stamp, position, stamp):
             state.jump_count = 0
             return None
         if state.jump_count and self._reachable(i, state.jump_position, state.jump_stamp, position, stamp):
