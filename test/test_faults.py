@@ -260,11 +260,11 @@ def test_flickering_feedback_does_not_toggle_the_drives() -> None:
             g.wait_for(lambda: controller.mode == "active", 5.0, "active")
             time.sleep(0.2)             # the mode changes before its arming frames go out: let them pass
             t0 = time.monotonic()
-            # 60 ms off, 60 ms on: never trusted for rearm_periods (0.25 s) in a row. Toggled directly (what the
+            # 120 ms off, 60 ms on: never trusted for rearm_periods (0.25 s) in a row. Toggled directly (what the
             # set_feedback_enabled service sets), so the phases keep their length under load.
-            for _ in range(25):
+            for _ in range(17):
                 fake._feedback_enabled = False
-                time.sleep(0.06)
+                time.sleep(0.12)
                 fake._feedback_enabled = True
                 time.sleep(0.06)
             t1 = time.monotonic()

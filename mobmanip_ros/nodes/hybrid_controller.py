@@ -123,6 +123,9 @@ STOP_SETTLE = 0.2
 ARMING_GRACE_HEARTBEATS = 2.5
 """A drive's heartbeat this many heartbeat periods after it was armed must say CLOSED_LOOP_CONTROL."""
 STOP_REASON = "stopped by ~/stop; call ~/enable to resume"
+REARM_GAP_FACTOR = 2.0
+"""A gap between samples over this many max_state_age restarts the re-arming count (a loaded machine's
+shorter hiccups do not keep the robot from ever re-arming)."""
 ARMING = "arming"
 SHUTDOWN_STOP_LIMIT = 3.0
 """s the shutdown waits at most for the wheels' ramp (30 rad/s at the slowest deceleration allowed takes longer)."""
@@ -444,14 +447,14 @@ class HybridControllerNode(Node):
             self._cycle_locked()
 
     def _count_trusted_sample(self) -> None:
-        """Debounce: one more trusted period per new arm sample that came within max_state_age of the one before;
-        a longer gap starts the count again (a watchdog cycle in a gap is not a trusted period, and a gap between
-        two of them would otherwise go unseen)."""
+        """Debounce: one more trusted period per new arm sample that came within REARM_GAP_FACTOR max_state_age
+        of the one before; a longer gap starts the count again (a watchdog cycle in a gap is not a trusted
+        period, and a gap between two of them would otherwise go unseen)."""
         stamp = self._samples["arm"].stamp
         if stamp == self._trusted_stamp:
             return
         gap = stamp - self._trusted_stamp
-        self._good_periods = self._good_periods + 1 if gap <= self.params["max_state_age"] else 1
+        self._good_periods = self._good_periods + 1 if gap <= REARM_GAP_FACTOR * self.params["max_state_age"] else 1
         self._trusted_stamp = stamp
 
     def _wanted_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
