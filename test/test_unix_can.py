@@ -218,6 +218,43 @@ def test_a_filtered_out_frame_never_reaches_the_receiver_process(channel: str, b
     receiver.close()
 
 
+def test_a_batch_arrives_in_order_with_every_field_filtered_per_frame(channel: str, buses: list) -> None:
+    wanted = {"can_id": 0x009, "can_mask": 0x1F, "extended": False}
+    receiver = Peer(channel, "watch", filters=[wanted])
+    bus = opened(buses, channel)
+    bus.send(can.Message(arbitration_id=0x009, is_extended_id=False, data=b"\x00"))
+    receiver.tell()
+    assert receiver.json()["woken"]    # (the first frame also has it accept the sender's connection)
+    batch = [can.Message(arbitration_id=node << 5 | message_id, is_extended_id=False, data=bytes([node, message_id]))
+             for node in range(6) for message_id in (0x009, 0x014, 0x001)]
+    before = time.time()
+    bus.send_batch(batch)
+    receiver.tell()
+    answer = receiver.json()
+    assert answer["woken"]
+    taken = [m for m in batch if m.arbitration_id & 0x1F == 0x009]
+    assert [frame(f) for f in answer["frames"]] == [fields(m) for m in taken]
+    assert all(before <= f["timestamp"] <= time.time() for f in answer["frames"])
+    receiver.close()
+
+
+def test_the_rest_of_a_batch_keeps_the_bus_readable_until_taken(channel: str, buses: list) -> None:
+    sender, receiver = opened(buses, channel), opened(buses, channel)
+    count = 3 * 64 + 5      # more than one packet's worth
+    sender.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))   # single frames and batches: one sequence
+    sender.send_batch([can.Message(arbitration_id=0x100, is_extended_id=False, data=n.to_bytes(2, "little"))
+                       for n in range(count)])
+    got = []
+    while len(got) < count + 1:
+        assert select.select([receiver.fileno()], [], [], LINE_TIMEOUT)[0], f"not readable after {len(got)} frames"
+        got.append(receiver.recv(0))
+    assert got[0].arbitration_id == 0x7FF
+    assert [int.from_bytes(m.data, "little") for m in got[1:]] == list(range(count))
+    assert not select.select([receiver.fileno()], [], [], 0.3)[0], "readable with nothing left"
+    assert receiver.recv(0) is None
+    assert receiver.rx_overflows == 0
+
+
 def test_filters_set_later_reach_the_senders(channel: str, buses: list) -> None:
     sender, receiver = opened(buses, channel), opened(buses, channel)
     sender.send(can.Message(arbitration_id=0x021, is_extended_id=False))

@@ -3,12 +3,13 @@
 
 Every node opens its buses and listens on them through this module, so the plumbing is the same everywhere:
 ``open_buses`` opens a node's buses (all or none: one that fails closes those already open) and turns a
-bus that cannot be opened into a ``ConfigError`` naming it; ``listen`` starts a notifier whose receive
+bus that cannot be opened into a ``ConfigError`` naming it; ``send_frames`` sends a burst (as one packet
+per receiver on ``unix``); ``listen`` starts a notifier whose receive
 timeout is short enough that stopping it at shutdown does not wait (python-can's default waits 1 s).
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import can
 
@@ -58,6 +59,17 @@ def open_buses(interface: str, channels: dict[str, str], bitrate: float,
             bus.shutdown()
         raise
     return buses
+
+
+def send_frames(bus: can.BusABC, frames: Sequence[tuple[int, bytes]]) -> None:
+    """Send standard-id frames (id, data) in order: on ``unix`` as one batch, elsewhere one by one (a CAN
+    controller sends them one by one anyway). Raises ``can.CanError`` as ``send`` does."""
+    msgs = [can.Message(arbitration_id=can_id, data=data, is_extended_id=False) for can_id, data in frames]
+    if isinstance(bus, UnixCanBus):
+        bus.send_batch(msgs)
+        return
+    for msg in msgs:
+        bus.send(msg)
 
 
 def listen(bus: can.BusABC, on_message: Callable[[can.Message], None]) -> can.Notifier:

@@ -9,6 +9,11 @@ publishes its ``can_filters`` in ``<id>.filters`` next to its socket, and sender
 directory changes, so a process is never woken for a frame it filtered out (a new sender wakes it
 once, to accept the connection).
 
+``send_batch`` hands a burst of frames (a drive set's feedback of one period, a controller's commands) to
+each receiver as one packet: one system call per receiver and one wake-up of it, where frame by frame
+there would be one of each per frame (the fake hardware's per-period burst is 12 frames on the arm bus).
+The receiver still returns them one at a time, in order, each with its own fields.
+
 Like CAN: frames of one sender arrive in order, stamped with ``time.time()`` at send (as python-can's
 virtual bus does); a send never blocks; a receiver whose buffer is full loses frames (the kernel's
 socket buffer, about 270 frames per sender, like socketcan's), counted in ``rx_overflows``; a send
@@ -21,6 +26,7 @@ receiver (10 by default): one period's burst of frames already overflows it.
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import os
@@ -33,6 +39,7 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import can
@@ -45,9 +52,11 @@ INSTANCE_ID = re.compile(r"\d+-[0-9a-f]{8}")
 CHANNEL_NAME = re.compile(r"[A-Za-z0-9_.-]+")
 MAX_SOCKET_PATH = 107
 """bytes of an AF_UNIX path (108 with its terminating NUL)."""
-PACKET = struct.Struct("<QdIBB")
-"""Per connection sequence number, send time, arbitration id, flags, dlc; then the data bytes."""
-MAX_PACKET = PACKET.size + 64
+FRAME = struct.Struct("<QdIBBB")
+"""Per frame: per connection sequence number, send time, arbitration id, flags, dlc, data length; then the data."""
+MAX_BATCH = 64
+"""Frames in one packet at most (a longer batch goes as several packets)."""
+MAX_PACKET = MAX_BATCH * (FRAME.size + 64)
 EXTENDED, REMOTE, ERROR, FD, BITRATE_SWITCH, ERROR_STATE, OWN = (1 << i for i in range(7))
 RACY_MTIME_NS = 50_000_000
 """ns: a directory scanned this soon after its last change is scanned again (file times are coarse)."""
@@ -62,6 +71,12 @@ def channel_directory(channel: str) -> Path:
     if not CHANNEL_NAME.fullmatch(channel) or channel in (".", ".."):
         raise ValueError(f"unix CAN channel {channel!r}: use letters, digits, '_', '.', '-' or an absolute path")
     return Path(tempfile.gettempdir()) / f"mobmanip-can-{os.getuid()}" / channel
+
+
+def _flags(msg: can.Message) -> int:
+    return ((EXTENDED if msg.is_extended_id else 0) | (REMOTE if msg.is_remote_frame else 0)
+            | (ERROR if msg.is_error_frame else 0) | (FD if msg.is_fd else 0)
+            | (BITRATE_SWITCH if msg.bitrate_switch else 0) | (ERROR_STATE if msg.error_state_indicator else 0))
 
 
 def _compiled(filters: CanFilters | None) -> CompiledFilters:
@@ -116,9 +131,12 @@ class UnixCanBus(can.BusABC):
         self._directory_mtime = -1
         self._scanned_at = 0
         self._inbound: dict[int, _Inbound] = {}
+        self._unread: collections.deque[can.Message] = collections.deque()
+        self._unread_signal = os.eventfd(0, os.EFD_NONBLOCK)
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._poller = select.epoll()
         try:
+            self._poller.register(self._unread_signal, select.EPOLLIN)
             self._listener.setblocking(False)
             self._bind()
             self._listener.listen(socket.SOMAXCONN)
@@ -148,10 +166,11 @@ class UnixCanBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Hand ``msg`` to every other instance whose filters take it; never waits (``timeout`` is not needed)."""
-        flags = ((EXTENDED if msg.is_extended_id else 0) | (REMOTE if msg.is_remote_frame else 0)
-                 | (ERROR if msg.is_error_frame else 0) | (FD if msg.is_fd else 0)
-                 | (BITRATE_SWITCH if msg.bitrate_switch else 0) | (ERROR_STATE if msg.error_state_indicator else 0))
-        data = bytes(msg.data)
+        self.send_batch((msg,))
+
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
+        """``send`` each of ``msgs`` in order, as one packet per receiving instance (per ``MAX_BATCH`` frames)."""
+        frames = [(msg.arbitration_id, msg.is_extended_id, _flags(msg), msg.dlc, bytes(msg.data)) for msg in msgs]
         with self._send_lock:
             if self._is_shutdown:
                 raise can.CanOperationError(f"{self.channel_info} is shut down")
@@ -160,20 +179,30 @@ class UnixCanBus(can.BusABC):
                 raise can.CanOperationError(f"no other node on {self.channel_info} to acknowledge the frame")
             stamp = time.time()
             for peer_id, peer in list(self._peers.items()):
-                if not _takes(peer.filters, msg.arbitration_id, msg.is_extended_id):
-                    continue
-                packet = PACKET.pack(peer.next_sequence, stamp, msg.arbitration_id,
-                                     flags | OWN if peer.is_self else flags, msg.dlc) + data
-                peer.next_sequence += 1
-                try:
-                    peer.sock.send(packet, socket.MSG_NOSIGNAL)
-                except BlockingIOError:
-                    pass   # its receive buffer is full: the frame is lost, and it counts the gap
-                except OSError:
-                    self._drop_peer(peer_id)
+                taken = [f for f in frames if _takes(peer.filters, f[0], f[1])]
+                own = OWN if peer.is_self else 0
+                for start in range(0, len(taken), MAX_BATCH):
+                    packet = bytearray()
+                    for arbitration_id, _, flags, dlc, data in taken[start:start + MAX_BATCH]:
+                        packet += FRAME.pack(peer.next_sequence, stamp, arbitration_id, flags | own, dlc, len(data))
+                        packet += data
+                        peer.next_sequence += 1
+                    try:
+                        peer.sock.send(packet, socket.MSG_NOSIGNAL)
+                    except BlockingIOError:
+                        pass   # its receive buffer is full: the frames are lost, and it counts the gap
+                    except OSError:
+                        self._drop_peer(peer_id)
+                        break
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        """One frame of the first ready sender (one at a time, so ``fileno()`` stays readable while any wait)."""
+        """The next frame of a packet already read, else of the first ready sender (one packet at a time, so
+        ``fileno()`` stays readable while any wait; ``_unread`` keeps it readable while a packet's rest waits)."""
+        if self._unread:
+            msg = self._unread.popleft()
+            if not self._unread:
+                os.eventfd_read(self._unread_signal)
+            return msg, False
         listener = self._listener.fileno()
         while True:
             try:
@@ -185,8 +214,11 @@ class UnixCanBus(can.BusABC):
             self._accept()
             timeout = 0     # a new sender's first frames may be waiting already
         for fd, _ in events:
-            if (msg := self._read(self._inbound[fd])) is not None:
-                return msg, False
+            if fd != self._unread_signal and (msgs := self._read(self._inbound[fd])):
+                if len(msgs) > 1:
+                    self._unread.extend(msgs[1:])
+                    os.eventfd_write(self._unread_signal, 1)
+                return msgs[0], False
         return None, False
 
     def _accept(self) -> None:
@@ -199,27 +231,31 @@ class UnixCanBus(can.BusABC):
             self._inbound[sock.fileno()] = _Inbound(sock)
             self._poller.register(sock, select.EPOLLIN)
 
-    def _read(self, inbound: _Inbound) -> can.Message | None:
-        """The sender's next frame; None at its end of file (the connection is closed then)."""
+    def _read(self, inbound: _Inbound) -> list[can.Message]:
+        """The frames of the sender's next packet; none at its end of file (the connection is closed then)."""
         try:
             packet = inbound.sock.recv(MAX_PACKET)
         except BlockingIOError:
-            return None
+            return []
         except OSError:
             packet = b""
         if not packet:
             self._poller.unregister(inbound.sock)
             del self._inbound[inbound.sock.fileno()]
             inbound.sock.close()
-            return None
-        sequence, stamp, arbitration_id, flags, dlc = PACKET.unpack_from(packet)
-        self.rx_overflows += sequence - inbound.next_sequence
-        inbound.next_sequence = sequence + 1
-        return can.Message(timestamp=stamp, arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
-                           is_remote_frame=bool(flags & REMOTE), is_error_frame=bool(flags & ERROR),
-                           is_fd=bool(flags & FD), bitrate_switch=bool(flags & BITRATE_SWITCH),
-                           error_state_indicator=bool(flags & ERROR_STATE), dlc=dlc, data=packet[PACKET.size:],
-                           channel=self.channel, is_rx=not flags & OWN)
+            return []
+        msgs, offset = [], 0
+        while offset < len(packet):
+            sequence, stamp, arbitration_id, flags, dlc, length = FRAME.unpack_from(packet, offset)
+            offset += FRAME.size + length
+            self.rx_overflows += sequence - inbound.next_sequence
+            inbound.next_sequence = sequence + 1
+            msgs.append(can.Message(
+                timestamp=stamp, arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
+                is_remote_frame=bool(flags & REMOTE), is_error_frame=bool(flags & ERROR), is_fd=bool(flags & FD),
+                bitrate_switch=bool(flags & BITRATE_SWITCH), error_state_indicator=bool(flags & ERROR_STATE),
+                dlc=dlc, data=packet[offset - length:offset], channel=self.channel, is_rx=not flags & OWN))
+        return msgs
 
     def _apply_filters(self, filters: CanFilters | None) -> None:
         """Publish the filters for the senders (atomically: they never read half a file)."""
@@ -324,3 +360,4 @@ class UnixCanBus(can.BusABC):
             inbound.sock.close()
         self._listener.close()
         self._poller.close()
+        os.close(self._unread_signal)
