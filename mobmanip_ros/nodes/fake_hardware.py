@@ -25,7 +25,7 @@ from rclpy.node import Node
 from std_srvs.srv import SetBool
 
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.hardware.bus import listen, open_buses
+from mobmanip_ros.hardware.bus import listen, open_buses, send_frames
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
@@ -233,10 +233,14 @@ class FakeHardware(Node):
         return self._rng.normal(0.0, std, 10) if std > 0 else 0.0
 
     def _flush(self, now: float) -> None:
+        due: dict[str, list[tuple[int, bytes]]] = {bus: [] for bus in self._buses}
         while self._outbox and self._outbox[0][0] <= now:
             _, _, bus, can_id, data = heapq.heappop(self._outbox)
+            due[bus].append((can_id, data))
+        for bus, frames in due.items():
             try:
-                self._buses[bus].send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+                if frames:
+                    send_frames(self._buses[bus], frames)
             except can.CanError as exc:
                 self.get_logger().error(f"cannot send feedback on {bus}: {exc}", throttle_duration_sec=1.0)
 

@@ -62,7 +62,7 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import minimum_boundary_layer
 from mobmanip_ros.core.stopping import StoppingTrajectory
-from mobmanip_ros.hardware.bus import listen, open_buses
+from mobmanip_ros.hardware.bus import listen, open_buses, send_frames
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
@@ -279,12 +279,11 @@ class HybridControllerNode(Node):
     # -- output ------------------------------------------------------------------------------------------------
     def _send(self, frames_by_bus: dict[str, list[tuple[int, bytes]]]) -> None:
         for bus, frames in frames_by_bus.items():
-            for can_id, data in frames:
-                try:
-                    self._buses[bus].send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
-                except can.CanError as exc:
-                    self._send_failed = self._last_send_error = f"CAN send on {bus} failed: {exc}"
-                    self.get_logger().error(self._send_failed, throttle_duration_sec=1.0)
+            try:
+                send_frames(self._buses[bus], frames)
+            except can.CanError as exc:
+                self._send_failed = self._last_send_error = f"CAN send on {bus} failed: {exc}"
+                self.get_logger().error(self._send_failed, throttle_duration_sec=1.0)
 
     def _arm(self, bus: str) -> None:
         """Torque mode and closed loop for every drive of ``bus``."""
