@@ -192,7 +192,7 @@ def test_malformed_frames_are_counted_not_fatal_and_reset_works() -> None:
         bus = can.Bus(interface="virtual", channel=g.channels["wheel_bus_channel"])
         try:
             bus.send(can.Message(arbitration_id=0x009, data=bytes(3), is_extended_id=False))     # short
-            bus.send(can.Message(arbitration_id=0x01F, data=bytes(8), is_extended_id=False))     # unknown message
+            bus.send(can.Message(arbitration_id=0x01F, data=bytes(8), is_extended_id=False))     # not feedback
             bus.send(can.Message(arbitration_id=0x129, data=bytes(8), is_extended_id=False))     # node 9: not ours
             bus.send(can.Message(arbitration_id=0x009, data=b"\x00\x00\xc0\x7f" + bytes(4),      # NaN position
                                  is_extended_id=False))
@@ -203,9 +203,11 @@ def test_malformed_frames_are_counted_not_fatal_and_reset_works() -> None:
             arr = g.probe.latest(DIAG)
             values = {kv.key: kv.value for a in [arr] if a for s in a.status
                       if s.name.startswith("wheel_odometry") for kv in s.values}
-            return all(values.get(f"rejected_{r}") == "1" for r in ("wrong_length", "unknown_message",
-                                                                     "unknown_node", "non_finite"))
+            return all(values.get(f"rejected_{r}") == "1" for r in ("wrong_length", "unknown_node", "non_finite"))
         g.wait_for(counted, 2.0, "rejected frames counted by reason")
+        # A message id that is no feedback never reaches the node: its bus filters it out.
+        assert "rejected_unknown_message" not in {kv.key for s in g.probe.latest(DIAG).status
+                                                   if s.name.startswith("wheel_odometry") for kv in s.values}
         count = len(g.probe.messages[ODOM])
         g.wait_for(lambda: len(g.probe.messages[ODOM]) > count + 10, 2.0, "/odom keeps coming")
         response = g.probe.call(Trigger, "/wheel_odometry/reset", Trigger.Request())

@@ -1,6 +1,7 @@
 """Base of the nodes that turn one bus's drive feedback into ROS state (wheel odometry, arm joint state).
 
-python-can's notifier thread decodes every frame as it arrives and hands each
+python-can's notifier thread decodes every feedback frame as it arrives (the bus filters
+out the rest) and hands each
 complete sample to ``on_sample`` (publishing from that thread keeps the
 frame-to-message latency low). A timer checks freshness: a drive whose encoder
 frames stop for ``stale_timeout`` makes the node report STALE, and no sample is
@@ -24,7 +25,7 @@ from mobmanip_ros.hardware.bus import listen, open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
-from mobmanip_ros.hardware.protocol import CanSimpleCodec
+from mobmanip_ros.hardware.protocol import CanSimpleCodec, MessageId
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
@@ -33,6 +34,10 @@ FEEDBACK_SPECS = [
     ParameterSpec("stale_timeout", 0.05, "feedback older than this (s) is stale", 0.001, 10.0),
     ParameterSpec("diagnostics_rate", 5.0, "rate of freshness checks and /diagnostics (Hz)", 0.1, 100.0),
 ]
+
+
+FEEDBACK_MESSAGES = (MessageId.GET_ENCODER_ESTIMATES, MessageId.GET_IQ, MessageId.HEARTBEAT)
+"""What the node decodes: not woken for the host's commands (a third of an arm bus period's frames)."""
 
 
 class CanFeedbackNode(Node):
@@ -54,7 +59,7 @@ class CanFeedbackNode(Node):
         self._reported = self.tracker.health()   # counters at the previous /diagnostics
         channel = self.params["wheel_bus_channel" if bus == "wheels" else "arm_bus_channel"]
         self._channel = channel
-        self._bus = open_bus(self.params["can_interface"], channel, layout.bitrate)
+        self._bus = open_bus(self.params["can_interface"], channel, layout.bitrate, message_ids=FEEDBACK_MESSAGES)
         self._stale: list[str] = [d.joint for d in self.tracker.drives]
         self._callback_errors = 0
         self._lock = threading.Lock()
