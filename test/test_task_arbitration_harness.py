@@ -53,6 +53,8 @@ class StateFeeder:
         return np.concatenate([np.zeros(4), self.arm])
 
     def _run(self) -> None:
+        """On a fixed schedule, like drives' feedback: the planner steps on these samples."""
+        due = time.monotonic()
         while not self._stop.is_set():
             if not self.paused.is_set():
                 stamp = self.g.probe.get_clock().now().to_msg()
@@ -63,7 +65,8 @@ class StateFeeder:
                 odom = conversions.odometry("odom", "base_link", stamp, self.base, np.zeros(3))
                 for topic, _ in self.topics[2:]:
                     self.pubs[topic].publish(odom)
-            time.sleep(self.period)
+            due += self.period       # late samples catch up, as a timer's do
+            time.sleep(max(0.0, due - time.monotonic()))
 
     def __enter__(self) -> StateFeeder:
         self._thread.start()

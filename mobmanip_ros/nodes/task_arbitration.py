@@ -6,9 +6,11 @@ optionally an external localisation (``localization_topic``, nav_msgs/Odometry):
 with it the planner closes its outer loop on that pose and estimates the
 wheels' traction against the wheel odometry (``core/traction``), so slip is
 compensated instead of drifting;
-publishes at the control rate /whole_body/reference (one-point
-JointTrajectory of all 10 actuators), /tcp_pose (the TCP from the measured
-state), and /whole_body/status (DiagnosticArray: goal state, psi, mu,
+steps the planner on every arm sample (/joint_states, which comes at the
+control rate: the reference follows the freshest state, and no timer wakes
+the node in between) and publishes /whole_body/reference (one-point
+JointTrajectory of all 10 actuators), /tcp_pose at ``tcp_pose_rate`` (the TCP
+from the measured state), and /whole_body/status (DiagnosticArray: goal state, psi, mu,
 distances, active priority, rejections, loop health). A new goal preempts the
 old one; a reached goal is held; a bad goal is rejected with its reason and
 the robot keeps doing what it did.
@@ -72,8 +74,10 @@ P = PlannerParameters()
 S = SwitchingParameters()
 SPECS = [
     ParameterSpec("robot_config", "", "robot description YAML; empty: the package's config/robot.yaml"),
-    ParameterSpec("control_rate", 250.0, "reference rate (Hz)", 1.0, 2000.0),
-    ParameterSpec("status_rate", 10.0, "rate of /whole_body/status (Hz)", 0.1, 100.0),
+    ParameterSpec("control_rate", 250.0, "rate of the arm samples the planner steps on (Hz): its period is the "
+                  "planner's time step", 1.0, 2000.0),
+    ParameterSpec("status_rate", 10.0, "rate of /whole_body/status and of the stale-state check (Hz)", 0.1, 100.0),
+    ParameterSpec("tcp_pose_rate", 50.0, "largest rate of /tcp_pose (Hz; at most one per planner step)", 0.1, 2000.0),
     ParameterSpec("odom_frame", "odom", "the only frame goals are accepted in"),
     ParameterSpec("max_goal_age", 5.0, "goals stamped longer ago than this (s) are rejected; 0 = no check",
                   0.0, 3600.0),
@@ -175,7 +179,8 @@ class TaskArbitration(Node):
         self._callback_errors = 0
         self._last_error, self._error_at = "none", -math.inf
         self.state = StateCache(self, pl.wheel_names, robot.arm.joint_names, with_odometry=True,
-                                localization_topic=p["localization_topic"], guard=self._guarded)
+                                localization_topic=p["localization_topic"], guard=self._guarded,
+                                on_arm=self._guarded("planner step", self._step, self._hold_after_error))
         self._localized = bool(p["localization_topic"])
         self.traction = TractionEstimator(pl.half_wheelbase + pl.half_track, p["traction_time_constant"])
         self.loop = LoopMonitor(p["control_rate"])
@@ -189,6 +194,7 @@ class TaskArbitration(Node):
         self._rejections = 0
         self._last_rejection, self._rejected_at = "none", -math.inf
         self._dt = 1.0 / p["control_rate"]
+        self._tcp_pose_period, self._tcp_pose_at = 1.0 / p["tcp_pose_rate"], -math.inf
         self._ref_pub = self.create_publisher(JointTrajectory, "/whole_body/reference", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/tcp_pose", 10)
         self._status_pub = self.create_publisher(DiagnosticArray, "/whole_body/status", 10)
@@ -197,8 +203,7 @@ class TaskArbitration(Node):
                                  self._guarded("/base_goal_pose", self._on_base_goal), 10)
         if topic := p["controller_tracking_topic"]:
             self.create_subscription(Bool, topic, self._guarded(topic, self._on_tracking), TRACKING_QOS)
-        self.create_timer(self._dt, self._guarded("planner step", self._step, self._hold_after_error))
-        self.create_timer(1.0 / p["status_rate"], self._guarded("status", self._publish_status))
+        self.create_timer(1.0 / p["status_rate"], self._guarded("status", self._status_tick))
 
     # -- exception guard -----------------------------------------------------------------------------------------
     def _guarded(self, name: str, callback: Callable[..., None],
@@ -330,13 +335,19 @@ class TaskArbitration(Node):
             return None
         return actuators[0], self.state.localization.value[0] if self._localized else self.state.odom.value
 
-    def _step(self) -> None:
-        self.loop.tick()
+    def _check_stale(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The measured state, or None after marking it stale (once it was fresh)."""
         measured = self._measured()
+        if measured is None and self._initialized and not self._stale:
+            self._stale = True
+            self.get_logger().warning(STALE_STATE)
+        return measured
+
+    def _step(self) -> None:
+        """One cycle on a new arm sample."""
+        self.loop.tick()
+        measured = self._check_stale()
         if measured is None:
-            if self._initialized and not self._stale:
-                self._stale = True
-                self.get_logger().warning(STALE_STATE)
             return
         position, base = measured
         self._base_now = base
@@ -378,8 +389,11 @@ class TaskArbitration(Node):
         stamp = self.get_clock().now().to_msg()
         self._ref_pub.publish(conversions.trajectory_point_reference(
             stamp, self.names, self.planner.position, self.planner.velocity, self.planner.acceleration))
-        self._tcp_pub.publish(conversions.pose_stamped(self.params["odom_frame"], stamp,
-                                                       self.kinematics.tcp_pose(base, position[4:])))
+        now = time.monotonic()
+        if now - self._tcp_pose_at >= self._tcp_pose_period:
+            self._tcp_pose_at = now
+            self._tcp_pub.publish(conversions.pose_stamped(self.params["odom_frame"], stamp,
+                                                           self.kinematics.tcp_pose(base, position[4:])))
 
     def _hold_after_error(self) -> None:
         """After a failed planner step: the reference at rest at the measured pose, if there is one."""
@@ -388,6 +402,11 @@ class TaskArbitration(Node):
             position, base = measured
             self.planner.reset(position[:4], position[4:], base)
             self._publish_reference(position, base)
+
+    def _status_tick(self) -> None:
+        """The stale-state check (no arm sample means no step to notice it), then the status."""
+        self._check_stale()
+        self._publish_status()
 
     def _publish_status(self) -> None:
         """Level from the state now: STALE without fresh measurements, WARN while the reference is held, the loop

@@ -55,11 +55,14 @@ def unit_quaternion(q: Quaternion) -> bool:
 
 class StateCache:
     """Subscribes the state topics on ``node`` and keeps the newest values in actuator order. ``guard``, if
-    given, wraps every subscription callback (the node's exception guard)."""
+    given, wraps every subscription callback (the node's exception guard); ``on_arm``, if given, runs after
+    each arm measurement is stored (a consumer whose cycle follows the arm's samples)."""
 
     def __init__(self, node: Node, wheel_names: tuple[str, ...], arm_names: tuple[str, ...],
-                 with_odometry: bool = False, localization_topic: str = "", guard: Guard | None = None) -> None:
+                 with_odometry: bool = False, localization_topic: str = "", guard: Guard | None = None,
+                 on_arm: Callable[[], None] | None = None) -> None:
         self.wheel_names, self.arm_names = wheel_names, arm_names
+        self._on_arm_sample = on_arm
         self.arm = Timed()      # (position, velocity) arrays
         self.wheels = Timed()
         self.odom = Timed()     # (x, y, yaw)
@@ -78,16 +81,19 @@ class StateCache:
             node.create_subscription(Odometry, localization_topic,
                                      wrap(localization_topic, self._on_localization), 10)
 
-    def _joint_state(self, msg: JointState, names: tuple[str, ...], slot: Timed) -> None:
+    def _joint_state(self, msg: JointState, names: tuple[str, ...], slot: Timed) -> bool:
+        """Store a measurement; False (counted) if it is none."""
         position = ordered(msg.name, msg.position, names)
         velocity = ordered(msg.name, msg.velocity, names)
         if position is None or velocity is None or not plausible(position, velocity):
             self.malformed += 1
-            return
+            return False
         slot.value, slot.received = (position, velocity), time.monotonic()
+        return True
 
     def _on_arm(self, msg: JointState) -> None:
-        self._joint_state(msg, self.arm_names, self.arm)
+        if self._joint_state(msg, self.arm_names, self.arm) and self._on_arm_sample is not None:
+            self._on_arm_sample()
 
     def _on_wheels(self, msg: JointState) -> None:
         self._joint_state(msg, self.wheel_names, self.wheels)
