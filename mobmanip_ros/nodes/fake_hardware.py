@@ -3,7 +3,8 @@
 Host frames (axis state, controller mode, torque commands) are handled the
 moment they arrive, on python-can's notifier thread, as a drive's current loop
 would: the plant is first advanced to that instant under the old torques, then
-the new command applies. Every control period the plant is advanced to the
+the new command applies. Every control period (on a clock thread of its own, as a drive's clock is
+not the host's executor) the plant is advanced to the
 present under the torques the powered axes apply (idle wheels: zero torque;
 idle arm joints: held by their brakes) and the drives answer with
 encoder-estimate, Iq (current from torque by the drives' true Eq. 38) and heartbeat frames,
@@ -32,6 +33,7 @@ from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode, MessageId
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.loop_health import LoopMonitor
+from mobmanip_ros.ros.periodic import PeriodicThread
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
@@ -123,12 +125,13 @@ class FakeHardware(Node):
         self._torque_integral, self._torque_time = np.zeros(10), 0.0
         self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
         self._lock = threading.Lock()
+        self._drive_clock = PeriodicThread(1.0 / p["control_rate"], self._tick, self._tick_failed,
+                                           "fake_hardware clock")
         self._notifiers = [listen(bus, lambda msg, b=name: self._on_command(b, msg))
                            for name, bus in self._buses.items()]
         self.context.on_shutdown(self._stop_notifiers)
         self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/fake_hardware/ground_truth/tcp_pose", 10)
-        self.create_timer(1.0 / p["control_rate"], self._tick)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / p["ground_truth_rate"], self._publish_ground_truth)
         self._loop = LoopMonitor(p["control_rate"])
@@ -136,6 +139,7 @@ class FakeHardware(Node):
         self._feedback_enabled = True
         self.encoder_offsets = np.zeros(10)     # fault injection (tests): rad added to what each encoder reports
         self.create_service(SetBool, "~/set_feedback_enabled", self._set_feedback_enabled)
+        self._drive_clock.start()
 
     def applied_torques(self) -> np.ndarray:
         """Joint torques the powered axes apply now, within the actuators' limits."""
@@ -199,6 +203,9 @@ class FakeHardware(Node):
             if self._feedback_enabled:
                 self._queue_feedback(now, tau)
             self._flush(now)
+
+    def _tick_failed(self, exc: Exception) -> None:
+        self.get_logger().error(f"drive cycle failed: {exc!r}", throttle_duration_sec=1.0)
 
     def _queue_feedback(self, now: float, tau: np.ndarray) -> None:
         p, s = self.params, self.plant.state
@@ -275,6 +282,7 @@ class FakeHardware(Node):
         return response
 
     def _stop_notifiers(self) -> None:
+        self._drive_clock.stop()
         for notifier in self._notifiers:
             notifier.stop()
 
