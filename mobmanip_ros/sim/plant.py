@@ -84,43 +84,53 @@ class MobileManipulatorPlant:
         total_mass = sum(i.mass for i in self.model.inertias)
         self.rolling_torque = mu * p.wheel_radius * total_mass * float(np.linalg.norm(cfg.gravity)) / N_WHEELS
         self.max_step = max_step
+        # Per-step constants and buffers (the fake hardware steps the plant every control period).
+        pp = params
+        self._viscous = np.concatenate([self.wheel_viscous, np.asarray(pp.arm_viscous_friction, float)])
+        self._coulomb = np.concatenate([np.full(N_WHEELS, self.rolling_torque),
+                                        np.asarray(pp.arm_coulomb_friction, float)])
+        self._t = np.zeros((3 + N_ARM, N_WHEELS + N_ARM))       # T of Eq. 16; its arm block is constant
+        self._t[3:, N_WHEELS:] = np.eye(N_ARM)
+        self._lower = np.tril_indices(3 + N_ARM, -1)
+        self._diagonal = np.diag_indices(N_WHEELS + N_ARM)
         self.state = PlantState(finite_vector("base_pose", base_pose, 3).copy(), np.zeros(N_WHEELS),
                                 np.zeros(N_WHEELS), finite_vector("q_arm", q_arm, N_ARM).copy(), np.zeros(N_ARM))
 
     def _friction(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Friction torques F(u) and their slopes dF/du (diagonal)."""
-        pp, vs = self.params, self.params.coulomb_velocity
-        viscous = np.concatenate([self.wheel_viscous, pp.arm_viscous_friction])
-        coulomb = np.concatenate([np.full(N_WHEELS, self.rolling_torque), pp.arm_coulomb_friction])
+        vs = self.params.coulomb_velocity
         th = np.tanh(u / vs)
-        return viscous * u + coulomb * th, viscous + coulomb * (1.0 - th**2) / vs
+        return self._viscous * u + self._coulomb * th, self._viscous + self._coulomb * (1.0 - th**2) / vs
 
     def _substep(self, tau: np.ndarray, dt: float, slip: np.ndarray, braked: np.ndarray,
                  loop_gain: np.ndarray, loop_target: np.ndarray) -> None:
         s = self.state
         yaw = s.base_pose[2]
         jc_slip = self.mecanum.forward_matrix * (1.0 - slip)          # J_c (E - S)
-        t = np.zeros((3 + N_ARM, N_WHEELS + N_ARM))
+        t = self._t
         t[:3, :N_WHEELS] = planar_rotation(yaw) @ jc_slip
-        t[3:, N_WHEELS:] = np.eye(N_ARM)
         u = np.concatenate([s.wheel_rate, s.q_dot])
         v = t @ u
         c, sn = np.cos(yaw), np.sin(yaw)
         d_rotation = np.array([[-sn, -c, 0.0], [c, -sn, 0.0], [0.0, 0.0, 0.0]])
         t_dot_u = np.concatenate([v[2] * d_rotation @ jc_slip @ s.wheel_rate, np.zeros(N_ARM)])
         q_wb = np.concatenate([s.base_pose, s.q])
-        m = pin.crba(self.model, self.data, q_wb)
-        m = np.triu(m) + np.triu(m, 1).T
+        m = pin.crba(self.model, self.data, q_wb)       # upper triangle
+        m[self._lower] = m.T[self._lower]
         h = pin.nonLinearEffects(self.model, self.data, q_wb, v)
         m_u = t.T @ m @ t
-        m_u[np.arange(N_WHEELS), np.arange(N_WHEELS)] += self.wheel_inertia
         friction, slope = self._friction(u)
+        m_u[self._diagonal[0][:N_WHEELS], self._diagonal[1][:N_WHEELS]] += self.wheel_inertia
+        m_u[self._diagonal] += dt * (slope + loop_gain)     # linearly implicit friction and velocity loop
         rhs = tau + loop_gain * (loop_target - u) - t.T @ (m @ t_dot_u + h) - friction
-        free = np.concatenate([np.ones(N_WHEELS, bool), ~braked])
-        u_dot = np.zeros_like(u)
-        u_dot[free] = np.linalg.solve(m_u[np.ix_(free, free)] + dt * np.diag(slope[free] + loop_gain[free]),
-                                      rhs[free])
-        u_new = np.where(free, u + dt * u_dot, 0.0)
+        if braked.any():
+            free = np.concatenate([np.ones(N_WHEELS, bool), ~braked])
+            u_dot = np.zeros_like(u)
+            u_dot[free] = np.linalg.solve(m_u[np.ix_(free, free)], rhs[free])
+        else:
+            free = None
+            u_dot = np.linalg.solve(m_u, rhs)
+        u_new = u + dt * u_dot if free is None else np.where(free, u + dt * u_dot, 0.0)
         s.wheel_rate, s.q_dot = u_new[:N_WHEELS], u_new[N_WHEELS:]
         s.wheel_angle = s.wheel_angle + dt * s.wheel_rate
         s.q = s.q + dt * s.q_dot
