@@ -23,7 +23,7 @@ import can
 import pytest
 
 from mobmanip_ros.core.errors import ConfigError
-from mobmanip_ros.hardware.bus import listen, open_bus
+from mobmanip_ros.hardware.bus import drain, listen, open_bus
 from mobmanip_ros.hardware.unix_can import UnixCanBus, channel_directory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -383,15 +383,16 @@ def test_recv_timeouts(channel: str, buses: list) -> None:
 def test_works_under_notifiers(channel: str, buses: list) -> None:
     sender, threaded, buffered, awaited = (opened(buses, channel) for _ in range(4))
     got: list[int] = []
-    notifier = listen(threaded, lambda msg: got.append(msg.arbitration_id))
+    listener = listen({"bus": threaded}, lambda _name, msg: got.append(msg.arbitration_id), pytest.fail)
     reader = can.BufferedReader()
     plain = can.Notifier(buffered, [reader])
 
     async def through_the_event_loop() -> list[int]:
         async_reader = can.AsyncBufferedReader()
         loop_notifier = can.Notifier(awaited, [async_reader], loop=asyncio.get_running_loop())
-        for i in range(50):
+        for i in range(25):
             sender.send(can.Message(arbitration_id=i))
+        sender.send_batch([can.Message(arbitration_id=i) for i in range(25, 50)])  # the loop reads by fileno()
         ids = [(await asyncio.wait_for(async_reader.get_message(), LINE_TIMEOUT)).arbitration_id for _ in range(50)]
         loop_notifier.stop()
         return ids
@@ -401,9 +402,58 @@ def test_works_under_notifiers(channel: str, buses: list) -> None:
     deadline = time.monotonic() + LINE_TIMEOUT
     while len(got) < 50 and time.monotonic() < deadline:
         time.sleep(0.01)
-    notifier.stop()
+    listener.stop()
     plain.stop()
     assert got == list(range(50))
+
+
+def test_one_listener_takes_every_bus_by_name_the_virtual_one_too(channel: str, buses: list) -> None:
+    other_channel = channel + "2"
+    os.makedirs(other_channel)
+    senders = {"arm": opened(buses, channel), "wheels": opened(buses, other_channel)}
+    virtual_name = f"test_listener_{os.getpid()}"
+    virtual_sender = can.Bus(interface="virtual", channel=virtual_name)
+    receivers = {"arm": opened(buses, channel), "wheels": opened(buses, other_channel),
+                 "virtual": can.Bus(interface="virtual", channel=virtual_name)}
+    got: queue.Queue = queue.Queue()
+    listener = listen(receivers, lambda name, msg: got.put((name, msg.arbitration_id)), pytest.fail)
+    try:
+        senders["arm"].send_batch([can.Message(arbitration_id=i) for i in range(3)])
+        senders["wheels"].send(can.Message(arbitration_id=0x10))
+        virtual_sender.send(can.Message(arbitration_id=0x20))
+        received = [got.get(timeout=LINE_TIMEOUT) for _ in range(5)]
+        assert sorted(received) == [("arm", 0), ("arm", 1), ("arm", 2), ("virtual", 0x20), ("wheels", 0x10)]
+        assert [i for name, i in received if name == "arm"] == [0, 1, 2]
+    finally:
+        listener.stop()
+        virtual_sender.shutdown()
+        receivers["virtual"].shutdown()
+    senders["arm"].send(can.Message(arbitration_id=0x30))
+    time.sleep(0.2)
+    assert got.empty(), "a stopped listener still delivered"
+
+
+def test_a_receive_error_is_reported_and_receiving_goes_on(channel: str, buses: list) -> None:
+    sender, receiver = opened(buses, channel), opened(buses, channel)
+    real_receive, failures = receiver._recv_internal, [1]
+
+    def fails_once(timeout):
+        if failures[0]:
+            failures[0] = 0
+            raise can.CanOperationError("injected")
+        return real_receive(timeout)
+
+    receiver._recv_internal = fails_once
+    errors: list[Exception] = []
+    got: queue.Queue = queue.Queue()
+    listener = listen({"bus": receiver}, lambda _name, msg: got.put(msg.arbitration_id), errors.append)
+    try:
+        sender.send(can.Message(arbitration_id=0x1))
+        sender.send(can.Message(arbitration_id=0x2))
+        assert [got.get(timeout=LINE_TIMEOUT), got.get(timeout=LINE_TIMEOUT)] == [0x1, 0x2]
+        assert [str(e) for e in errors] == ["injected"]
+    finally:
+        listener.stop()
 
 
 def test_open_bus_opens_unix_and_still_refuses_multicast(buses: list) -> None:
@@ -427,3 +477,20 @@ def test_open_bus_opens_unix_and_still_refuses_multicast(buses: list) -> None:
         open_bus("udp_multicast", "239.0.0.1", 1e6)
     with pytest.raises(ConfigError, match="unix"):
         open_bus("unix", "../elsewhere", 1e6)
+
+
+
+def test_drain_takes_every_wanted_frame_behind_filtered_ones(buses: list) -> None:
+    """python-can's recv(0) returns None at the first frame its filters drop (the in-process virtual bus filters
+    in Python); drain goes on to the frames behind it."""
+    name = f"test_drain_{os.getpid()}"
+    sender = can.Bus(interface="virtual", channel=name)
+    receiver = open_bus("virtual", name, 1e6, message_ids=(0x00E,))
+    buses += [sender, receiver]
+    wanted = [0x00E | node << 5 for node in range(4)]
+    for can_id in wanted:
+        sender.send(can.Message(arbitration_id=can_id - 0x00E + 0x009, is_extended_id=False))   # filtered out
+        sender.send(can.Message(arbitration_id=can_id, is_extended_id=False))
+    assert receiver.recv(0) is None, "python-can's behaviour this works around (it took the first dropped frame)"
+    assert [m.arbitration_id for m in drain(receiver)] == wanted
+    assert drain(receiver) == []

@@ -4,12 +4,15 @@
 Every node opens its buses and listens on them through this module, so the plumbing is the same everywhere:
 ``open_buses`` opens a node's buses (all or none: one that fails closes those already open) and turns a
 bus that cannot be opened into a ``ConfigError`` naming it; ``send_frames`` sends a burst (as one packet
-per receiver on ``unix``); ``listen`` starts a notifier whose receive
-timeout is short enough that stopping it at shutdown does not wait (python-can's default waits 1 s).
+per receiver on ``unix``); ``drain`` takes what waits without waiting; ``listen`` receives from all of a node's buses on one thread (a burst on two
+buses is one wake-up, not one per bus), with a receive timeout short enough that stopping it at shutdown does
+not wait (python-can's notifier waits 1 s by default).
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import select
+import threading
+from collections.abc import Callable, Mapping, Sequence
 
 import can
 
@@ -72,6 +75,71 @@ def send_frames(bus: can.BusABC, frames: Sequence[tuple[int, bytes]]) -> None:
         bus.send(msg)
 
 
-def listen(bus: can.BusABC, on_message: Callable[[can.Message], None]) -> can.Notifier:
-    """A notifier thread calling ``on_message`` for every frame received on ``bus``."""
-    return can.Notifier(bus, [on_message], timeout=NOTIFIER_TIMEOUT)
+def drain(bus: can.BusABC) -> list[can.Message]:
+    """Every frame waiting on ``bus`` that passes its filters, without waiting.
+
+    Not ``recv(0)`` in a loop: python-can's ``recv`` gives up (None) at the first frame its filters drop when the
+    timeout is 0, with the frames behind it still waiting. ``_recv_internal`` is the receive step every python-can
+    interface implements; the filter check is the one ``recv`` applies.
+    """
+    frames = []
+    while True:
+        msg, already_filtered = bus._recv_internal(timeout=0)  # noqa: SLF001 - see above
+        if msg is None:
+            return frames
+        if already_filtered or bus._matches_filters(msg):  # noqa: SLF001
+            frames.append(msg)
+
+
+class BusListener:
+    """Calls ``on_message(name, msg)`` for every frame received on the named buses, until ``stop()``.
+
+    Buses with a file descriptor (socketcan, unix) share one thread, which drains every ready bus per wake-up;
+    python-can's in-process ``virtual`` bus has none and gets a notifier thread of its own. An exception out of
+    a receive goes to ``on_error`` and the thread carries on.
+    """
+
+    def __init__(self, buses: Mapping[str, can.BusABC], on_message: Callable[[str, can.Message], None],
+                 on_error: Callable[[Exception], None]) -> None:
+        self._on_message, self._on_error = on_message, on_error
+        self._selectable: dict[int, tuple[str, can.BusABC]] = {}
+        self._notifiers: list[can.Notifier] = []
+        for name, bus in buses.items():
+            try:
+                self._selectable[bus.fileno()] = (name, bus)
+            except NotImplementedError:
+                self._notifiers.append(can.Notifier(bus, [lambda msg, n=name: on_message(n, msg)],
+                                                    timeout=NOTIFIER_TIMEOUT))
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="can receive", daemon=True)
+        if self._selectable:
+            self._thread.start()
+
+    def _run(self) -> None:
+        descriptors = list(self._selectable)
+        while not self._stopped.is_set():
+            try:
+                ready, _, _ = select.select(descriptors, [], [], NOTIFIER_TIMEOUT)
+                for fd in ready:
+                    name, bus = self._selectable[fd]
+                    for msg in drain(bus):
+                        self._on_message(name, msg)
+            except Exception as exc:  # noqa: BLE001 - receiving must go on (or end with stop())
+                if self._stopped.is_set():
+                    return
+                self._on_error(exc)
+                self._stopped.wait(NOTIFIER_TIMEOUT)
+
+    def stop(self) -> None:
+        """Stop receiving (before the buses are shut down)."""
+        self._stopped.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(2 * NOTIFIER_TIMEOUT + 1.0)
+        for notifier in self._notifiers:
+            notifier.stop()
+
+
+def listen(buses: Mapping[str, can.BusABC], on_message: Callable[[str, can.Message], None],
+           on_error: Callable[[Exception], None]) -> BusListener:
+    """Start receiving from ``buses`` (name -> bus): ``on_message(name, msg)`` per frame."""
+    return BusListener(buses, on_message, on_error)

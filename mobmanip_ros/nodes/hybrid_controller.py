@@ -2,7 +2,7 @@
 
 The measured state comes straight from the drives' CAN feedback (the same
 frames arm_joint_state and wheel_odometry publish from): each cycle runs on
-python-can's notifier thread the moment the arm bus completes a sample, so
+the receive thread (hardware.bus.listen) the moment the arm bus completes a sample, so
 the torque goes out with the least delay and no executor in the loop; a
 watchdog timer runs the cycle itself when feedback stops. The selected law
 (hybrid | smc | pid, ``core.controllers``) computes the 10 torques, they are
@@ -196,7 +196,7 @@ class HybridControllerNode(Node):
         self._stop_started = 0.0
         self._last_state = (np.zeros(10), np.zeros(10))   # newest measured (positions, velocities)
         self._saturated = 0
-        self.callback_errors = 0                 # exceptions caught in the notifier callback (a bug if not 0)
+        self.callback_errors = 0                 # exceptions caught in the receive callback (a bug if not 0)
         self._limited_periods = 0
         self._largest_excess = 0.0
         self._cycle_times: list[float] = []
@@ -213,9 +213,8 @@ class HybridControllerNode(Node):
         self.create_timer(1.0 / p["watchdog_rate"], self._watchdog)
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
         self._publish_tracking()
-        self._notifiers = [listen(bus, lambda msg, b=name: self._on_frame(b, msg))
-                           for name, bus in self._buses.items()]
-        self.context.on_shutdown(self._stop_notifiers)
+        self._listener = listen(self._buses, self._on_frame, self._receive_failed)
+        self.context.on_shutdown(self._listener.stop)
 
     def _make_controller(self, robot, combined: CombinedDynamics):
         p = self.params
@@ -390,7 +389,7 @@ class HybridControllerNode(Node):
                     self._position_jumped(bus, sample)
                 if bus == "arm":
                     self._cycle()
-        except Exception as exc:  # noqa: BLE001 - the notifier thread must survive; the watchdog brakes
+        except Exception as exc:  # noqa: BLE001 - the receive thread must survive; the watchdog brakes
             self.callback_errors += 1
             self.get_logger().error(f"control cycle failed: {exc!r}", throttle_duration_sec=1.0)
 
@@ -409,9 +408,8 @@ class HybridControllerNode(Node):
             return None
         return np.concatenate([wheels.position, arm.position]), np.concatenate([wheels.velocity, arm.velocity])
 
-    def _stop_notifiers(self) -> None:
-        for notifier in self._notifiers:
-            notifier.stop()
+    def _receive_failed(self, exc: Exception) -> None:
+        self.get_logger().error(f"CAN receive failed: {exc!r}", throttle_duration_sec=1.0)
 
     def _check_drives(self, now_wall: float) -> None:
         """Record a fault per drive that reports an axis error, or left closed loop while armed (heartbeats)."""
@@ -580,7 +578,7 @@ class HybridControllerNode(Node):
 
     def destroy_node(self) -> None:
         """Stop before going away: the arm on its brakes, the wheels ramped to rest by their own loop, then IDLE."""
-        self._stop_notifiers()
+        self._listener.stop()
         with self._lock:
             now = time.monotonic()
             if self._armed["wheels"]:

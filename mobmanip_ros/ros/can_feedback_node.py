@@ -1,6 +1,6 @@
 """Base of the nodes that turn one bus's drive feedback into ROS state (wheel odometry, arm joint state).
 
-python-can's notifier thread decodes every feedback frame as it arrives (the bus filters
+The bus's receive thread decodes every feedback frame as it arrives (the bus filters
 out the rest) and hands each
 complete sample to ``on_sample`` (publishing from that thread keeps the
 frame-to-message latency low). A timer checks freshness: a drive whose encoder
@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.hardware.bus import listen, open_bus
+from mobmanip_ros.hardware.bus import BusListener, listen, open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
@@ -65,18 +65,21 @@ class CanFeedbackNode(Node):
         self._lock = threading.Lock()
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / self.params["diagnostics_rate"], self._check_health)
-        self._notifier: can.Notifier | None = None
+        self._listener: BusListener | None = None
 
     def start_listening(self) -> None:
         """Start decoding frames: the last step of a subclass's ``__init__``, once its publishers exist."""
-        self._notifier = listen(self._bus, self._on_frame)
-        self.context.on_shutdown(self._notifier.stop)  # no publishing into a context that is gone
+        self._listener = listen({self.bus_name: self._bus}, self._on_frame, self._receive_failed)
+        self.context.on_shutdown(self._listener.stop)  # no publishing into a context that is gone
 
     def on_sample(self, sample: JointSample) -> None:
         """Publish one complete sample (subclasses)."""
         raise NotImplementedError
 
-    def _on_frame(self, msg: can.Message) -> None:
+    def _receive_failed(self, exc: Exception) -> None:
+        self.get_logger().error(f"{self.bus_name} CAN receive failed: {exc!r}", throttle_duration_sec=1.0)
+
+    def _on_frame(self, _bus: str, msg: can.Message) -> None:
         try:
             if self.tracker.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp,
                                    is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame,
@@ -84,7 +87,7 @@ class CanFeedbackNode(Node):
                 with self._lock:
                     self.on_sample(self.tracker.take_sample())
                 self._loop.tick()
-        except Exception as exc:  # noqa: BLE001 - the notifier thread must survive any bad frame
+        except Exception as exc:  # noqa: BLE001 - the receive thread must survive any bad frame
             self._callback_errors += 1
             self.get_logger().error(f"feedback frame 0x{msg.arbitration_id:x} failed: {exc!r}",
                                     throttle_duration_sec=1.0)
@@ -136,7 +139,7 @@ class CanFeedbackNode(Node):
             callback_errors=self._callback_errors, **values)))
 
     def destroy_node(self) -> None:
-        if self._notifier is not None:
-            self._notifier.stop()
+        if self._listener is not None:
+            self._listener.stop()
         self._bus.shutdown()
         super().destroy_node()

@@ -4,7 +4,7 @@ Start-up failures (unknown arguments, a missing or malformed params file, a refu
 file, a CAN interface or channel that cannot be opened) end the process with exit code 2 and one
 ``error: ...`` line on stderr. SIGINT and SIGTERM are handled here, not by rclpy: the first one ends the spin
 loop, the nodes are destroyed newest first while the context is still valid (so the controller's
-``destroy_node`` brakes the drives on its open buses and no notifier thread publishes into a dead context),
+``destroy_node`` brakes the drives on its open buses and no receive thread publishes into a dead context),
 then rclpy shuts down and the exit code is 0. A second signal during that shutdown kills the process.
 """
 from __future__ import annotations

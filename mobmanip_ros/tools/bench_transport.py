@@ -153,7 +153,7 @@ def run_client(client: Client, interface: str, channel: str, rate: float, durati
                 except can.CanError:
                     errors[0] += 1
 
-    def on_message(msg: can.Message) -> None:
+    def on_message(_bus: str, msg: can.Message) -> None:
         now = time.time()
         received[msg.arbitration_id] += 1
         sent_at = SEND_TIME.unpack_from(msg.data)[0]
@@ -162,7 +162,10 @@ def run_client(client: Client, interface: str, channel: str, rate: float, durati
         if msg.arbitration_id == client.trigger:
             send(received[msg.arbitration_id])
 
-    notifier = listen(bus, on_message)
+    def on_error(_exc: Exception) -> None:
+        errors[0] += 1
+
+    listener = listen({"bus": bus}, on_message, on_error)
     reports.put(("ready", client.name))
     go.wait()
     start = clock.value
@@ -171,7 +174,7 @@ def run_client(client: Client, interface: str, channel: str, rate: float, durati
         time.sleep(max(0.0, start + k / rate - time.time()))
         send(k)
     done.wait()
-    notifier.stop()
+    listener.stop()
     overflows = getattr(bus, "rx_overflows", None)
     bus.shutdown()
     reports.put(("result", ClientResult(client.name, sent, received, latencies, errors[0], overflows)))
