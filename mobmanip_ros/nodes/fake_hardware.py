@@ -1,15 +1,18 @@
 """``fake_hardware``: the robot's ten drives on the CAN bus, backed by the simulated plant.
 
-Host frames (axis state, controller mode, torque commands) are handled the
-moment they arrive, on python-can's notifier thread, as a drive's current loop
-would: the plant is first advanced to that instant under the old torques, then
-the new command applies. Every control period (on a clock thread of its own, as a drive's clock is
-not the host's executor) the plant is advanced to the
-present under the torques the powered axes apply (idle wheels: zero torque;
-idle arm joints: held by their brakes) and the drives answer with
-encoder-estimate, Iq (current from torque by the drives' true Eq. 38) and heartbeat frames,
-with the configured noise, latency and frame loss. Ground truth goes to
-/fake_hardware/ground_truth/{odom,tcp_pose} for tests.
+Every control period, on a clock thread of its own (a drive's clock is not the
+host's executor), the drives take the host frames (axis state, controller
+mode, torque commands) that came since the last period, in the order of their
+timestamps, and apply each at its timestamp, as a drive's current loop would:
+the plant is advanced to that instant under the old torques, then the new
+command applies. (Taken at the period rather than on arrival, the plant
+follows the same torques, without a wake-up of this process per frame.) Then
+the plant is advanced to the present under the torques the powered axes apply
+(idle wheels: zero torque; idle arm joints: held by their brakes) and the
+drives answer with encoder-estimate, Iq (current from torque by the drives'
+true Eq. 38) and heartbeat frames, with the configured noise, latency and
+frame loss. The plant's clock is the frames' (wall time, ``time.time()``).
+Ground truth goes to /fake_hardware/ground_truth/{odom,tcp_pose} for tests.
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ from rclpy.node import Node
 from std_srvs.srv import SetBool
 
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.hardware.bus import listen, open_buses, send_frames
+from mobmanip_ros.hardware.bus import drain, open_buses, send_frames
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
@@ -76,7 +79,7 @@ SPECS = CAN_SPECS + [
 ]
 HOST_COMMANDS = (MessageId.SET_AXIS_STATE, MessageId.SET_CONTROLLER_MODE, MessageId.SET_INPUT_VEL,
                  MessageId.SET_INPUT_TORQUE, MessageId.CLEAR_ERRORS)
-"""What a drive listens to: not woken for the other drives' feedback (a third of the fake's wake-ups)."""
+"""What a drive listens to: the other drives' feedback is filtered out by the bus."""
 MAX_CATCH_UP = 0.2
 """s: a longer stall of the executor is not integrated in one go (the plant would jump). Shorter ones are, in
 physics sub-steps: real time does not stop for the fake's executor, and if the plant's clock fell behind the
@@ -120,16 +123,14 @@ class FakeHardware(Node):
         self._sequence = 0
         self._heartbeat_period = 1.0 / layout.heartbeat_rate
         self._next_heartbeat = 0.0
-        self._last_advance = time.monotonic()
+        self._last_advance = time.time()
         self._min_advance = MIN_ADVANCE_FRACTION / p["control_rate"]
         self._torque_integral, self._torque_time = np.zeros(10), 0.0
         self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
         self._lock = threading.Lock()
         self._drive_clock = PeriodicThread(1.0 / p["control_rate"], self._tick, self._tick_failed,
                                            "fake_hardware clock")
-        self._notifiers = [listen(bus, lambda msg, b=name: self._on_command(b, msg))
-                           for name, bus in self._buses.items()]
-        self.context.on_shutdown(self._stop_notifiers)
+        self.context.on_shutdown(self._drive_clock.stop)
         self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/fake_hardware/ground_truth/tcp_pose", 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -163,14 +164,14 @@ class FakeHardware(Node):
         s = self.plant.state
         return float(s.wheel_rate[i] if i < 4 else s.q_dot[i - 4])
 
-    def _advance(self) -> None:
-        """Integrate the plant up to now under the torques applied since the last advance (lock held)."""
-        now = time.monotonic()
-        dt = min(now - self._last_advance, MAX_CATCH_UP)
-        if dt < self._min_advance:
+    def _advance(self, until: float) -> None:
+        """Integrate the plant up to ``until`` (wall time) under the torques applied since the last advance (lock
+        held); an instant within ``MIN_ADVANCE_FRACTION`` of a period of the last advance (or before it) is not
+        integrated to."""
+        dt = min(until - self._last_advance, MAX_CATCH_UP)
+        if not dt >= self._min_advance:
             return
-        self._last_advance = now
-        self._state_stamp = time.time()
+        self._last_advance = self._state_stamp = until
         braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
         tau = self.applied_torques()
@@ -179,21 +180,32 @@ class FakeHardware(Node):
         self._torque_integral += tau * dt
         self._torque_time += dt
 
-    def _on_command(self, bus: str, msg: can.Message) -> None:
-        try:
-            with self._lock:
-                self._advance()
-                self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), time.time(),
+    def _received_commands(self) -> list[tuple[float, str, can.Message]]:
+        """The host frames received since the last period, (timestamp, bus, frame) in time order."""
+        frames = []
+        for name, bus in self._buses.items():
+            try:
+                frames += [(msg.timestamp, name, msg) for msg in drain(bus)]
+            except can.CanError as exc:
+                self.get_logger().error(f"CAN receive on {name} failed: {exc}", throttle_duration_sec=1.0)
+        return sorted(frames, key=lambda frame: frame[0])
+
+    def _apply_commands(self) -> None:
+        for stamp, bus, msg in self._received_commands():
+            try:
+                self._advance(stamp)
+                self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), stamp,
                                             is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame)
-        except Exception as exc:  # noqa: BLE001 - the notifier thread must survive any frame
-            self.get_logger().error(f"command frame 0x{msg.arbitration_id:x} failed: {exc!r}",
-                                    throttle_duration_sec=1.0)
+            except Exception as exc:  # noqa: BLE001 - no frame may stop the drives' clock
+                self.get_logger().error(f"command frame 0x{msg.arbitration_id:x} failed: {exc!r}",
+                                        throttle_duration_sec=1.0)
 
     def _tick(self) -> None:
         with self._lock:
             self._loop.tick()
-            self._advance()
+            self._apply_commands()
             now = time.time()
+            self._advance(now)
             for emulator in self._emulators.values():
                 emulator.enforce_watchdog(now)
             # The drives' measured current: the mean torque since the last feedback (a filtered Iq, as drives
@@ -281,13 +293,10 @@ class FakeHardware(Node):
         self.get_logger().warning(response.message)
         return response
 
-    def _stop_notifiers(self) -> None:
-        self._drive_clock.stop()
-        for notifier in self._notifiers:
-            notifier.stop()
+
 
     def destroy_node(self) -> None:
-        self._stop_notifiers()
+        self._drive_clock.stop()
         super().destroy_node()
         for bus in self._buses.values():
             bus.shutdown()
