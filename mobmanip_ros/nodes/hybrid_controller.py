@@ -509,8 +509,9 @@ class HybridControllerNode(Node):
             torque = self._armed_torque(actuators, now, elapsed)
         elif not changed:
             torque = self._continue_stop(now, actuators)
-        self._effort_pub.publish(conversions.joint_state(self.get_clock().now().to_msg(), self.names,
-                                                         effort=torque))
+        if self._effort_pub.get_subscription_count():    # (a publish nobody takes costs ~0.05 ms here)
+            self._effort_pub.publish(conversions.joint_state(self.get_clock().now().to_msg(), self.names,
+                                                             effort=torque))
         self._cycle_times.append(time.perf_counter() - start)
 
     def _armed_torque(self, actuators: tuple[np.ndarray, np.ndarray], now: float, elapsed: float) -> np.ndarray:

@@ -1,6 +1,8 @@
 """Arrays and poses <-> ROS messages (REP 103/105 frames, SI units)."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pinocchio as pin
 from builtin_interfaces.msg import Time
@@ -104,12 +106,20 @@ def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, ve
     return msg
 
 
+@functools.lru_cache(maxsize=64)
+def _permutation(msg_names: tuple[str, ...], wanted: tuple[str, ...]) -> np.ndarray | None:
+    """Indices into ``msg_names`` of each of ``wanted`` (a name's last occurrence); None if one is missing.
+    Cached: a stream's names repeat in every message (and the cache is bounded against one that does not)."""
+    index = {n: i for i, n in enumerate(msg_names)}
+    try:
+        return np.array([index[n] for n in wanted], dtype=np.intp)
+    except KeyError:
+        return None
+
+
 def ordered(msg_names, values, wanted: tuple[str, ...]) -> np.ndarray | None:
     """``values`` (named by ``msg_names``) in the order of ``wanted``; None if a name is missing or sizes differ."""
     if len(values) != len(msg_names):
         return None
-    index = {n: i for i, n in enumerate(msg_names)}
-    try:
-        return np.array([values[index[n]] for n in wanted], dtype=float)
-    except KeyError:
-        return None
+    permutation = _permutation(tuple(msg_names), wanted)
+    return None if permutation is None else np.asarray(values, dtype=float)[permutation]
