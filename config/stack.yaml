@@ -3,10 +3,11 @@
 # overrides (mobmanip_ros.ros.launcher.stack_commands), over the cross-process CAN bus (python-can
 # interface "unix", loopback only); each run gets channels of its own.
 #
-# Rate and gains are still sim.yaml's 100 Hz and softened sliding-mode gains. Measured here with the
-# paper's 250 Hz and gains: fake_hardware 40 %, task_arbitration 43 %, hybrid_controller 37 %,
-# wheel_odometry 19 %, arm_joint_state 17 % of a core, 1.56 cores in all on this 2-core machine; the
-# feedback goes stale and the arm limit-cycles. docs/performance.md has the figures.
+# Rate and gains are still sim.yaml's 100 Hz and softened sliding-mode gains (the five processes: 62 % of a
+# core here). Measured with the paper's 250 Hz and gains (bench_realtime, mission): goals reached within
+# 0.5 mm, hold within 1 mrad, but 108 % of a core on this 2-core machine, 2-8 % late cycles, and chattering
+# bursts at the torque limits during platform motion (shoulder_pan RMS 16 N m, peaks 150 N m; 1.6 / 11 N m
+# at 100 Hz). docs/performance.md has the figures.
 /**:
   ros__parameters:
     can_interface: unix
