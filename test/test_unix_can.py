@@ -195,14 +195,20 @@ def test_frames_of_each_sender_arrive_in_order(channel: str, buses: list) -> Non
         peer.close()
 
 
-def test_a_filtered_out_frame_never_reaches_the_receiver_process(channel: str, buses: list) -> None:
-    wanted = {"can_id": 0x009, "can_mask": 0x1F, "extended": False}
-    receiver = Peer(channel, "watch", filters=[wanted])
+def connected_encoder_watcher(channel: str, buses: list) -> tuple[Peer, UnixCanBus]:
+    """(a "watch" peer taking encoder estimates only, a bus here that has sent it one frame and seen it arrive):
+    the first frame also has the peer accept the sender's connection."""
+    receiver = Peer(channel, "watch", filters=[{"can_id": 0x009, "can_mask": 0x1F, "extended": False}])
     bus = opened(buses, channel)
     bus.send(can.Message(arbitration_id=0x009, is_extended_id=False, data=b"\x00"))
     receiver.tell()
-    first = receiver.json()   # (the first frame also has it accept the sender's connection)
+    first = receiver.json()
     assert first["woken"] and [(f["arbitration_id"], f["data"]) for f in first["frames"]] == [(0x009, "00")]
+    return receiver, bus
+
+
+def test_a_filtered_out_frame_never_reaches_the_receiver_process(channel: str, buses: list) -> None:
+    receiver, bus = connected_encoder_watcher(channel, buses)
     for node in range(8):
         for message_id in (0x001, 0x00E, 0x014):
             bus.send(can.Message(arbitration_id=node << 5 | message_id, is_extended_id=False, data=b"\x01"))
@@ -219,12 +225,7 @@ def test_a_filtered_out_frame_never_reaches_the_receiver_process(channel: str, b
 
 
 def test_a_batch_arrives_in_order_with_every_field_filtered_per_frame(channel: str, buses: list) -> None:
-    wanted = {"can_id": 0x009, "can_mask": 0x1F, "extended": False}
-    receiver = Peer(channel, "watch", filters=[wanted])
-    bus = opened(buses, channel)
-    bus.send(can.Message(arbitration_id=0x009, is_extended_id=False, data=b"\x00"))
-    receiver.tell()
-    assert receiver.json()["woken"]    # (the first frame also has it accept the sender's connection)
+    receiver, bus = connected_encoder_watcher(channel, buses)
     batch = [can.Message(arbitration_id=node << 5 | message_id, is_extended_id=False, data=bytes([node, message_id]))
              for node in range(6) for message_id in (0x009, 0x014, 0x001)]
     before = time.time()
