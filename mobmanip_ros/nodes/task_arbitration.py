@@ -136,6 +136,8 @@ WHEEL_REBASE_FACTOR = 10.0
 TRACKING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """QoS of the controller's tracking flag (latched: a late subscriber gets the current value)."""
+AHEAD_PERIODS = 0.5
+"""Periods the planner's time may run ahead of the clock before an arm sample is skipped."""
 STALE_STATE = "measured state stale: reference paused"
 ERROR_LOG_PERIOD = 1.0
 """s between two log lines about failed callbacks (every failure is counted)."""
@@ -194,6 +196,7 @@ class TaskArbitration(Node):
         self._rejections = 0
         self._last_rejection, self._rejected_at = "none", -math.inf
         self._dt = 1.0 / p["control_rate"]
+        self._planned_to: float | None = None     # the monotonic instant the planner's time has reached
         self._tcp_pose_period, self._tcp_pose_at = 1.0 / p["tcp_pose_rate"], -math.inf
         self._ref_pub = self.create_publisher(JointTrajectory, "/whole_body/reference", 10)
         self._tcp_pub = self.create_publisher(PoseStamped, "/tcp_pose", 10)
@@ -344,8 +347,14 @@ class TaskArbitration(Node):
         return measured
 
     def _step(self) -> None:
-        """One cycle on a new arm sample."""
-        self.loop.tick()
+        """One cycle on a new arm sample. Each step advances the planner one period; its time must not run ahead
+        of the clock, so a sample is skipped while the planner is more than AHEAD_PERIODS ahead (samples faster
+        than control_rate, a second publisher, a burst after a stall), and a late step banks no time."""
+        now = time.monotonic()
+        if self._planned_to is not None and self._planned_to > now + AHEAD_PERIODS * self._dt:
+            return
+        self._planned_to = max(self._planned_to or now, now - self._dt) + self._dt
+        self.loop.tick(now)
         measured = self._check_stale()
         if measured is None:
             return
