@@ -4,9 +4,9 @@
 Every node opens its buses and listens on them through this module, so the plumbing is the same everywhere:
 ``open_buses`` opens a node's buses (all or none: one that fails closes those already open) and turns a
 bus that cannot be opened into a ``ConfigError`` naming it; ``send_frames`` sends a burst (as one packet
-per receiver on ``unix``); ``drain`` takes what waits without waiting; ``listen`` receives from all of a node's buses on one thread (a burst on two
-buses is one wake-up, not one per bus), with a receive timeout short enough that stopping it at shutdown does
-not wait (python-can's notifier waits 1 s by default).
+per receiver on ``unix``); ``drain`` takes what waits without waiting; ``listen`` receives from all of a
+node's buses on one thread (a burst on two buses is one wake-up, not one per bus), with a receive timeout
+short enough that stopping it at shutdown does not wait (python-can's notifier waits 1 s by default).
 """
 from __future__ import annotations
 
@@ -75,20 +75,31 @@ def send_frames(bus: can.BusABC, frames: Sequence[tuple[int, bytes]]) -> None:
         bus.send(msg)
 
 
-def drain(bus: can.BusABC) -> list[can.Message]:
-    """Every frame waiting on ``bus`` that passes its filters, without waiting.
+MAX_DRAIN = 64
+"""Frames ``drain`` takes at most per call, so a flood on one bus cannot hold back the frames of the others."""
+
+
+def drain(bus: can.BusABC, limit: int = MAX_DRAIN) -> list[can.Message]:
+    """Up to ``limit`` frames waiting on ``bus`` that pass its filters, without waiting.
 
     Not ``recv(0)`` in a loop: python-can's ``recv`` gives up (None) at the first frame its filters drop when the
     timeout is 0, with the frames behind it still waiting. ``_recv_internal`` is the receive step every python-can
-    interface implements; the filter check is the one ``recv`` applies.
+    interface implements; the filter check is the one ``recv`` applies. A receive that fails after frames were
+    taken returns those frames (the next call meets the error); one that fails first raises.
     """
-    frames = []
-    while True:
-        msg, already_filtered = bus._recv_internal(timeout=0)  # noqa: SLF001 - see above
+    frames: list[can.Message] = []
+    while len(frames) < limit:
+        try:
+            msg, already_filtered = bus._recv_internal(timeout=0)  # noqa: SLF001 - see above
+        except can.CanError:
+            if frames:
+                return frames
+            raise
         if msg is None:
             return frames
         if already_filtered or bus._matches_filters(msg):  # noqa: SLF001
             frames.append(msg)
+    return frames
 
 
 class BusListener:
@@ -123,12 +134,25 @@ class BusListener:
                 for fd in ready:
                     name, bus = self._selectable[fd]
                     for msg in drain(bus):
-                        self._on_message(name, msg)
+                        self._deliver(name, msg)
             except Exception as exc:  # noqa: BLE001 - receiving must go on (or end with stop())
                 if self._stopped.is_set():
                     return
-                self._on_error(exc)
+                self._report(exc)
                 self._stopped.wait(NOTIFIER_TIMEOUT)
+
+    def _deliver(self, name: str, msg: can.Message) -> None:
+        """One frame to ``on_message``; what it raises is reported, and the frames after it still go."""
+        try:
+            self._on_message(name, msg)
+        except Exception as exc:  # noqa: BLE001
+            self._report(exc)
+
+    def _report(self, exc: Exception) -> None:
+        try:
+            self._on_error(exc)
+        except Exception:  # noqa: BLE001 - a failing error handler must not end receiving
+            pass
 
     def stop(self) -> None:
         """Stop receiving (before the buses are shut down)."""

@@ -40,7 +40,10 @@ class PeriodicThread:
             try:
                 self._callback()
             except Exception as exc:  # noqa: BLE001 - the loop must survive its callback
-                self._on_error(exc)
+                try:
+                    self._on_error(exc)
+                except Exception:  # noqa: BLE001 - and a failing error handler
+                    pass
 
     def stop(self, timeout: float = 1.0) -> None:
         """Stop and wait for a running callback to finish (not from the callback itself)."""
