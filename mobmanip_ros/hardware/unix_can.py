@@ -38,8 +38,8 @@ import struct
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
@@ -56,7 +56,9 @@ FRAME = struct.Struct("<QdIBBB")
 """Per frame: per connection sequence number, send time, arbitration id, flags, dlc, data length; then the data."""
 MAX_BATCH = 64
 """Frames in one packet at most (a longer batch goes as several packets)."""
-MAX_PACKET = MAX_BATCH * (FRAME.size + 64)
+MAX_DATA = 64
+"""Data bytes of a CAN FD frame at most."""
+MAX_PACKET = MAX_BATCH * (FRAME.size + MAX_DATA)
 EXTENDED, REMOTE, ERROR, FD, BITRATE_SWITCH, ERROR_STATE, OWN = (1 << i for i in range(7))
 RACY_MTIME_NS = 50_000_000
 """ns: a directory scanned this soon after its last change is scanned again (file times are coarse)."""
@@ -171,6 +173,8 @@ class UnixCanBus(can.BusABC):
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """``send`` each of ``msgs`` in order, as one packet per receiving instance (per ``MAX_BATCH`` frames)."""
         frames = [(msg.arbitration_id, msg.is_extended_id, _flags(msg), msg.dlc, bytes(msg.data)) for msg in msgs]
+        if any(len(data) > MAX_DATA or not 0 <= dlc <= MAX_DATA for _, _, _, dlc, data in frames):
+            raise can.CanOperationError(f"{self.channel_info}: CAN (FD) frames carry at most {MAX_DATA} data bytes")
         with self._send_lock:
             if self._is_shutdown:
                 raise can.CanOperationError(f"{self.channel_info} is shut down")

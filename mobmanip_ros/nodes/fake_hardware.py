@@ -11,7 +11,8 @@ the plant is advanced to the present under the torques the powered axes apply
 (idle wheels: zero torque; idle arm joints: held by their brakes) and the
 drives answer with encoder-estimate, Iq (current from torque by the drives'
 true Eq. 38) and heartbeat frames, with the configured noise, latency and
-frame loss. The plant's clock is the frames' (wall time, ``time.time()``).
+frame loss. The plant's clock is monotonic; a frame's timestamp (wall time) is mapped onto it and
+kept between the last advance and now, so a wall-clock step neither freezes nor jumps the plant.
 Ground truth goes to /fake_hardware/ground_truth/{odom,tcp_pose} for tests.
 """
 from __future__ import annotations
@@ -36,8 +37,8 @@ from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode, MessageId
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.loop_health import LoopMonitor
-from mobmanip_ros.ros.periodic import PeriodicThread
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
+from mobmanip_ros.ros.periodic import PeriodicThread
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 
@@ -84,6 +85,8 @@ MAX_CATCH_UP = 0.2
 """s: a longer stall of the executor is not integrated in one go (the plant would jump). Shorter ones are, in
 physics sub-steps: real time does not stop for the fake's executor, and if the plant's clock fell behind the
 frames' timestamps, the encoders would seem to move slower than their own velocity estimates say."""
+COMMANDS_PER_PERIOD = 256
+"""Host frames a bus's drives take per period at most (a host sends one or two per drive); more wait."""
 MIN_ADVANCE_FRACTION = 0.5
 """A command within this fraction of a control period of the last plant step applies without a new step."""
 
@@ -123,7 +126,7 @@ class FakeHardware(Node):
         self._sequence = 0
         self._heartbeat_period = 1.0 / layout.heartbeat_rate
         self._next_heartbeat = 0.0
-        self._last_advance = time.time()
+        self._last_advance = time.monotonic()
         self._min_advance = MIN_ADVANCE_FRACTION / p["control_rate"]
         self._torque_integral, self._torque_time = np.zeros(10), 0.0
         self._state_stamp = time.time()   # wall time the plant state describes (ground-truth stamps)
@@ -165,13 +168,13 @@ class FakeHardware(Node):
         return float(s.wheel_rate[i] if i < 4 else s.q_dot[i - 4])
 
     def _advance(self, until: float) -> None:
-        """Integrate the plant up to ``until`` (wall time) under the torques applied since the last advance (lock
-        held); an instant within ``MIN_ADVANCE_FRACTION`` of a period of the last advance (or before it) is not
-        integrated to."""
+        """Integrate the plant up to ``until`` (monotonic) under the torques applied since the last advance (lock
+        held); an instant within ``MIN_ADVANCE_FRACTION`` of a period of the last advance is not integrated to."""
         dt = min(until - self._last_advance, MAX_CATCH_UP)
         if not dt >= self._min_advance:
             return
-        self._last_advance = self._state_stamp = until
+        self._last_advance = until
+        self._state_stamp = time.time() - (time.monotonic() - until)
         braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
         tau = self.applied_torques()
@@ -180,21 +183,24 @@ class FakeHardware(Node):
         self._torque_integral += tau * dt
         self._torque_time += dt
 
-    def _received_commands(self) -> list[tuple[float, str, can.Message]]:
-        """The host frames received since the last period, (timestamp, bus, frame) in time order."""
+    def _received_commands(self, now: float) -> list[tuple[float, str, can.Message]]:
+        """The host frames received since the last period, (monotonic instant, bus, frame) in time order: each
+        frame's timestamp on the monotonic clock (``now``), kept between the last advance and now."""
+        wall_minus_monotonic = time.time() - now
         frames = []
         for name, bus in self._buses.items():
             try:
-                frames += [(msg.timestamp, name, msg) for msg in drain(bus)]
+                frames += [(min(max(msg.timestamp - wall_minus_monotonic, self._last_advance), now), name, msg)
+                           for msg in drain(bus, COMMANDS_PER_PERIOD)]
             except can.CanError as exc:
                 self.get_logger().error(f"CAN receive on {name} failed: {exc}", throttle_duration_sec=1.0)
         return sorted(frames, key=lambda frame: frame[0])
 
-    def _apply_commands(self) -> None:
-        for stamp, bus, msg in self._received_commands():
+    def _apply_commands(self, now: float) -> None:
+        for instant, bus, msg in self._received_commands(now):
             try:
-                self._advance(stamp)
-                self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), stamp,
+                self._advance(instant)
+                self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), time.time() - (now - instant),
                                             is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame)
             except Exception as exc:  # noqa: BLE001 - no frame may stop the drives' clock
                 self.get_logger().error(f"command frame 0x{msg.arbitration_id:x} failed: {exc!r}",
@@ -203,9 +209,10 @@ class FakeHardware(Node):
     def _tick(self) -> None:
         with self._lock:
             self._loop.tick()
-            self._apply_commands()
+            monotonic = time.monotonic()
+            self._apply_commands(monotonic)
+            self._advance(monotonic)
             now = time.time()
-            self._advance(now)
             for emulator in self._emulators.values():
                 emulator.enforce_watchdog(now)
             # The drives' measured current: the mean torque since the last feedback (a filtered Iq, as drives

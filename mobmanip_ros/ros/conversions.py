@@ -106,6 +106,10 @@ def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, ve
     return msg
 
 
+MAX_NAMES = 256
+"""Names in one message at most (a robot's joints are far fewer): bounds what the permutation cache keeps."""
+
+
 @functools.lru_cache(maxsize=64)
 def _permutation(msg_names: tuple[str, ...], wanted: tuple[str, ...]) -> np.ndarray | None:
     """Indices into ``msg_names`` of each of ``wanted`` (a name's last occurrence); None if one is missing.
@@ -119,7 +123,7 @@ def _permutation(msg_names: tuple[str, ...], wanted: tuple[str, ...]) -> np.ndar
 
 def ordered(msg_names, values, wanted: tuple[str, ...]) -> np.ndarray | None:
     """``values`` (named by ``msg_names``) in the order of ``wanted``; None if a name is missing or sizes differ."""
-    if len(values) != len(msg_names):
+    if len(values) != len(msg_names) or len(msg_names) > MAX_NAMES:
         return None
     permutation = _permutation(tuple(msg_names), wanted)
     return None if permutation is None else np.asarray(values, dtype=float)[permutation]
