@@ -138,6 +138,8 @@ TRACKING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=
 """QoS of the controller's tracking flag (latched: a late subscriber gets the current value)."""
 AHEAD_PERIODS = 0.5
 """Periods the planner's time may run ahead of the clock before an arm sample is skipped."""
+MAX_LAG_PERIODS = 10.0
+"""Periods the planner's time may lag the clock and still catch up (the state subscription's queue depth)."""
 STALE_STATE = "measured state stale: reference paused"
 ERROR_LOG_PERIOD = 1.0
 """s between two log lines about failed callbacks (every failure is counted)."""
@@ -349,11 +351,13 @@ class TaskArbitration(Node):
     def _step(self) -> None:
         """One cycle on a new arm sample. Each step advances the planner one period; its time must not run ahead
         of the clock, so a sample is skipped while the planner is more than AHEAD_PERIODS ahead (samples faster
-        than control_rate, a second publisher, a burst after a stall), and a late step banks no time."""
+        than control_rate, a second publisher). Behind the clock, the queued samples of a stall catch it up, as
+        a timer's missed periods did; beyond MAX_LAG_PERIODS behind, the planner's time restarts at the clock."""
         now = time.monotonic()
         if self._planned_to is not None and self._planned_to > now + AHEAD_PERIODS * self._dt:
             return
-        self._planned_to = max(self._planned_to or now, now - self._dt) + self._dt
+        behind = self._planned_to is None or self._planned_to < now - MAX_LAG_PERIODS * self._dt
+        self._planned_to = (now if behind else self._planned_to) + self._dt
         self.loop.tick(now)
         measured = self._check_stale()
         if measured is None:
