@@ -1,6 +1,8 @@
 """Shared fixtures: the package's robot description and models built from it."""
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,14 @@ from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros.domains import DomainReservation
+
+
+@pytest.fixture
+def ros_domain() -> Iterator[int]:
+    """A ROS domain ID no other session on this machine is using, for the test's lifetime."""
+    with DomainReservation() as domain_id:
+        yield domain_id
 
 
 @pytest.fixture(scope="session")

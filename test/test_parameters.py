@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import os
 from collections.abc import Iterator
 from typing import Any
 
@@ -30,9 +29,9 @@ NODE_MODULES = ("fake_hardware", "wheel_odometry", "arm_joint_state", "task_arbi
 
 
 @pytest.fixture
-def context() -> Iterator[rclpy.Context]:
+def context(ros_domain: int) -> Iterator[rclpy.Context]:
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=90 + os.getpid() % 30)
+    rclpy.init(context=context, domain_id=ros_domain)
     yield context
     context.try_shutdown()
 

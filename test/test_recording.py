@@ -173,11 +173,11 @@ def run_recorder(folder: Path, domain: str, interval: float, topic: str = "/cras
 
 
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGINT"])
-def test_killed_recorder_loses_at_most_the_chunk_interval(tmp_path, how) -> None:
+def test_killed_recorder_loses_at_most_the_chunk_interval(tmp_path, how, ros_domain) -> None:
     import rclpy
     from rclpy.node import Node
 
-    folder, interval, domain = tmp_path / "bag", 0.25, str(120 + (os.getpid() + (how == "SIGINT")) % 60)
+    folder, interval, domain = tmp_path / "bag", 0.25, str(ros_domain)
     recorder = run_recorder(folder, domain, interval)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(domain))
@@ -225,12 +225,12 @@ def goal(i: int) -> PoseStamped:
     return pose
 
 
-def test_killed_recorder_keeps_a_sparse_topic(tmp_path) -> None:
+def test_killed_recorder_keeps_a_sparse_topic(tmp_path, ros_domain) -> None:
     """Three goals, then 5 s of silence, then SIGKILL: the open chunk was flushed on time, not never."""
     import rclpy
     from rclpy.node import Node
 
-    folder, domain = tmp_path / "bag", str(180 + os.getpid() % 40)
+    folder, domain = tmp_path / "bag", str(ros_domain)
     recorder = run_recorder(folder, domain, 0.5, "/goal_pose")
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(domain))

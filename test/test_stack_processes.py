@@ -48,12 +48,28 @@ def plant_status(g: RosGraph, since: float = 0.0):
     return status_of(g, "fake_hardware: plant", since)
 
 
+def log_tails(processes: NodeProcesses, lines: int = 4) -> str:
+    """The last lines each node logged: what a failed wait shows about why."""
+    tails = []
+    for name in processes.pids():
+        path = os.path.join(processes.log_dir, f"{name}.log")
+        text = open(path, errors="replace").read().splitlines() if os.path.exists(path) else []
+        tails.append(f"--- {name}:\n" + "\n".join(text[-lines:]))
+    return "\n".join(tails)
+
+
 def wait_tracking(g: RosGraph, processes: NodeProcesses) -> None:
     def ready() -> bool:
-        assert not processes.dead(), f"a node died: {processes.dead()}"
+        assert not processes.dead(), f"a node died: {processes.dead()}\n{log_tails(processes)}"
         s = status_of(g, "hybrid_controller")
         return s is not None and diagnostics.value(s, "mode") == "active" and g.probe.latest(TRUTH_TCP) is not None
-    g.wait_for(ready, 40.0, "the controller tracking")
+    try:
+        g.wait_for(ready, 40.0, "the controller tracking")
+    except AssertionError as e:
+        s = status_of(g, "hybrid_controller")
+        seen = {topic: len(g.probe.messages[topic]) for topic in (DIAG, TRUTH_TCP, STATUS)}
+        raise AssertionError(f"{e}; controller status {s.message if s else None!r}; messages seen {seen}\n"
+                             f"{log_tails(processes)}") from None
 
 
 def true_tcp(g: RosGraph) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Used by the launch-free test harness, the mission tool and the benchmarks.
 ``RosGraph`` starts node classes (each with a ``NODE_NAME``) in their own
-context with a unique ROS_DOMAIN_ID and loopback-only discovery, on virtual CAN
+context with a ROS_DOMAIN_ID reserved on this machine (``ros/domains.py``) and loopback-only discovery, on virtual CAN
 channels no other graph in the process uses, plus a ``Probe`` node that
 records topics and calls services; it tears everything down on exit.
 """
@@ -23,10 +23,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from mobmanip_ros.ros.domains import DomainReservation
+
 GIL_SWITCH_INTERVAL = 2e-4
 """s. CPython hands the GIL to a waiting thread after 5 ms by default; with the CAN notifier threads and the
 executor in one process that alone adds milliseconds to the feedback-to-torque path (measured: 9.4 -> 7.1 ms)."""
-_domains = itertools.count((os.getpid() % 40) * 2 + 10)
 _channels = itertools.count()
 
 
@@ -87,7 +88,8 @@ class RosGraph:
     def __init__(self, factories: list[type[Node]], params: dict[str, Any] | None = None,
                  per_node: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None) -> None:
         self.channels = unique_channels()
-        self.domain_id = next(_domains) % 200 if domain_id is None else domain_id
+        self._domain = DomainReservation()
+        self.domain_id = domain_id          # None: reserved when the graph starts
         self._factories = factories
         # The graph's own channels win over any params file's: two graphs in one process never share a bus, and
         # other hosts in a test can join this one's.
@@ -105,6 +107,8 @@ class RosGraph:
         # A graph is a simulation on this machine: its discovery stays on loopback (set when a graph starts,
         # never at import, so importing the package on a robot changes nothing).
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        if self.domain_id is None:
+            self.domain_id = self._domain.acquire()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -142,6 +146,7 @@ class RosGraph:
         if hasattr(self, "probe"):
             self.probe.destroy_node()
         self.context.try_shutdown()
+        self._domain.release()
         gc.unfreeze()
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
