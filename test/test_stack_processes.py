@@ -10,12 +10,15 @@ import time
 import numpy as np
 import pinocchio as pin
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
+from test_realtime import permitted, policies
 
 from mobmanip_ros.nodes.hybrid_controller import SPECS
+from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.conversions import planar_pose
 from mobmanip_ros.ros.graph import RosGraph
@@ -98,6 +101,11 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
         processes = stack(g, str(tmp_path))
         with processes:
             wait_tracking(g, processes)
+            if permitted():
+                wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[name]["ros__parameters"]
+                          ["realtime_priority"] for name in processes.pids()}
+                assert {n: policies(pid) for n, pid in processes.pids().items()} == {
+                    n: {(os.SCHED_FIFO, priority)} for n, priority in wanted.items()}
             goal = send_goal(g, [0.3, 0.1, -0.05])
 
             def reached() -> bool:

@@ -67,12 +67,13 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.loop_health import LoopMonitor
-from mobmanip_ros.ros.parameters import ParameterSpec, config_path, declare
+from mobmanip_ros.ros.parameters import REALTIME_SPEC, ParameterSpec, config_path, declare
 from mobmanip_ros.ros.state_cache import StateCache, unit_quaternion
 
 P = PlannerParameters()
 S = SwitchingParameters()
 SPECS = [
+    REALTIME_SPEC,
     ParameterSpec("robot_config", "", "robot description YAML; empty: the package's config/robot.yaml"),
     ParameterSpec("control_rate", 250.0, "rate of the arm samples the planner steps on (Hz): its period is the "
                   "planner's time step", 1.0, 2000.0),

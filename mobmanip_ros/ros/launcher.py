@@ -44,10 +44,12 @@ class NodeCommand:
 
     def argv(self, parent: int) -> list[str]:
         """The child's command line: the console script's ``main`` under the executable's own name, after asking
-        for SIGTERM when ``parent`` dies (and leaving at once if it already has)."""
+        for SIGTERM when ``parent`` dies (and leaving at once if it already has) and under the normal scheduler
+        whatever the launcher's (its start-up must not run at a real-time priority; the node sets its own)."""
         code = (f"import ctypes, os, signal, sys; "
                 f"ctypes.CDLL('libc.so.6').prctl({PR_SET_PDEATHSIG}, signal.SIGTERM); "
                 f"os.getppid() == {parent} or sys.exit(1); "
+                f"os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)); "
                 f"sys.argv[0] = {self.name!r}; from mobmanip_ros.nodes.{self.name} import main; main()")
         return [sys.executable, "-c", code, *(["--ros-args", *self.ros_args] if self.ros_args else [])]
 

@@ -134,7 +134,12 @@ def config_path(value: str, default_name: str) -> str:
     return value or str(config_file(default_name))
 
 
-CAN_SPECS = [
+REALTIME_SPEC = ParameterSpec("realtime_priority", 0, "SCHED_FIFO priority of the node's process, 1-98 (0: the "
+                              "normal scheduler); needs CAP_SYS_NICE or an rtprio limit, else a warning; see "
+                              "ros/realtime.py", 0, 98)
+"""Declared by every node on the real-time path; ``spin_nodes`` applies it when the node runs as a process."""
+
+CAN_SPECS = [REALTIME_SPEC,
     ParameterSpec("robot_config", "", "robot description YAML; empty: the package's config/robot.yaml"),
     ParameterSpec("drives_config", "", "drive layout YAML; empty: the package's config/drives.yaml"),
     ParameterSpec("can_interface", "socketcan", "python-can interface: socketcan on the robot (or vcan), unix "

@@ -9,6 +9,7 @@ then rclpy shuts down and the exit code is 0. A second signal during that shutdo
 """
 from __future__ import annotations
 
+import gc
 import re
 import signal
 import sys
@@ -25,6 +26,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.ros.parameters import REALTIME_SPEC
+from mobmanip_ros.ros.realtime import use_fifo
 
 STARTUP_ERRORS = (ValueError, OSError, can.CanError, _rclpy.RCLError, _rclpy.UnknownROSArgsError)
 """Raised by rclpy.init (arguments, params files), by ``declare`` and the config loaders (ConfigError, a
@@ -90,6 +93,18 @@ def destroy(executor: EventsExecutor, nodes: Sequence[Node]) -> None:
         rclpy.try_shutdown()
 
 
+def schedule(nodes: Sequence[Node]) -> None:
+    """The process's scheduling from its nodes' ``realtime_priority`` (the highest, if they differ), logged."""
+    wanted = [n.get_parameter(REALTIME_SPEC.name).value for n in nodes if n.has_parameter(REALTIME_SPEC.name)]
+    if not any(wanted):
+        return
+    in_effect, what = use_fifo(max(wanted))
+    if in_effect:
+        nodes[0].get_logger().info(f"scheduling: {what}")
+    else:
+        nodes[0].get_logger().warning(f"scheduling: {what}")
+
+
 def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> int:
     """Init rclpy with ``args`` (default ``sys.argv``), build the nodes, spin until a stop signal; exit code.
 
@@ -120,6 +135,15 @@ def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> in
                     failure = describe(exc, getattr(factory, "NODE_NAME", None))
                     break
                 executor.add_node(nodes[-1])
+            if failure is None and nodes:
+                # Every object of the start-up (modules, models, messages' type support) out of the collector's
+                # sight: a full collection then scans only what the run allocates, a pause of well under a
+                # millisecond instead of the tens of ms that showed up as late control cycles.
+                gc.collect()
+                gc.freeze()
+                schedule(nodes)
+            # spin_once in a loop, never EventsExecutor.spin(): in this rclpy that busy-loops at 100 % of a core,
+            # which under SCHED_FIFO (realtime_priority) would take the core from everything else.
             while failure is None and not stop.requested and executor.context.ok():
                 executor.spin_once(timeout_sec=STOP_POLL)
         except ExternalShutdownException:

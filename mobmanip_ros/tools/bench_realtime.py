@@ -1,13 +1,18 @@
 """``bench_realtime``: the stack as it runs, one process vs separate processes, at 100 and 250 Hz.
 
-Each case starts the simulated robot (``--one-process``: composed in this process on the virtual bus;
-otherwise every node its own process on the unix bus, as ``sim`` and the mission start it), holds still
+Each case starts the simulated robot (``one-process``: composed in this process on the virtual bus;
+``processes``: every node its own process on the unix bus, as ``sim`` and the mission start it, each under
+SCHED_FIFO at config/stack.yaml's ``realtime_priority``; ``processes-normal``: the same under the normal
+scheduler, realtime_priority 0), holds still
 for ``--hold`` s, then drives a goal 0.3 m away and lets it settle. At 100 Hz the controller runs
 config/sim.yaml's softened gains, at 250 Hz the package's (the paper's §5) gains. Printed per case:
 
 - the controller's loop: achieved rate, late cycles (> 1.5 periods apart), worst gap (its /diagnostics);
+  and the late share of the fake drives' own periods ("drives %": where lateness starts);
 - CAN arm encoder frame -> torque frame on the bus, and frame -> /joint_states and /odom in another
-  process (the probe's receive time against the message's stamp, the frame's time): median, p99, max;
+  process (the probe's receive time against the message's stamp, the frame's time): median, p99, max. With
+  ``processes`` the probe runs at the priority of the topics' consumer on the robot (task_arbitration's);
+  under the normal scheduler beside five FIFO processes it would measure its own wait for a core;
 - CPU (% of one core over the measured window) and RSS per process;
 - the hold: the largest arm joint error (measured vs reference) over the hold's last second;
 - the goal: the true TCP's distance from it after it settled (or the timeout).
@@ -17,6 +22,7 @@ config/sim.yaml's softened gains, at 250 Hz the package's (the paper's §5) gain
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import tempfile
 import threading
@@ -39,10 +45,14 @@ from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
+from mobmanip_ros.ros.realtime import use_fifo
 
 TRUTH_TCP = "/fake_hardware/ground_truth/tcp_pose"
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 PAPER_RATE = 250.0
+MODES = ("one-process", "processes", "processes-normal")
+CONSUMER_PRIORITY = 40
+"""The probe's SCHED_FIFO priority with ``processes``: task_arbitration's in config/stack.yaml."""
 START_TIMEOUT = 20.0
 """s for the controller to track; a case whose controller never does is reported with its last reason."""
 
@@ -54,6 +64,7 @@ class CaseResult:
     late_cycles: int = 0
     cycles: int = 0
     worst_gap_ms: float = float("nan")
+    drive_clock_late: float = float("nan")     # % of the fake drives' periods late
     feedback_to_torque_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     to_joint_states_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     to_odom_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -133,8 +144,10 @@ def start(stack: ExitStack, mode: str, rate: float) -> tuple[RosGraph, dict[str,
     g = stack.enter_context(RosGraph([], domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0"))))
     channels = unique_stack_channels()
     files = ("sim.yaml", "stack.yaml") if softened else ("stack.yaml",)
-    commands = stack_commands(overrides={"can_interface": "unix", "control_rate": rate, **channels},
-                              stack_params=files)
+    overrides = {"can_interface": "unix", "control_rate": rate, **channels}
+    if mode == "processes-normal":
+        overrides["realtime_priority"] = 0
+    commands = stack_commands(overrides=overrides, stack_params=files)
     logs = stack.enter_context(tempfile.TemporaryDirectory(prefix="bench_realtime_"))
     processes = stack.enter_context(NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)},
                                                   logs))
@@ -161,6 +174,15 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
         except AssertionError:
             status = controller_status()
             result.note = f"never tracked: {status.message if status else 'no controller status'}"
+        if mode == "processes":     # once the stack runs: the children must not start under the probe's policy
+            in_effect, what = use_fifo(CONSUMER_PRIORITY)
+            stack.callback(use_fifo, 0)
+            if not in_effect:
+                print(f"bench_realtime: the probe: {what}", flush=True)
+            # The probe keeps every message it receives; its collector's pauses over them are the instrument's,
+            # not the stack's latency (with one process they are the stack's own, so they stay there).
+            gc.disable()
+            stack.callback(gc.enable)
         bus = BusTimes(interface, arm_channel)
         stack.callback(bus.close)
         time.sleep(1.0)
@@ -221,17 +243,24 @@ def wait_reached(g: RosGraph, timeout: float, settle: float = 1.0) -> bool:
 
 
 def loop_statistics(g: RosGraph, since: float, result: CaseResult) -> None:
-    """Sum the controller's loop reports since ``since``."""
-    rates, gaps = [], []
+    """Sum the controller's loop reports since ``since``, and the fake drives' clock's late cycles (a late
+    drive period delays the controller's cycle too: the two columns say where lateness starts)."""
+    rates, gaps, clock = [], [], [0, 0]
     for t, arr in g.probe.messages["/diagnostics"]:
         for s in arr.status if t >= since else ():
-            if s.name == "hybrid_controller" and diagnostics.value(s, "cycles") is not None:
+            if diagnostics.value(s, "cycles") is None:
+                continue
+            if s.name == "hybrid_controller":
                 result.cycles += int(diagnostics.value(s, "cycles"))
                 result.late_cycles += int(diagnostics.value(s, "late_cycles"))
                 rates.append(float(diagnostics.value(s, "achieved_rate_hz")))
                 gaps.append(float(diagnostics.value(s, "worst_gap_ms")))
+            elif s.name == "fake_hardware: plant":
+                clock[0] += int(diagnostics.value(s, "cycles"))
+                clock[1] += int(diagnostics.value(s, "late_cycles"))
     result.achieved_rate = float(np.median(rates)) if rates else float("nan")
     result.worst_gap_ms = max(gaps) if gaps else float("nan")
+    result.drive_clock_late = 100.0 * clock[1] / max(clock[0], 1)
 
 
 def spread(values: np.ndarray) -> str:
@@ -241,11 +270,11 @@ def spread(values: np.ndarray) -> str:
 
 
 def print_results(results: list[CaseResult]) -> None:
-    print(f"\n{'case':22s} {'rate Hz':>8s} {'late %':>7s} {'gap ms':>7s} {'fb->torque ms':>18s} "
+    print(f"\n{'case':22s} {'rate Hz':>8s} {'late %':>7s} {'gap ms':>7s} {'drives %':>8s} {'fb->torque ms':>18s} "
           f"{'->joint_states ms':>18s} {'->odom ms':>18s} {'hold mrad':>9s} {'goal mm':>8s}")
     for r in results:
         late = 100.0 * r.late_cycles / max(r.cycles, 1)
-        print(f"{r.case:22s} {r.achieved_rate:8.1f} {late:7.2f} {r.worst_gap_ms:7.1f} "
+        print(f"{r.case:22s} {r.achieved_rate:8.1f} {late:7.2f} {r.worst_gap_ms:7.1f} {r.drive_clock_late:8.2f} "
               f"{spread(r.feedback_to_torque_ms):>18s} {spread(r.to_joint_states_ms):>18s} {spread(r.to_odom_ms):>18s} "
               f"{r.hold_error_mrad:9.2f} {r.goal_error_mm:8.2f}{'' if r.reached else ' (not reached)'}")
         if r.note:
@@ -259,14 +288,17 @@ def print_results(results: list[CaseResult]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--cases", nargs="+", default=["one-process:100", "processes:100", "one-process:250",
-                                                        "processes:250"], help="mode:rate, mode one-process|processes")
+    parser.add_argument("--cases", nargs="+", help=f"mode:rate, mode one of {', '.join(MODES)}",
+                        default=["one-process:100", "processes:100", "one-process:250", "processes:250",
+                                 "processes-normal:250"])
     parser.add_argument("--hold", type=float, default=4.0, help="s holding still before the goal")
     parser.add_argument("--goal-timeout", type=float, default=25.0, help="s for the goal to be reached")
     args = parser.parse_args(argv)
     results = []
     for case in args.cases:
         mode, rate = case.split(":")
+        if mode not in MODES:
+            parser.error(f"unknown mode {mode!r} in {case!r}: one of {', '.join(MODES)}")
         print(f"bench_realtime: {mode} at {rate} Hz ...", flush=True)
         results.append(run_case(mode, float(rate), args.hold, args.goal_timeout))
     print_results(results)
