@@ -3,11 +3,11 @@
 # overrides (mobmanip_ros.ros.launcher.stack_commands), over the cross-process CAN bus (python-can
 # interface "unix", loopback only); each run gets channels of its own.
 #
-# Rate and gains are still sim.yaml's 100 Hz and softened sliding-mode gains (the five processes: 62 % of a
-# core here). Measured with the paper's 250 Hz and gains (bench_realtime, mission): goals reached within
-# 0.5 mm, hold within 1 mrad, but 108 % of a core on this 2-core machine, 2-8 % late cycles, and chattering
-# bursts at the torque limits during platform motion (shoulder_pan RMS 16 N m, peaks 150 N m; 1.6 / 11 N m
-# at 100 Hz). docs/performance.md has the figures.
+# Rate and gains are still sim.yaml's 100 Hz and softened sliding-mode gains (the five processes: 54 % of a
+# core here). Measured with the paper's 250 Hz and gains under the priorities below (bench_realtime,
+# mission): goals within 0.5 mm, hold within 1 mrad, 95 % of a core, 0.2-0.7 % late cycles, shoulder_pan
+# peaks 26-33 N m (150 before real-time scheduling), but the wheels still hit their 6 N m limit in short
+# chattering bursts during platform motion. docs/performance.md has the figures.
 /**:
   ros__parameters:
     can_interface: unix
