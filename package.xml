@@ -11,11 +11,14 @@
   <maintainer email="mobmanip@example.com">mobmanip_ros developers</maintainer>
   <license>Apache-2.0</license>
 
-  <buildtool_depend>ament_python</buildtool_depend>
-
+  <!-- Every key resolves in rosdistro for Jazzy on Ubuntu Noble; where and how is in
+       test/rosdep_keys.yaml, which test/test_package_metadata.py checks this list against.
+       No rmw is named: the middleware is the user's choice (RMW_IMPLEMENTATION), not the package's.
+       No buildtool_depend either: ament_python is a build type (export below), not a rosdep key. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -24,19 +27,22 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
-  <exec_depend>rmw_fastrtps_cpp</exec_depend>
+  <!-- pinocchio: a ROS package of its own in jazzy/distribution.yaml (ros-jazzy-pinocchio) -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
-  <exec_depend>python3-cantools</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
+  <!-- no apt package of cantools or mcap: rosdep's pip keys. mcap-ros2-support pulls mcap (with lz4 and
+       zstandard, which bag_recover uses); there is no key for mcap alone. -->
+  <exec_depend>python3-cantools-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
