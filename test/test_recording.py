@@ -13,14 +13,19 @@ import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
+from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 from nav_msgs.msg import Odometry
-from rosbags.rosbag2 import Reader
+from rclpy.serialization import serialize_message
+from rosbag2_schema import SchemaError, check_metadata
+from rosbags.rosbag2 import Reader, StoragePlugin
+from rosbags.rosbag2 import Writer as RosbagsWriter
+from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
-from mobmanip_ros.nodes.bag_recorder import BagRecorder
-from mobmanip_ros.recording.bag_writer import BagWriter, RecordingError
+from mobmanip_ros.nodes.bag_recorder import BagRecorder, message_class
+from mobmanip_ros.recording.bag_writer import BagWriter, RecordingError, qos_profile
 from mobmanip_ros.recording.msg_definitions import full_definition
 from mobmanip_ros.recording.recover import read_mcap, recover_bag
 from mobmanip_ros.ros.graph import RosGraph
@@ -80,10 +85,17 @@ def test_every_message_read_back_by_both_readers(tmp_path) -> None:
                 publishers[topic].publish(msg)
             time.sleep(0.005)
         time.sleep(0.5)
-    metadata = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert metadata["storage_identifier"] == "mcap" and metadata["message_count"] == 200
-    assert all("reliability" in t["topic_metadata"]["offered_qos_profiles"]
-               for t in metadata["topics_with_message_count"])
+    metadata = check_metadata(yaml.safe_load((folder / "metadata.yaml").read_text()))
+    assert metadata["message_count"] == 200
+    for t in metadata["topics_with_message_count"]:
+        topic = t["topic_metadata"]
+        # The probe's publishers: depth 10, reliable, volatile, automatic liveliness, infinite durations.
+        [offered] = topic["offered_qos_profiles"]
+        assert (offered["reliability"], offered["durability"], offered["liveliness"]) == (
+            "reliable", "volatile", "automatic")
+        assert offered["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+        # The hash rclpy reported for the publisher, against rosbags' own RIHS01 computation.
+        assert topic["type_description_hash"] == TYPESTORE.hash_rihs01(topic["type"])
     for read in (read_with_rosbags, read_with_mcap_ros2):
         got = read(folder)
         assert [m.position[0] for m in got["/t/joints"]] == [float(i) for i in range(50)]
@@ -256,3 +268,93 @@ def test_killed_recorder_keeps_a_sparse_topic(tmp_path, ros_domain) -> None:
         got = read(recovered).get("/goal_pose", [])
         assert [(m.header.frame_id, m.pose.position.x, m.pose.position.y) for m in got] == \
             [("map", 1.0 + i, -2.0 * i) for i in range(3)], read.__name__
+
+
+PROFILES = {"/t/reliable": qos_profile("keep_last", 10, "reliable", "volatile", "automatic", 0, 0, 0),
+            "/t/latched": qos_profile("keep_last", 1, "reliable", "transient_local", "automatic",
+                                      2**63 - 1, 2**63 - 1, 2**63 - 1),
+            "/t/sensor": qos_profile("unknown", 0, "best_effort", "volatile", "manual_by_topic",
+                                     250_000_000, 1_500_000_000, 3_000_000_007)}
+TYPES = {"/t/reliable": "sensor_msgs/msg/JointState", "/t/latched": "diagnostic_msgs/msg/DiagnosticArray",
+         "/t/sensor": "nav_msgs/msg/Odometry"}
+
+
+def as_rosbags_qos(p: dict) -> Qos:
+    def t(d: dict) -> QosTime:
+        return QosTime(d["sec"], d["nsec"])
+    return Qos(QosHistory[p["history"].upper()], p["depth"], QosReliability[p["reliability"].upper()],
+               QosDurability[p["durability"].upper()], t(p["deadline"]), t(p["lifespan"]),
+               QosLiveliness[p["liveliness"].upper()], t(p["liveliness_lease_duration"]),
+               p["avoid_ros_namespace_conventions"])
+
+
+def write_both(tmp_path: Path) -> tuple[Path, Path]:
+    """The same three topics and messages by this package's writer and by rosbags' (version 9, MCAP)."""
+    ours = BagWriter(tmp_path / "ours")
+    for topic, kind in TYPES.items():
+        ours.add_topic(topic, kind, [PROFILES[topic]])
+    theirs_folder = tmp_path / "theirs"
+    with RosbagsWriter(theirs_folder, version=9, storage_plugin=StoragePlugin.MCAP) as theirs:
+        connections = {topic: theirs.add_connection(topic, kind, typestore=TYPESTORE,
+                                                    offered_qos_profiles=[as_rosbags_qos(PROFILES[topic])])
+                       for topic, kind in TYPES.items()}
+        for i in range(5):
+            for topic, kind in TYPES.items():
+                data = serialize_message(message_class(kind)())
+                t = 1_000_000_000 + 1_000_000 * (3 * i + list(TYPES).index(topic))
+                ours.write(topic, bytes(data), t)
+                theirs.write(connections[topic], t, bytes(data))
+    ours.close()
+    return tmp_path / "ours", theirs_folder
+
+
+def shape(node: object) -> object:
+    """The structure of a YAML tree: maps by key, sequences by element, leaves by type."""
+    if isinstance(node, dict):
+        return {k: shape(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [shape(v) for v in node]
+    return type(node).__name__
+
+
+def test_metadata_has_rosbag2_jazzys_schema_and_matches_the_rosbags_writer(tmp_path) -> None:
+    ours_folder, theirs_folder = write_both(tmp_path)
+    ours = yaml.safe_load((ours_folder / "metadata.yaml").read_text())
+    theirs = yaml.safe_load((theirs_folder / "metadata.yaml").read_text())
+    mine = check_metadata(ours)
+    reference = theirs["rosbag2_bagfile_information"]
+    reference["custom_data"] = reference["custom_data"] or {}   # rosbags writes null for "none"
+    check_metadata(theirs)
+    assert shape({**mine, "custom_data": {}}) == shape(reference)    # custom_data: each writer's own keys
+    for key in ("version", "storage_identifier", "duration", "starting_time", "message_count",
+                "topics_with_message_count", "compression_format", "compression_mode"):
+        assert mine[key] == reference[key], key
+    assert [f["message_count"] for f in mine["files"]] == [f["message_count"] for f in reference["files"]]
+    assert mine["ros_distro"] == "jazzy"
+
+
+def test_each_mcap_channel_and_file_carries_what_rosbag2_storage_mcap_writes(tmp_path) -> None:
+    ours_folder, _ = write_both(tmp_path)
+    metadata = yaml.safe_load((ours_folder / "metadata.yaml").read_text())
+    [path] = sorted(ours_folder.glob("*.mcap"))
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        channels = {c.topic: c for c in summary.channels.values()}
+        records = list(reader.iter_metadata())
+    for topic, profile in PROFILES.items():
+        assert yaml.safe_load(channels[topic].metadata["offered_qos_profiles"]) == [profile]
+        assert channels[topic].metadata["topic_type_hash"] == TYPESTORE.hash_rihs01(TYPES[topic])
+    [record] = [r for r in records if r.name == "rosbag2"]
+    assert yaml.safe_load(record.metadata["serialized_metadata"]) == metadata
+
+
+def test_the_strict_reader_refuses_the_pre_iron_qos_string(tmp_path) -> None:
+    """What this package wrote before (a YAML string of integer enums under version 9): rosbag2 Jazzy stops
+    on it, and so must the schema test."""
+    ours_folder, _ = write_both(tmp_path)
+    document = yaml.safe_load((ours_folder / "metadata.yaml").read_text())
+    document["rosbag2_bagfile_information"]["topics_with_message_count"][0]["topic_metadata"][
+        "offered_qos_profiles"] = "- history: 1\n  depth: 10\n  reliability: 1\n"
+    with pytest.raises(SchemaError, match="must be a sequence"):
+        check_metadata(document)

@@ -6,12 +6,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap.records import ChunkIndex
+from rclpy.serialization import serialize_message
+from rosbag2_schema import check_metadata
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from test_recording import read_with_mcap_ros2, read_with_rosbags, write_cdr
+from test_recording import PROFILES, TYPES, read_with_mcap_ros2, read_with_rosbags, write_cdr
 
+from mobmanip_ros.nodes.bag_recorder import message_class
 from mobmanip_ros.recording.bag_writer import BagWriter, StorageOptions
 from mobmanip_ros.recording.recover import RecoveryError, recover_bag
 from mobmanip_ros.tools.bag_recover import main as bag_recover
@@ -182,3 +186,21 @@ def test_recovery_keeps_the_schemas_the_bag_carries(tmp_path) -> None:
         by_rosbags = [store.deserialize_cdr(raw, c.msgtype) for c, _, raw in reader.messages()]
     for got in (by_rosbags, read_with_mcap_ros2(recovery.output)["/probe"]):
         assert [(m.x, m.label) for m in got] == [(0.5 * i, f"p{i}") for i in range(200)]
+
+
+def test_a_recovered_bag_keeps_each_topics_qos_and_type_hash_in_rosbag2_jazzys_form(tmp_path) -> None:
+    writer = BagWriter(tmp_path / "bag", StorageOptions(chunk_size=1024))
+    for topic, kind in TYPES.items():
+        writer.add_topic(topic, kind, [PROFILES[topic]])
+    for i in range(30):
+        for topic, kind in TYPES.items():
+            writer.write(topic, serialize_message(message_class(kind)()), T0_NS + i * DT_NS)
+    writer.flush()
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    shutil.copy(tmp_path / "bag" / "bag_0.mcap", killed)         # no summary, no metadata record, no yaml
+    writer.close()
+    recovery = recover_bag(killed, tmp_path / "out")
+    recovered = check_metadata(yaml.safe_load((recovery.output / "metadata.yaml").read_text()))
+    original = check_metadata(yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text()))
+    assert recovered["topics_with_message_count"] == original["topics_with_message_count"]

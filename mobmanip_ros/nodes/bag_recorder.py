@@ -19,14 +19,13 @@ import re
 import threading
 from pathlib import Path
 
-import yaml
 from ament_index_python.resources import get_resource
 from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from mobmanip_ros.recording.bag_writer import BagWriter, RecordingError, StorageOptions
+from mobmanip_ros.recording.bag_writer import BagWriter, QosProfile, RecordingError, StorageOptions, qos_profile
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.parameters import ParameterSpec, declare
 
@@ -78,14 +77,14 @@ def message_class(type_name: str) -> type:
         raise UnknownMessageType(f"{package}'s Python type support lacks {name}: {exc}") from None
 
 
-def qos_yaml(infos) -> str:
-    """rosbag2's offered_qos_profiles: one entry per publisher."""
-    return yaml.safe_dump([{
-        "history": int(i.qos_profile.history.value), "depth": int(i.qos_profile.depth),
-        "reliability": int(i.qos_profile.reliability.value), "durability": int(i.qos_profile.durability.value),
-        "deadline": {"sec": 0, "nsec": 0}, "lifespan": {"sec": 0, "nsec": 0},
-        "liveliness": int(i.qos_profile.liveliness.value), "liveliness_lease_duration": {"sec": 0, "nsec": 0},
-        "avoid_ros_namespace_conventions": False} for i in infos])
+def offered_qos_profiles(infos) -> list[QosProfile]:
+    """rosbag2's offered_qos_profiles: one entry per publisher, as rosbag2 Jazzy records them (a policy
+    the middleware does not report, such as Fast DDS's history, is ``unknown``)."""
+    return [qos_profile(i.qos_profile.history.short_key, i.qos_profile.depth, i.qos_profile.reliability.short_key,
+                        i.qos_profile.durability.short_key, i.qos_profile.liveliness.short_key,
+                        i.qos_profile.deadline.nanoseconds, i.qos_profile.lifespan.nanoseconds,
+                        i.qos_profile.liveliness_lease_duration.nanoseconds,
+                        i.qos_profile.avoid_ros_namespace_conventions) for i in infos]
 
 
 def subscription_qos(infos) -> QoSProfile:
@@ -133,7 +132,9 @@ class BagRecorder(Node):
             try:
                 msg_type = message_class(type_name)
                 with self._lock:
-                    self.writer.add_topic(name, type_name, qos_yaml(infos))
+                    hashes = {str(i.topic_type_hash) for i in infos}
+                    self.writer.add_topic(name, type_name, offered_qos_profiles(infos),
+                                          rihs01=hashes.pop() if len(hashes) == 1 else None)
             except (ValueError, OSError) as exc:       # UnknownMessageType, or no readable schema
                 self._rejected[name] = f"{type_name}: {exc}"
                 self._recorded[name] = None

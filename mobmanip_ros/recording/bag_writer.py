@@ -1,5 +1,13 @@
 """A rosbag2 bag folder: ``metadata.yaml`` plus ``<name>_<n>.mcap`` files (ros2msg schemas, CDR messages).
 
+The form is rosbag2 Jazzy's (rosbag2_storage's yaml.hpp and qos.cpp, rosbag2_storage_mcap's
+mcap_storage.cpp on the jazzy branch): metadata version 9, each topic's ``offered_qos_profiles`` a
+sequence of profiles with policy names (``reliable``, ``keep_last``, ...) and ``{sec, nsec}`` durations,
+its ``type_description_hash`` the type's RIHS01 hash, ``ros_distro`` and ``custom_data``. Each MCAP
+channel carries ``offered_qos_profiles`` (that sequence as YAML text) and ``topic_type_hash``, and each
+file ends with a ``rosbag2`` metadata record holding the bag's metadata (``serialized_metadata``), as
+rosbag2_storage_mcap writes them: ``ros2 bag info`` can read a file without its metadata.yaml.
+
 Loss window: besides closing a chunk when it reaches ``chunk_size`` bytes, the writer closes it and
 flushes the file when a message arrives ``max_chunk_interval`` seconds after the chunk's first one
 (``mcap.Writer.flush``). A topic that falls silent leaves its chunk open, so whoever owns the writer
@@ -11,7 +19,6 @@ written.
 """
 from __future__ import annotations
 
-import datetime
 import os
 import time
 from collections.abc import Iterator
@@ -22,10 +29,36 @@ from pathlib import Path
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from mobmanip_ros.recording.msg_definitions import full_definition
+from mobmanip_ros.recording.msg_definitions import full_definition, type_hash
 
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 ROSBAG2_VERSION = 9
+ROS_DISTRO = "jazzy"
+QosProfile = dict
+"""One offered QoS profile in rosbag2's version-9 form (see ``qos_profile``)."""
+
+
+def qos_profile(history: str, depth: int, reliability: str, durability: str, liveliness: str,
+                deadline_ns: int, lifespan_ns: int, lease_ns: int, avoid_ros_namespace_conventions: bool = False
+                ) -> QosProfile:
+    """A profile as rosbag2 Jazzy writes it: policies by rmw's names, durations as ``{sec, nsec}``."""
+    def duration(ns: int) -> dict[str, int]:
+        return {"sec": int(ns) // 1_000_000_000, "nsec": int(ns) % 1_000_000_000}
+    return {"history": history, "depth": int(depth), "reliability": reliability, "durability": durability,
+            "deadline": duration(deadline_ns), "lifespan": duration(lifespan_ns), "liveliness": liveliness,
+            "liveliness_lease_duration": duration(lease_ns),
+            "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions)}
+
+
+class _PlainDumper(yaml.SafeDumper):
+    """Block YAML without anchors: a value repeated in two places is written twice, as rosbag2 writes it."""
+
+    def ignore_aliases(self, data: object) -> bool:
+        return True
+
+
+def dump_yaml(value: object) -> str:
+    return yaml.dump(value, Dumper=_PlainDumper, sort_keys=False, default_flow_style=False)
 
 
 class RecordingError(RuntimeError):
@@ -52,7 +85,8 @@ class StorageOptions:
 class TopicRecord:
     name: str
     type: str
-    qos_profiles: str = ""
+    qos_profiles: list[QosProfile] = field(default_factory=list)
+    type_hash: str = ""
     schema_encoding: str = "ros2msg"
     schema_data: bytes = b""
     count: int = 0
@@ -101,15 +135,23 @@ class BagWriter:
         self._chunk_started_ns = None
         self._unflushed_since = None
 
-    def add_topic(self, name: str, type_name: str, qos_profiles: str = "",
-                  schema: tuple[str, bytes] | None = None) -> None:
-        """Declare a topic (before its first message). ``schema`` is (encoding, text) as a bag carries it;
-        by default the ``ros2msg`` definition from the installed ``.msg`` files, and ``ValueError`` or
-        ``FileNotFoundError`` if those cannot be found."""
+    def add_topic(self, name: str, type_name: str, qos_profiles: list[QosProfile] = (),
+                  schema: tuple[str, bytes] | None = None, rihs01: str | None = None) -> None:
+        """Declare a topic (before its first message). ``schema`` is (encoding, text) and ``rihs01`` the type
+        hash as a bag or a publisher carries them; by default both from the installed interface files, and
+        ``ValueError`` or ``FileNotFoundError`` if those cannot be found. A topic given its schema but no hash,
+        of a type not installed here, gets an empty hash (what rosbag2 recorded before hashes existed)."""
         if name in self.topics:
             return
         encoding, data = schema or ("ros2msg", full_definition(type_name).encode())
-        self.topics[name] = TopicRecord(name, type_name, qos_profiles, encoding, data)
+        if not rihs01:
+            try:
+                rihs01 = type_hash(type_name)
+            except FileNotFoundError:
+                if schema is None:
+                    raise
+                rihs01 = ""
+        self.topics[name] = TopicRecord(name, type_name, list(qos_profiles), rihs01, encoding, data)
 
     def _channel(self, topic: TopicRecord) -> int:
         f = self._file
@@ -119,7 +161,8 @@ class BagWriter:
                     name=topic.type, encoding=topic.schema_encoding, data=topic.schema_data)
             f.channels[topic.name] = f.writer.register_channel(
                 topic=topic.name, message_encoding="cdr", schema_id=self._schemas[topic.type],
-                metadata={"offered_qos_profiles": topic.qos_profiles})
+                metadata={"offered_qos_profiles": dump_yaml(topic.qos_profiles),
+                          "topic_type_hash": topic.type_hash})
         return f.channels[topic.name]
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
@@ -180,13 +223,19 @@ class BagWriter:
 
     def _close_file(self) -> None:
         f = self._file
-        try:
-            f.writer.finish()
-        finally:
-            f.stream.close()
         self.files.append({"path": f.path.name, "starting_time": {"nanoseconds_since_epoch": f.first_ns or 0},
                            "duration": {"nanoseconds": f.last_ns - (f.first_ns or f.last_ns)},
                            "message_count": f.count})
+        try:
+            f.writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(self.metadata())})
+            f.writer.finish()
+        finally:
+            f.stream.close()
+
+    def metadata(self) -> dict:
+        """The bag's metadata so far (the files closed until now)."""
+        start = self._start_ns or 0
+        return bag_metadata(list(self.topics.values()), self.files, start, self._end_ns - (self._start_ns or start))
 
     def close(self) -> Path:
         """Finish the open file and write metadata.yaml; returns the folder."""
@@ -197,15 +246,13 @@ class BagWriter:
                 self.failed = self.failed or f"{self._file.path}: {exc.strerror or exc}"
             self._file = None
             self._unflushed_since = None
-        write_metadata(self.folder, list(self.topics.values()), self.files, self._start_ns or 0,
-                       self._end_ns - (self._start_ns or self._end_ns))
+        (self.folder / "metadata.yaml").write_text(dump_yaml(self.metadata()))
         return self.folder
 
 
-def write_metadata(folder: Path, topics: list[TopicRecord], files: list[dict], start_ns: int,
-                   duration_ns: int) -> None:
-    """rosbag2's metadata.yaml (version 9, storage mcap)."""
-    info = {"rosbag2_bagfile_information": {
+def bag_metadata(topics: list[TopicRecord], files: list[dict], start_ns: int, duration_ns: int) -> dict:
+    """rosbag2's metadata.yaml content (version 9, storage mcap)."""
+    return {"rosbag2_bagfile_information": {
         "version": ROSBAG2_VERSION,
         "storage_identifier": "mcap",
         "duration": {"nanoseconds": int(duration_ns)},
@@ -213,14 +260,12 @@ def write_metadata(folder: Path, topics: list[TopicRecord], files: list[dict], s
         "message_count": sum(t.count for t in topics),
         "topics_with_message_count": [
             {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
-                                "offered_qos_profiles": t.qos_profiles, "type_description_hash": ""},
+                                "offered_qos_profiles": t.qos_profiles, "type_description_hash": t.type_hash},
              "message_count": t.count} for t in topics],
         "compression_format": "",
         "compression_mode": "",
         "relative_file_paths": [f["path"] for f in files],
         "files": files,
-        "custom_data": {"recorded_by": "mobmanip_ros bag_recorder",
-                        "closed_at": datetime.datetime.now(datetime.UTC).isoformat()},
-        "ros_distro": "jazzy",
+        "custom_data": {"recorded_by": "mobmanip_ros"},
+        "ros_distro": ROS_DISTRO,
     }}
-    (folder / "metadata.yaml").write_text(yaml.safe_dump(info, sort_keys=False))

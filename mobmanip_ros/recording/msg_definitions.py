@@ -2,10 +2,12 @@
 
 The ``.msg`` files come from the ament index (``share/<pkg>/msg/<Type>.msg``), which is where both a
 ROS install and the PyPI wheels put them. The schema text is the type's own definition, then each
-type it uses, depth first, once each, after a line of 80 ``=`` and ``MSG: pkg/Type``.
+type it uses, depth first, once each, after a line of 80 ``=`` and ``MSG: pkg/Type``. The type hashes
+come from the same place.
 """
 from __future__ import annotations
 
+import json
 import re
 from functools import cache
 from pathlib import Path
@@ -26,18 +28,32 @@ def split_type(type_name: str) -> tuple[str, str]:
     raise ValueError(f"not a message type name: {type_name!r}")
 
 
-def msg_file(package: str, name: str) -> Path:
-    """``share/<package>/msg/<name>.msg``; ``FileNotFoundError`` if the package or the file is not installed."""
+def msg_file(package: str, name: str, suffix: str = ".msg") -> Path:
+    """``share/<package>/msg/<name><suffix>``; ``FileNotFoundError`` if the package or the file is not
+    installed."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
     try:
         share = get_package_share_directory(package)
     except PackageNotFoundError:
         raise FileNotFoundError(f"no installed package {package} (for {package}/{name})") from None
-    path = Path(share) / "msg" / f"{name}.msg"
+    path = Path(share) / "msg" / f"{name}{suffix}"
     if not path.is_file():
         raise FileNotFoundError(f"no message definition {path}")
     return path
+
+
+@cache
+def type_hash(type_name: str) -> str:
+    """The type's ``RIHS01_<sha256>`` hash (REP 2011) as rosidl computed it when the package was built: the
+    ``share/<pkg>/msg/<Type>.json`` it installs beside the .msg, the value rclpy reports for a topic."""
+    package, name = split_type(type_name)
+    path = msg_file(package, name, ".json")
+    wanted = f"{package}/msg/{name}"
+    for entry in json.loads(path.read_text()).get("type_hashes", []):
+        if entry.get("type_name") == wanted:
+            return str(entry["hash_string"])
+    raise FileNotFoundError(f"{path} has no type hash of {wanted}")
 
 
 def field_types(text: str, package: str) -> list[str]:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 import lz4.frame
+import yaml
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -233,14 +234,27 @@ def read_record(data: mmap.mmap, offset: int, opcode: int, end: int, contents: M
         contents.add(Message.read(ReadDataStream(BytesIO(data[body:end])), end - body))
 
 
+def channel_qos_profiles(channel: Channel) -> list[dict]:
+    """The channel's offered QoS profiles (rosbag2's version-9 sequence, stored as YAML text); none when the
+    text is missing or in another form (a pre-Jazzy recording), as rosbag2 reads an empty string."""
+    try:
+        profiles = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "")) or []
+    except yaml.YAMLError:
+        return []
+    if not (isinstance(profiles, list) and all(isinstance(p, dict) and isinstance(p.get("reliability"), str)
+                                                for p in profiles)):
+        return []
+    return profiles
+
+
 def copy_messages(contents: McapContents, writer: BagWriter) -> int:
     """Write the messages of ``contents`` whose channel and schema survived; how many did not."""
     topics: dict[int, str] = {}
     for channel_id, channel in contents.channels.items():
         schema = contents.schemas.get(channel.schema_id)
         if schema is not None:
-            writer.add_topic(channel.topic, schema.name, channel.metadata.get("offered_qos_profiles", ""),
-                             schema=(schema.encoding, schema.data))
+            writer.add_topic(channel.topic, schema.name, channel_qos_profiles(channel),
+                             schema=(schema.encoding, schema.data), rihs01=channel.metadata.get("topic_type_hash"))
             topics[channel_id] = channel.topic
     for m in contents.messages:
         if m.channel_id in topics:
