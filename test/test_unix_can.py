@@ -328,6 +328,26 @@ def test_stale_files_of_a_killed_process_do_not_break_a_new_instance(channel: st
     assert bytes(second.recv(LINE_TIMEOUT).data) == b"ok"
 
 
+def test_a_scan_while_a_node_is_still_starting_does_not_take_it_for_dead(channel: str, buses: list,
+                                                                         monkeypatch) -> None:
+    """Another node's scan in the moment between a new node's bind and its listen (seen as a node failing to
+    start when ten processes opened one channel at once): the newcomer must stay reachable."""
+    first = opened(buses, channel)
+    bind = UnixCanBus._bind
+
+    def bind_then_let_the_other_scan(self) -> None:
+        bind(self)
+        first._directory_mtime = -1          # as if the directory changed since its last scan
+        with first._send_lock:
+            first._refresh_peers()             # noqa: SLF001 - the scan another node's send would do now
+    monkeypatch.setattr(UnixCanBus, "_bind", bind_then_let_the_other_scan)
+    second = opened(buses, channel)
+    monkeypatch.undo()
+    first.send(can.Message(arbitration_id=0x21, data=b"seen"))
+    assert bytes(second.recv(LINE_TIMEOUT).data) == b"seen"
+    assert sorted(os.listdir(channel)) == sorted(f"{b._id}{s}" for b in (first, second) for s in (".filters", ".sock"))
+
+
 def test_shutdown_removes_own_files_and_peers_see_it_leave(channel: str, buses: list) -> None:
     staying, leaving = opened(buses, channel), UnixCanBus(channel)
     staying.send(can.Message(arbitration_id=0x21))

@@ -120,8 +120,9 @@ class UnixCanBus(can.BusABC):
         self.directory = channel_directory(channel)
         self._id = f"{os.getpid()}-{secrets.token_hex(4)}"
         self._socket_path = self.directory / (self._id + SOCKET_SUFFIX)
+        self._staging_path = self.directory / f".{self._id}.binding"   # no instance's name: scans ignore it
         self._filters_path = self.directory / (self._id + FILTERS_SUFFIX)
-        if len(os.fsencode(self._socket_path)) > MAX_SOCKET_PATH:
+        if max(len(os.fsencode(p)) for p in (self._socket_path, self._staging_path)) > MAX_SOCKET_PATH:
             raise ValueError(f"unix CAN channel directory {self.directory} is too long for a socket path")
         self.rx_overflows = 0
         """Frames lost because this instance's receive buffer was full (seen at the sender's next frame)."""
@@ -142,6 +143,9 @@ class UnixCanBus(can.BusABC):
             self._listener.setblocking(False)
             self._bind()
             self._listener.listen(socket.SOMAXCONN)
+            # Only a listening socket gets its instance name: a scan that found a bound, not yet listening one
+            # would have its connection refused and take this instance for dead (and remove its files).
+            os.rename(self._staging_path, self._socket_path)
             self._poller.register(self._listener, select.EPOLLIN)
             super().__init__(channel, can_filters=can_filters, **kwargs)   # publishes the filters
             self.channel_info = f"unix CAN channel {channel!r} at {self.directory}"
@@ -158,7 +162,7 @@ class UnixCanBus(can.BusABC):
                 self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
                 if self.directory.stat().st_uid != os.getuid():
                     raise PermissionError(f"unix CAN channel directory {self.directory} belongs to another user")
-                return self._listener.bind(os.fspath(self._socket_path))
+                return self._listener.bind(os.fspath(self._staging_path))
             except FileNotFoundError:
                 continue   # the last node left and removed the directory after our mkdir
 
@@ -357,6 +361,7 @@ class UnixCanBus(can.BusABC):
                 peer.sock.close()
             self._peers.clear()
         self._remove_files(self._id)
+        self._staging_path.unlink(missing_ok=True)
         if not os.path.isabs(self.channel):
             with contextlib.suppress(OSError):   # other nodes are still on the channel
                 self.directory.rmdir()
