@@ -14,7 +14,9 @@ Modes, and what the motors get in each (every change starts from the measured st
 * ``active``: the law tracks the reference, passed through ``core.reference_limiter`` (a step or a
   rate beyond the actuators' velocity and the configured acceleration limits is slewed, and the excess
   reported), started at the measured state on every arming.
-* ``hold`` (state fresh, reference missing or older than ``max_reference_age``, ``safe_mode: hold``):
+* ``hold`` (state fresh, reference missing or stamped longer than ``max_reference_age`` ago, ``safe_mode: hold``;
+  the subscription keeps only the newest reference and ages it by its header stamp, so a backlog
+  delivered after a stall is stale, not fresh):
   gravity plus a PD to a constant-deceleration stop from the state at entry (``core.stopping``), so the
   arm and the wheels come to rest where their motion naturally ends, with no step in the command.
 * ``brake`` (state stale, ``~/stop``, a refused input, or ``safe_mode: brake``): the arm drives go to
@@ -40,7 +42,7 @@ import can
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -67,7 +69,7 @@ from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
 from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, ControlMode, MessageId
-from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
@@ -115,6 +117,8 @@ SPECS = CAN_SPECS + [
                   1.0, 2000.0),
 ]
 BRAKE, HOLD, ACTIVE, FAULT = "brake", "hold", "active", "fault"
+REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+"""Only the newest reference: one that waited behind others in a queue is old by the time it is read."""
 WHEELS, ARM = slice(0, 4), slice(4, 10)
 """The actuators of each bus in the 10-actuator order."""
 ARMED_MODES = (HOLD, ACTIVE)
@@ -203,10 +207,10 @@ class HybridControllerNode(Node):
         self._loop = LoopMonitor(p["control_rate"])
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._effort_pub = self.create_publisher(JointState, "/effort_command", 10)
-        self._tracking_pub = self.create_publisher(Bool, "/hybrid_controller/tracking", latched)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointTrajectory, "/whole_body/reference", self._on_reference, 10)
+        self._effort_pub = self.create_publisher(JointState, topics.EFFORT_COMMAND, 10)
+        self._tracking_pub = self.create_publisher(Bool, topics.TRACKING, latched)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(JointTrajectory, topics.REFERENCE, self._on_reference, REFERENCE_QOS)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(Trigger, "~/enable", self._on_enable)
         self._last_cycle = time.monotonic()
@@ -242,11 +246,17 @@ class HybridControllerNode(Node):
                       for values in (point.positions, point.velocities, point.accelerations)]
             if any(a is None or not np.isfinite(a).all() for a in arrays):
                 raise ValueError("missing joints or non-finite values")
+            stamp = conversions.seconds_from_stamp(msg.header.stamp)
+            if stamp <= 0:
+                raise ValueError("no header stamp (it is what the reference's age is taken from)")
+            ahead = stamp - time.time()
+            if ahead > self.params["max_reference_age"]:
+                raise ValueError(f"stamped {ahead:.3f} s in the future: the planner's clock and this one disagree")
         except (ValueError, TypeError) as exc:
             self.get_logger().warning(f"reference ignored: {exc}", throttle_duration_sec=1.0)
             return
         with self._lock:
-            self._reference = (ActuatorReference(*arrays), time.monotonic())
+            self._reference = (ActuatorReference(*arrays), stamp)
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
@@ -480,7 +490,8 @@ class HybridControllerNode(Node):
         actuators = self._measured(now_wall)
         if actuators is not None:
             self._last_state = actuators
-        reference_fresh = self._reference is not None and now - self._reference[1] <= self.params["max_reference_age"]
+        reference_fresh = (self._reference is not None
+                           and now_wall - self._reference[1] <= self.params["max_reference_age"])
         self._failed_send_periods = self._failed_send_periods + 1 if self._send_failed else 0
         self._send_failed = ""
         self._check_drives(now_wall)
