@@ -1,6 +1,6 @@
 # fake_hardware: the simulated robot on the CAN bus. Its "true" robot differs on purpose from the
 # controller's nominal model: a 1.5 kg payload at the flange and joint friction the model lacks.
-fake_hardware:
+/**/fake_hardware:
   ros__parameters:
     can_interface: socketcan
     wheel_bus_channel: can0

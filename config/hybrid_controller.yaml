@@ -1,5 +1,5 @@
 # hybrid_controller: dynamic feed-forward + double-power NTSM (paper §4.2), or plain SMC / PID.
-hybrid_controller:
+/**/hybrid_controller:
   ros__parameters:
     can_interface: socketcan
     wheel_bus_channel: can0

@@ -11,13 +11,13 @@
     wheel_bus_channel: sim_wheels
     arm_bus_channel: sim_arm
     control_rate: 100.0
-fake_hardware:
+/**/fake_hardware:
   ros__parameters:
     physics_step: 0.005
     # The drives' true Eq. 38 as in config/fake_hardware.yaml (see there).
     torque_constant_scale: [1.0, 1.0, 1.0, 1.0, 1.06, 0.95, 1.04, 0.93, 1.05, 0.97]
     torque_offset_error: [0.0, 0.0, 0.0, 0.0, 0.8, -0.6, 0.5, 0.1, -0.15, 0.1]
-hybrid_controller:
+/**/hybrid_controller:
   ros__parameters:
     alpha: 8.0
     beta: 8.0
@@ -26,6 +26,6 @@ hybrid_controller:
     boundary_layer: 1.0
     epsilon: 0.01
     max_reference_age: 0.1       # s: the shared executor can stall a 10 ms timer for tens of ms
-task_arbitration:
+/**/task_arbitration:
   ros__parameters:
     max_state_age: 0.15

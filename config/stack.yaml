@@ -14,18 +14,18 @@
 # Real-time scheduling (ros/realtime.py): SCHED_FIFO for every process on the control path, the fake
 # drives highest (on the robot they are the drives' own firmware), then the controller (ros2_control's
 # default, 50), the state nodes and the planner. Refused without CAP_SYS_NICE / an rtprio limit: a warning.
-fake_hardware:
+/**/fake_hardware:
   ros__parameters:
     realtime_priority: 60
-hybrid_controller:
+/**/hybrid_controller:
   ros__parameters:
     realtime_priority: 50
-wheel_odometry:
+/**/wheel_odometry:
   ros__parameters:
     realtime_priority: 45
-arm_joint_state:
+/**/arm_joint_state:
   ros__parameters:
     realtime_priority: 45
-task_arbitration:
+/**/task_arbitration:
   ros__parameters:
     realtime_priority: 40

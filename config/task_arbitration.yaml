@@ -1,5 +1,5 @@
 # task_arbitration: null-space task arbitration (paper §3). SI units; frames REP 105.
-task_arbitration:
+/**/task_arbitration:
   ros__parameters:
     control_rate: 250.0
     status_rate: 10.0
@@ -9,7 +9,7 @@ task_arbitration:
     max_goal_distance: 10.0      # m, workspace bound: goal from the platform's current position (horizontal)
     keep_out_margin: 0.05        # m around the platform body (robot.yaml length x width x height)
     rejection_warn_time: 3.0     # s the status stays WARN after a rejection or a failed callback
-    controller_tracking_topic: /hybrid_controller/tracking   # std_msgs/Bool; "" = do not wait for a controller
+    controller_tracking_topic: hybrid_controller/tracking   # std_msgs/Bool, relative; "" = do not wait for a controller
     controller_tracking_timeout: 0.5   # s
     max_state_age: 0.1           # s
     resync_threshold: 0.2        # rad / m

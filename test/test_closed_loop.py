@@ -31,7 +31,7 @@ def start(g: RosGraph):
     g.probe.record("/whole_body/reference", JointTrajectory)
     g.wait_for(lambda: g.nodes["hybrid_controller"].mode == "active" and status_value(g, "state") == "idle", 10.0,
                "the stack to come up")
-    return g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+    return g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
 
 
 def send_goal(g: RosGraph, publisher, position, frame: str = "odom", stamp=None) -> None:

@@ -92,7 +92,7 @@ def test_unknown_experiment_refused(tmp_path) -> None:
 def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None:
     run_tool(tune, "smc", "-o", str(tmp_path), "--particles", "3", "--iterations", "1", "--train", "1",
              "--held-out", "1", "--duration", "2")
-    data = yaml.safe_load((tmp_path / "tuned_smc.yaml").read_text())["hybrid_controller"]["ros__parameters"]
+    data = yaml.safe_load((tmp_path / "tuned_smc.yaml").read_text())["/**/hybrid_controller"]["ros__parameters"]
     specs = {s.name: s for s in SPECS}
     for key, value in data.items():             # every key a declared parameter, inside its declared range
         spec = specs[key]

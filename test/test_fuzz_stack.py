@@ -108,8 +108,8 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
                 transitions.append((time.monotonic(), controller.mode, mode, fake.plant.state.q.copy()))
             enter(mode, reason, now, **kwargs)
         controller._enter = observed_enter
-        goals = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
-        base_goals = g.probe.create_publisher(PoseStamped, "/base_goal_pose", 10)
+        goals = g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
+        base_goals = g.probe.create_publisher(PoseStamped, "/whole_body/base_goal", 10)
         references = g.probe.create_publisher(JointTrajectory, "/whole_body/reference", 10)
         buses = [can.Bus(interface="virtual", channel=g.channels[c]) for c in ("wheel_bus_channel", "arm_bus_channel")]
         stop = threading.Event()

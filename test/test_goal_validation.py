@@ -25,7 +25,7 @@ from mobmanip_ros.ros import diagnostics
 BASE = (1.0, -2.0, 0.3)          # the measured platform pose (x, y, yaw): off the origin, turned
 BOUND, MARGIN = 10.0, 0.05       # max_goal_distance, keep_out_margin given to the node (m)
 MAX = 1.7976931348623157e308
-GOAL, BASE_GOAL = "/goal_pose", "/base_goal_pose"
+GOAL, BASE_GOAL = "/whole_body/goal", "/whole_body/base_goal"
 
 
 @pytest.fixture(scope="module")

@@ -243,11 +243,11 @@ def test_killed_recorder_keeps_a_sparse_topic(tmp_path, ros_domain) -> None:
     from rclpy.node import Node
 
     folder, domain = tmp_path / "bag", str(ros_domain)
-    recorder = run_recorder(folder, domain, 0.5, "/goal_pose")
+    recorder = run_recorder(folder, domain, 0.5, "/whole_body/goal")
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(domain))
     node = Node("goal_publisher", context=context)
-    pub = node.create_publisher(PoseStamped, "/goal_pose", 10)
+    pub = node.create_publisher(PoseStamped, "/whole_body/goal", 10)
     try:
         deadline = time.monotonic() + 15
         while pub.get_subscription_count() == 0:
@@ -265,7 +265,7 @@ def test_killed_recorder_keeps_a_sparse_topic(tmp_path, ros_domain) -> None:
         context.try_shutdown()
     recovered = recover_bag(folder).output
     for read in (read_with_rosbags, read_with_mcap_ros2):
-        got = read(recovered).get("/goal_pose", [])
+        got = read(recovered).get("/whole_body/goal", [])
         assert [(m.header.frame_id, m.pose.position.x, m.pose.position.y) for m in got] == \
             [("map", 1.0 + i, -2.0 * i) for i in range(3)], read.__name__
 

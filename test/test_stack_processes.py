@@ -90,7 +90,7 @@ def alive(pid: int) -> bool:
 def send_goal(g: RosGraph, offset) -> np.ndarray:
     tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
     goal = tcp.translation + np.asarray(offset, float)
-    publisher = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+    publisher = g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
     time.sleep(0.5)
     publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp.rotation, goal)))
     return goal
@@ -102,7 +102,7 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
         with processes:
             wait_tracking(g, processes)
             if permitted():
-                wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[name]["ros__parameters"]
+                wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[f"/**/{name}"]["ros__parameters"]
                           ["realtime_priority"] for name in processes.pids()}
                 assert {n: policies(pid) for n, pid in processes.pids().items()} == {
                     n: {(os.SCHED_FIFO, priority)} for n, priority in wanted.items()}

@@ -89,7 +89,7 @@ def test_extreme_floats_through_every_subscription(robot_config) -> None:
             robot_config, {"localization": True}, localization_topic=LOCALIZATION) as (g, state, send):
         warnings.simplefilter("always")
         t0 = time.monotonic()
-        sweeps = [("/goal_pose", list(pose_messages(g))), ("/base_goal_pose", list(pose_messages(g))),
+        sweeps = [("/whole_body/goal", list(pose_messages(g))), ("/whole_body/base_goal", list(pose_messages(g))),
                   ("/joint_states", list(joint_state_messages(g, robot_config.arm.joint_names))),
                   ("/wheel_states", list(joint_state_messages(g, robot_config.platform.wheel_names))),
                   ("/odom", list(odometry_messages(g))), (LOCALIZATION, list(odometry_messages(g)))]
@@ -113,7 +113,7 @@ def test_extreme_floats_through_every_subscription(robot_config) -> None:
         overflow = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
         assert not overflow, overflow[:3]
         # And it is still in working order: a good goal is taken and the reference moves toward it.
-        s = send.and_wait("/goal_pose", pose_msg(g, [0.9, 0.2, 0.8]), key="goal")
+        s = send.and_wait("/whole_body/goal", pose_msg(g, [0.9, 0.2, 0.8]), key="goal")
         assert "goal accepted" in s.message
         t2 = time.monotonic()
         g.wait_for(lambda: any(np.abs(r.points[0].velocities).max() > 1e-3 for r in g.probe.since(REFERENCE, t2)),
@@ -128,7 +128,7 @@ def test_an_unforeseen_exception_is_caught_counted_and_survived(robot_config, fa
     measured pose at rest (a working step would move it toward the goal); once the fault is gone it plans again."""
     with running(robot_config) as (g, state, send):
         node = g.nodes["task_arbitration"]
-        send.and_wait("/goal_pose", pose_msg(g, [1.0, 0.3, 0.8]), key="goal")
+        send.and_wait("/whole_body/goal", pose_msg(g, [1.0, 0.3, 0.8]), key="goal")
         goal = value(g, "goal")
 
         def broken(*_args: object, **_kwargs: object) -> None:
@@ -138,7 +138,7 @@ def test_an_unforeseen_exception_is_caught_counted_and_survived(robot_config, fa
         setattr(node.planner, failing, broken)
         t0 = time.monotonic()
         if failing == "checked_goal":
-            send.and_wait("/goal_pose", pose_msg(g, [1.0, -0.3, 0.8]), key="callback_errors")
+            send.and_wait("/whole_body/goal", pose_msg(g, [1.0, -0.3, 0.8]), key="callback_errors")
         time.sleep(0.5)
         s = status(g)
         assert int(value(g, "callback_errors")) >= 1 and "injected fault" in value(g, "last_callback_error")

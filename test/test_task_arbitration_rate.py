@@ -18,7 +18,7 @@ def test_samples_four_times_faster_than_the_rate_do_not_speed_the_planner_up(rob
     window = 0.6     # s accelerating, before the reference strays from the resting feeder by the resync gap
     with running(robot_config, feeder={"period": 0.25 / CONTROL_RATE}) as (g, _, send):
         t0 = time.monotonic()
-        send.publish("/goal_pose", pose_msg(g, planar_point((0.0, 0.0, 0.0), 2.0, 0.0, 0.6)))
+        send.publish("/whole_body/goal", pose_msg(g, planar_point((0.0, 0.0, 0.0), 2.0, 0.0, 0.6)))
         time.sleep(window)
         refs = references_since(g, t0)
         elapsed = time.monotonic() - t0

@@ -35,7 +35,7 @@ def test_a_rejection_warns_for_rejection_warn_time_then_is_only_shown(robot_conf
     warn_time = 1.5
     with running(robot_config, rejection_warn_time=warn_time, status_rate=10.0) as (g, _, send):
         wait_level(g, diagnostics.OK, 5.0, "OK before the rejection")
-        s = send.and_wait("/goal_pose", pose_msg(g, [1.0, 0.0, 0.8], frame="map"))
+        s = send.and_wait("/whole_body/goal", pose_msg(g, [1.0, 0.0, 0.8], frame="map"))
         t_rejected = time.monotonic()
         assert s.level == diagnostics.WARN and "frame 'map'" in s.message
         wait_level(g, diagnostics.OK, warn_time + 3.0, "OK once the rejection is old")

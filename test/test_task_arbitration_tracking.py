@@ -69,7 +69,7 @@ def test_reference_held_without_tracking_and_resumed_within_the_limits(robot_con
         stand_in = TrackingStandIn(g, CONTROLLER_TOPIC, lambda: tracking[0])
         try:
             # Nothing from a controller yet: the goal is taken, the reference stays the measurement at rest.
-            send.and_wait("/goal_pose", pose_msg(g, [1.2, 0.3, 0.8]), key="goal")
+            send.and_wait("/whole_body/goal", pose_msg(g, [1.2, 0.3, 0.8]), key="goal")
             t0 = time.monotonic()
             time.sleep(0.6)
             assert held(g.probe.since(REFERENCE, t0), state.position)
@@ -151,7 +151,7 @@ def test_no_lunge_after_stop_and_enable(source) -> None:
                        and value(g, "controller_tracking") == "yes", 15.0, "the stack to come up")
             tcp0 = fake.plant.tcp_pose()
             goal = tcp0.translation + np.array([0.6, 0.3, -0.1])
-            g.probe.create_publisher(PoseStamped, "/goal_pose", 10).publish(conversions.pose_stamped(
+            g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10).publish(conversions.pose_stamped(
                 "odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp0.rotation, goal)))
             time.sleep(1.5)
             assert np.linalg.norm(fake.plant.tcp_pose().translation - tcp0.translation) > 0.05, "moving"

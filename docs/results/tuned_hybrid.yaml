@@ -1,5 +1,5 @@
 # tune hybrid: PSO 8 particles x 6 generations, seed 0; training J 0.3046 -> 0.2949; held-out J 0.374 -> 0.3495
-hybrid_controller:
+/**/hybrid_controller:
   ros__parameters:
     mode: hybrid
     alpha: 52.31229607106346

@@ -1,5 +1,5 @@
 # tune pid: PSO 8 particles x 6 generations, seed 0; training J 11.06 -> 1.494; held-out J 11.11 -> 1.518
-hybrid_controller:
+/**/hybrid_controller:
   ros__parameters:
     mode: pid
     alpha: 20.0

@@ -1,5 +1,5 @@
 # tune smc: PSO 8 particles x 6 generations, seed 0; training J 5.236 -> 4.103; held-out J 4.966 -> 4.71
-hybrid_controller:
+/**/hybrid_controller:
   ros__parameters:
     mode: smc
     alpha: 47.194286336276306

@@ -5,7 +5,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from mobmanip_ros.hardware.feedback import JointSample
-from mobmanip_ros.ros import conversions
+from mobmanip_ros.ros import conversions, topics
 from mobmanip_ros.ros.can_feedback_node import CanFeedbackNode
 
 
@@ -15,7 +15,7 @@ class ArmJointState(CanFeedbackNode):
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, "arm", [], **kwargs)
         self._names = self.robot.arm.joint_names
-        self._pub = self.create_publisher(JointState, "/joint_states", 10)
+        self._pub = self.create_publisher(JointState, topics.JOINT_STATES, 10)
         self.start_listening()
 
     def on_sample(self, sample: JointSample) -> None:

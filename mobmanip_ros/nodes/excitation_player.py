@@ -16,7 +16,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.core.identification.excitation import FourierExcitation
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.ros import conversions
+from mobmanip_ros.ros import conversions, topics
 from mobmanip_ros.ros.parameters import ParameterSpec, config_path, declare
 from mobmanip_ros.ros.state_cache import StateCache
 
@@ -54,7 +54,7 @@ class ExcitationPlayer(Node):
         self.state = StateCache(self, robot.platform.wheel_names, robot.arm.joint_names)
         self._wheels: np.ndarray | None = None
         self._t0: float | None = None
-        self._pub = self.create_publisher(JointTrajectory, "/whole_body/reference", 10)
+        self._pub = self.create_publisher(JointTrajectory, topics.REFERENCE, 10)
         self.create_timer(1.0 / p["control_rate"], self._step)
 
     @property

@@ -35,7 +35,7 @@ from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode, MessageId
-from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 from mobmanip_ros.ros.periodic import PeriodicThread
@@ -134,9 +134,9 @@ class FakeHardware(Node):
         self._drive_clock = PeriodicThread(1.0 / p["control_rate"], self._tick, self._tick_failed,
                                            "fake_hardware clock")
         self.context.on_shutdown(self._drive_clock.stop)
-        self._odom_pub = self.create_publisher(Odometry, "/fake_hardware/ground_truth/odom", 10)
-        self._tcp_pub = self.create_publisher(PoseStamped, "/fake_hardware/ground_truth/tcp_pose", 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._odom_pub = self.create_publisher(Odometry, topics.GROUND_TRUTH_ODOM, 10)
+        self._tcp_pub = self.create_publisher(PoseStamped, topics.GROUND_TRUTH_TCP, 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0 / p["ground_truth_rate"], self._publish_ground_truth)
         self._loop = LoopMonitor(p["control_rate"])
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)

@@ -1,7 +1,7 @@
 """``task_arbitration``: goal poses -> the whole-body reference, by null-space task arbitration (§3).
 
-Subscribes /goal_pose (geometry_msgs/PoseStamped, the TCP target in ``odom``),
-the optional /base_goal_pose (platform x, y, yaw), the measured state, and
+Subscribes whole_body/goal (geometry_msgs/PoseStamped, the TCP target in ``odom``),
+the optional whole_body/base_goal (platform x, y, yaw), the measured state, and
 optionally an external localisation (``localization_topic``, nav_msgs/Odometry):
 with it the planner closes its outer loop on that pose and estimates the
 wheels' traction against the wheel odometry (``core/traction``), so slip is
@@ -65,7 +65,7 @@ from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.traction import TractionEstimator
-from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import REALTIME_SPEC, ParameterSpec, config_path, declare
 from mobmanip_ros.ros.state_cache import StateCache, unit_quaternion
@@ -90,7 +90,7 @@ SPECS = [
                   "height about base_link) inside which TCP goals are rejected", 0.0, 1.0),
     ParameterSpec("rejection_warn_time", 3.0, "the status stays WARN this long (s) after a rejected goal or a "
                   "failed callback", 0.0, 600.0),
-    ParameterSpec("controller_tracking_topic", "/hybrid_controller/tracking", "std_msgs/Bool, True while the "
+    ParameterSpec("controller_tracking_topic", topics.TRACKING, "std_msgs/Bool, True while the "
                   "controller tracks the reference: the planner moves the reference only then, else holds it at "
                   "the measured pose; empty: do not wait for a controller (excitation and test set-ups)"),
     ParameterSpec("controller_tracking_timeout", 0.5, "a tracking message older than this (s) counts as "
@@ -201,14 +201,16 @@ class TaskArbitration(Node):
         self._dt = 1.0 / p["control_rate"]
         self._planned_to: float | None = None     # the monotonic instant the planner's time has reached
         self._tcp_pose_period, self._tcp_pose_at = 1.0 / p["tcp_pose_rate"], -math.inf
-        self._ref_pub = self.create_publisher(JointTrajectory, "/whole_body/reference", 10)
-        self._tcp_pub = self.create_publisher(PoseStamped, "/tcp_pose", 10)
-        self._status_pub = self.create_publisher(DiagnosticArray, "/whole_body/status", 10)
-        self.create_subscription(PoseStamped, "/goal_pose", self._guarded("/goal_pose", self._on_goal), 10)
-        self.create_subscription(PoseStamped, "/base_goal_pose",
-                                 self._guarded("/base_goal_pose", self._on_base_goal), 10)
+        self._ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, 10)
+        self._tcp_pub = self.create_publisher(PoseStamped, topics.TCP_POSE, 10)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.STATUS, 10)
+        self.create_subscription(PoseStamped, topics.GOAL, self._guarded(topics.GOAL, self._on_goal), 10)
+        self.create_subscription(PoseStamped, topics.BASE_GOAL, self._guarded(topics.BASE_GOAL, self._on_base_goal),
+                                 10)
+        self._tracking_sub = None
         if topic := p["controller_tracking_topic"]:
-            self.create_subscription(Bool, topic, self._guarded(topic, self._on_tracking), TRACKING_QOS)
+            self._tracking_sub = self.create_subscription(Bool, topic, self._guarded(topic, self._on_tracking),
+                                                          TRACKING_QOS)
         self.create_timer(1.0 / p["status_rate"], self._guarded("status", self._status_tick))
 
     # -- exception guard -----------------------------------------------------------------------------------------
@@ -318,12 +320,11 @@ class TaskArbitration(Node):
 
     def _not_tracking(self) -> str | None:
         """Why the controller does not track the reference now; None when it does (or none is waited for)."""
-        topic = self.params["controller_tracking_topic"]
-        if not topic:
+        if self._tracking_sub is None:
             return None
         timeout = self.params["controller_tracking_timeout"]
         if self._tracking is None or time.monotonic() - self._tracking[1] > timeout:
-            detail = f" (no word on {topic} within {timeout} s)"
+            detail = f" (no word on {self._tracking_sub.topic_name} within {timeout} s)"    # resolved name
         elif not self._tracking[0]:
             detail = ""
         else:

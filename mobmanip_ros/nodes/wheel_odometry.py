@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.odometry import integrate_wheel_increments
 from mobmanip_ros.hardware.feedback import JointSample
-from mobmanip_ros.ros import conversions
+from mobmanip_ros.ros import conversions, topics
 from mobmanip_ros.ros.can_feedback_node import CanFeedbackNode
 from mobmanip_ros.ros.parameters import ParameterSpec
 
@@ -28,6 +29,9 @@ try:
 except ImportError:  # the PyPI wheels ship no tf2_msgs
     TFMessage = None
 
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+"""tf2_ros's DynamicBroadcasterQoS (what its TransformBroadcaster and listeners use for /tf)."""
 MAX_INITIAL_POSE = 1e4
 """m and rad: bound of each initial_pose value (a site 10 km across; beyond it float32 consumers lose mm)."""
 MAX_VARIANCE = 1e9
@@ -57,9 +61,9 @@ class WheelOdometry(CanFeedbackNode):
         self.pose = np.array(self.params["initial_pose"], dtype=float)
         self._last_position: np.ndarray | None = None
         self._names = p.wheel_names
-        self._odom_pub = self.create_publisher(Odometry, "/odom", 10)
-        self._wheel_pub = self.create_publisher(JointState, "/wheel_states", 10)
-        self._tf_pub = (self.create_publisher(TFMessage, "/tf", 10)
+        self._odom_pub = self.create_publisher(Odometry, topics.ODOM, 10)
+        self._wheel_pub = self.create_publisher(JointState, topics.WHEEL_STATES, 10)
+        self._tf_pub = (self.create_publisher(TFMessage, topics.TF, TF_QOS)
                         if TFMessage is not None and self.params["publish_tf"] else None)
         self.create_service(Trigger, "~/reset", self._reset)
         self.start_listening()

@@ -26,7 +26,7 @@ from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, MessageId
-from mobmanip_ros.ros import diagnostics
+from mobmanip_ros.ros import diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
@@ -63,7 +63,7 @@ class CanFeedbackNode(Node):
         self._stale: list[str] = [d.joint for d in self.tracker.drives]
         self._callback_errors = 0
         self._lock = threading.Lock()
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0 / self.params["diagnostics_rate"], self._check_health)
         self._listener: BusListener | None = None
 

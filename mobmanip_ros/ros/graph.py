@@ -158,13 +158,14 @@ class RosGraph:
 
 
 def params_from_file(path: str, overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, dict]]:
-    """(parameters for every node, per-node parameters) of a ROS params file (``/**`` and node sections),
-    with ``overrides`` applied to every node on top."""
+    """(parameters for every node, per-node parameters) of a ROS params file (``/**`` and node sections, a
+    node's key its name in any namespace, ``/**/name``, or just ``name``), with ``overrides`` applied to every
+    node on top."""
     import yaml
 
     data = yaml.safe_load(open(path)) or {}
     common = dict((data.get("/**") or {}).get("ros__parameters", {}))
-    per_node = {name.lstrip("/"): dict(section.get("ros__parameters", {}))
+    per_node = {name.rsplit("/", 1)[-1]: dict(section.get("ros__parameters", {}))
                 for name, section in data.items() if name != "/**"}
     common.update(overrides or {})
     for section in per_node.values():

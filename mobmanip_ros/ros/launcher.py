@@ -149,15 +149,17 @@ def wait_while_alive(processes: NodeProcesses, seconds: float, period: float = 0
 
 def stack_commands(params_files: Sequence[str] = (), overrides: Mapping[str, object] | None = None,
                    per_node: Mapping[str, Mapping[str, object]] | None = None,
-                   nodes: Sequence[str] = STACK, stack_params: Sequence[str] = STACK_PARAMS) -> list[NodeCommand]:
+                   nodes: Sequence[str] = STACK, stack_params: Sequence[str] = STACK_PARAMS,
+                   namespace: str = "") -> list[NodeCommand]:
     """The simulated robot as processes: each node with its config/<node>.yaml, then the package's
     ``stack_params``, then ``params_files`` and ``overrides`` (every node) and ``per_node`` overrides, in that
-    order (later wins)."""
+    order (later wins); under ``namespace`` (e.g. "/robot1") when given."""
     commands = []
     for name in nodes:
         files = ([str(config_file(NODE_CONFIGS[name]))] if name in NODE_CONFIGS else []) + \
             [str(config_file(f)) for f in stack_params] + list(params_files)
-        args = [a for f in files for a in ("--params-file", f)]
+        args = ["-r", f"__ns:={namespace}"] if namespace else []
+        args += [a for f in files for a in ("--params-file", f)]
         for key, value in {**(overrides or {}), **((per_node or {}).get(name, {}))}.items():
             args += ["-p", f"{key}:={_ros_value(value)}"]
         commands.append(NodeCommand(name, tuple(args)))

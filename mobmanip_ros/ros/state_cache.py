@@ -22,6 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from mobmanip_ros.core.arbitration import MAX_COORDINATE
+from mobmanip_ros.ros import topics
 from mobmanip_ros.ros.conversions import ordered, planar_pose, planar_twist
 
 QUATERNION_NORM_TOLERANCE = 1e-2
@@ -73,10 +74,10 @@ class StateCache:
         def wrap(name: str, callback: Callable[[Any], None]) -> Callable[[Any], None]:
             return callback if guard is None else guard(name, callback)
 
-        node.create_subscription(JointState, "/joint_states", wrap("/joint_states", self._on_arm), 10)
-        node.create_subscription(JointState, "/wheel_states", wrap("/wheel_states", self._on_wheels), 10)
+        node.create_subscription(JointState, topics.JOINT_STATES, wrap(topics.JOINT_STATES, self._on_arm), 10)
+        node.create_subscription(JointState, topics.WHEEL_STATES, wrap(topics.WHEEL_STATES, self._on_wheels), 10)
         if with_odometry:
-            node.create_subscription(Odometry, "/odom", wrap("/odom", self._on_odom), 10)
+            node.create_subscription(Odometry, topics.ODOM, wrap(topics.ODOM, self._on_odom), 10)
         if localization_topic:
             node.create_subscription(Odometry, localization_topic,
                                      wrap(localization_topic, self._on_localization), 10)

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros import conversions
+from mobmanip_ros.ros import conversions, topics
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
 from mobmanip_ros.tools import bench_hot_paths
@@ -53,7 +53,7 @@ def composed_loop(rates: list[float], seconds: float) -> None:
         try:
             g.probe.record("/effort_command", JointState)
             time.sleep(2.0)
-            pub = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+            pub = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
             time.sleep(0.3)
             rotation = g.nodes["fake_hardware"].plant.tcp_pose().rotation
             pub.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),

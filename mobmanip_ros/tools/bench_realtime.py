@@ -42,7 +42,7 @@ from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.protocol import MessageId, split_arbitration_id
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
 from mobmanip_ros.ros.realtime import use_fifo
@@ -194,7 +194,7 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
             return finish(result, g, bus, pids, cpu0, t0, wall0)
         tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
         goal = tcp.translation + np.array([0.3, 0.1, -0.05])
-        publisher = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+        publisher = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
         time.sleep(0.3)
         publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
                                                    pin.SE3(tcp.rotation, goal)))

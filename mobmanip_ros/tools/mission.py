@@ -3,7 +3,7 @@
 Starts the simulated robot as the robot runs it, every node its own process over the cross-process CAN
 bus (``ros.launcher``, config/stack.yaml; ``--one-process`` composes them in this process instead, as
 ``sim --one-process`` does), sends the goals of
-config/mission.yaml to /goal_pose one after the other, waits for each to be reached and held, and prints
+config/mission.yaml to whole_body/goal one after the other, waits for each to be reached and held, and prints
 a summary per goal: time to settle, final TCP error against the fake hardware's ground truth, platform
 travel and the torques used. Exit code 1 if any goal was not reached, 2 if a node died or the controller
 latched a fault (the reason is printed).
@@ -30,13 +30,13 @@ from std_msgs.msg import Bool
 
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros import conversions, diagnostics
+from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.conversions import planar_pose
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
 
-TRUTH_TCP, TRUTH_ODOM, TRACKING = ("/fake_hardware/ground_truth/tcp_pose", "/fake_hardware/ground_truth/odom",
-                                   "/hybrid_controller/tracking")
+TRUTH_TCP, TRUTH_ODOM, TRACKING = (topics.resolved(topics.GROUND_TRUTH_TCP), topics.resolved(topics.GROUND_TRUTH_ODOM),
+                                   topics.resolved(topics.TRACKING))
 
 
 class NodeDied(RuntimeError):
@@ -71,7 +71,7 @@ class MissionView:
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._tracking = False
         g.probe.create_subscription(Bool, TRACKING, lambda m: setattr(self, "_tracking", m.data), latched)
-        self.goals = g.probe.create_publisher(PoseStamped, "/goal_pose", 10)
+        self.goals = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
 
     def check_alive(self) -> None:
         """Raise if a node died or the controller latched a fault (a mission does not clear faults)."""

@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     header = (f"# tune {args.mode}: PSO {options.particles} particles x {options.iterations} generations, seed "
               f"{args.seed}; training J {result.start_value:.4g} -> {result.best_value:.4g}; held-out J "
               f"{held_values[0]:.4g} -> {held_values[1]:.4g}\n")
-    params_file.write_text(header + yaml.safe_dump({"hybrid_controller": {"ros__parameters": tuned.to_parameters()}},
-                                                   sort_keys=False))
+    section = {"/**/hybrid_controller": {"ros__parameters": tuned.to_parameters()}}    # any namespace
+    params_file.write_text(header + yaml.safe_dump(section, sort_keys=False))
     lines = [f"# PSO tuning of {args.mode}", "",
              f"Objective: RMS TCP error (mm) + {weights.energy} x mean mechanical power (W), mean over "
              f"{args.train} training trajectories of {args.duration:g} s. {options.particles} particles x "
