@@ -1,0 +1,52 @@
+# The robot: every node of the stack on the drives' CAN buses (socketcan), each its own process, plus
+# robot_state_publisher with the package's URDF. `ros2 launch mobmanip_ros robot.launch.yaml`.
+# The nodes are not lifecycle nodes yet: the controller arms the drives once state and reference are
+# trusted (docs/safety.md). test/test_launch_files.py checks this file statically.
+launch:
+- arg: {name: namespace, default: "", description: "namespace of this robot's topics (e.g. /robot1)"}
+- arg: {name: wheel_bus, default: can0, description: "socketcan interface of the wheel drives"}
+- arg: {name: arm_bus, default: can1, description: "socketcan interface of the arm drives"}
+- arg: {name: params_file, default: "$(find-pkg-share mobmanip_ros)/config/robot_params.yaml",
+        description: "site parameters, applied after the package's (the real-time priorities are here)"}
+
+- node:
+    pkg: mobmanip_ros
+    exec: wheel_odometry
+    namespace: $(var namespace)
+    param:
+    - {name: can_interface, value: socketcan}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+    - {from: $(var params_file)}
+- node:
+    pkg: mobmanip_ros
+    exec: arm_joint_state
+    namespace: $(var namespace)
+    param:
+    - {name: can_interface, value: socketcan}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+    - {from: $(var params_file)}
+- node:
+    pkg: mobmanip_ros
+    exec: task_arbitration
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/task_arbitration.yaml}
+    - {from: $(var params_file)}
+- node:
+    pkg: mobmanip_ros
+    exec: hybrid_controller
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/hybrid_controller.yaml}
+    - {name: can_interface, value: socketcan}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+    - {from: $(var params_file)}
+- node:
+    pkg: robot_state_publisher
+    exec: robot_state_publisher
+    namespace: $(var namespace)
+    param:
+    - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros export_urdf')"}

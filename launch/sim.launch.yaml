@@ -1,0 +1,64 @@
+# The simulated robot: the same nodes with fake_hardware standing in for the drives, over the
+# cross-process `unix` CAN bus (no vcan needed), with config/sim.yaml and config/stack.yaml as `sim` and
+# the mission use them. `ros2 launch mobmanip_ros sim.launch.yaml`; to send goals from RViz's "2D Goal
+# Pose" tool, start with goal_topic:=/goal_pose. test/test_launch_files.py checks this file statically.
+launch:
+- arg: {name: namespace, default: "", description: "namespace of this robot's topics (e.g. /robot1)"}
+- arg: {name: wheel_bus, default: sim_wheels, description: "unix CAN channel of the wheel drives"}
+- arg: {name: arm_bus, default: sim_arm, description: "unix CAN channel of the arm drives"}
+- arg: {name: goal_topic, default: whole_body/goal, description: "where TCP goals come from; /goal_pose: RViz's tool"}
+
+- node:
+    pkg: mobmanip_ros
+    exec: fake_hardware
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/fake_hardware.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+- node:
+    pkg: mobmanip_ros
+    exec: wheel_odometry
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+- node:
+    pkg: mobmanip_ros
+    exec: arm_joint_state
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+- node:
+    pkg: mobmanip_ros
+    exec: task_arbitration
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/task_arbitration.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
+    remap:
+    - {from: whole_body/goal, to: $(var goal_topic)}
+- node:
+    pkg: mobmanip_ros
+    exec: hybrid_controller
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/hybrid_controller.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
+    - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {name: arm_bus_channel, value: $(var arm_bus)}
+- node:
+    pkg: robot_state_publisher
+    exec: robot_state_publisher
+    namespace: $(var namespace)
+    param:
+    - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros export_urdf')"}

@@ -1,0 +1,130 @@
+"""The launch files, checked statically (the `launch` package is not installable here, issue 12 item 5):
+they parse, every substitution is one launch knows and every `$(var)` is declared, every executable is
+an entry point of setup.py (or robot_state_publisher's), every params file exists and is installed,
+every parameter set by name is one the node declares, every remap names a topic of the stack, and the
+robot description the launch files run `export_urdf` for is a URDF with the robot's joints."""
+from __future__ import annotations
+
+import ast
+import contextlib
+import io
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mobmanip_ros.nodes import fake_hardware, hybrid_controller, task_arbitration, wheel_odometry
+from mobmanip_ros.ros import topics
+from mobmanip_ros.ros.can_feedback_node import FEEDBACK_SPECS
+from mobmanip_ros.ros.parameters import CAN_SPECS
+from mobmanip_ros.tools import export_urdf
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH_FILES = sorted((ROOT / "launch").glob("*.launch.yaml"))
+SUBSTITUTION = re.compile(r"\$\((\S+)(?: ([^)]*))?\)")
+PACKAGE_SHARE = "$(find-pkg-share mobmanip_ros)/"
+OTHER_EXECUTABLES = {("robot_state_publisher", "robot_state_publisher")}
+DECLARED = {"fake_hardware": fake_hardware.SPECS, "hybrid_controller": hybrid_controller.SPECS,
+            "task_arbitration": task_arbitration.SPECS, "wheel_odometry": CAN_SPECS + FEEDBACK_SPECS
+            + wheel_odometry.SPECS, "arm_joint_state": CAN_SPECS + FEEDBACK_SPECS}
+STACK_TOPICS = {v for k, v in vars(topics).items() if k.isupper() and isinstance(v, str)}
+
+
+def entry_points() -> set[str]:
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values, strict=True):
+                if isinstance(key, ast.Constant) and key.value == "console_scripts":
+                    return {ast.literal_eval(e).split("=")[0].strip() for e in value.elts}
+    raise AssertionError("setup.py has no console_scripts")
+
+
+def actions(path: Path) -> list[tuple[str, dict]]:
+    document = yaml.safe_load(path.read_text())
+    assert list(document) == ["launch"], path
+    out = []
+    for action in document["launch"]:
+        assert len(action) == 1, action
+        [(kind, body)] = action.items()
+        assert kind in ("arg", "node"), kind
+        out.append((kind, body))
+    return out
+
+
+def strings(node: object):
+    if isinstance(node, dict):
+        for v in node.values():
+            yield from strings(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from strings(v)
+    elif isinstance(node, str):
+        yield node
+
+
+def expand(value: str, args: dict[str, str]) -> str:
+    """``value`` with `$(var)` replaced by the argument's default and the package share by the repo root."""
+    value = SUBSTITUTION.sub(lambda m: args[m.group(2)] if m.group(1) == "var" else m.group(0), value)
+    return value.replace(PACKAGE_SHARE, f"{ROOT}/")
+
+
+def test_there_are_a_robot_and_a_sim_launch_file_and_they_are_installed() -> None:
+    assert [p.name for p in LAUNCH_FILES] == ["robot.launch.yaml", "sim.launch.yaml"]
+    assert '(f"share/{PACKAGE}/launch", glob("launch/*.launch.yaml"))' in (ROOT / "setup.py").read_text()
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_substitutions_and_arguments(path: Path) -> None:
+    acts = actions(path)
+    args = {body["name"]: str(body.get("default", "")) for kind, body in acts if kind == "arg"}
+    for _kind, body in acts:
+        for text in strings(body):
+            for m in SUBSTITUTION.finditer(text):
+                name, argument = m.group(1), m.group(2)
+                assert name in ("var", "find-pkg-share", "command"), m.group(0)
+                if name == "var":
+                    assert argument in args, f"{path.name}: $(var {argument}) is not declared"
+                if name == "find-pkg-share":
+                    assert argument == "mobmanip_ros", m.group(0)
+                if name == "command":
+                    words = argument.strip("'").split()
+                    assert words[:3] == ["ros2", "run", "mobmanip_ros"] and words[3] in entry_points(), argument
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_nodes_executables_params_files_parameters_and_remaps(path: Path) -> None:
+    acts = actions(path)
+    args = {body["name"]: str(body.get("default", "")) for kind, body in acts if kind == "arg"}
+    executables = entry_points()
+    for kind, node in acts:
+        if kind != "node":
+            continue
+        if node["pkg"] != "mobmanip_ros":
+            assert (node["pkg"], node["exec"]) in OTHER_EXECUTABLES, node
+            continue
+        assert node["exec"] in executables, node["exec"]
+        declared = {spec.name for spec in DECLARED[node["exec"]]}
+        for param in node.get("param", []):
+            if "from" in param:
+                file = Path(expand(param["from"], args))
+                assert file.is_file() and file.parent == ROOT / "config", param["from"]
+                assert isinstance(yaml.safe_load(file.read_text()), dict), file
+            else:
+                assert param["name"] in declared, f"{node['exec']} declares no {param['name']}"
+        for remap in node.get("remap", []):
+            assert remap["from"] in STACK_TOPICS, remap
+            target = expand(remap["to"], args)
+            assert target in STACK_TOPICS | {topics.RVIZ_GOAL}, remap
+
+
+def test_the_robot_description_the_launch_files_publish_is_the_robots_urdf(robot_config) -> None:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert export_urdf.main([]) == 0
+    robot = ET.fromstring(out.getvalue())
+    joints = {j.get("name") for j in robot.iter("joint") if j.get("type") != "fixed"}
+    assert set(robot_config.arm.joint_names) <= joints
+    assert set(robot_config.platform.wheel_names) <= joints
