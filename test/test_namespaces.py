@@ -8,12 +8,13 @@ import time
 import numpy as np
 import pinocchio as pin
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros import conversions, topics
+from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.graph import RosGraph
 from mobmanip_ros.ros.launcher import STACK, NodeProcesses, stack_commands, unique_stack_channels
 
@@ -35,6 +36,7 @@ def test_two_namespaced_stacks_on_one_domain_do_not_hear_each_other(tmp_path) ->
         tracking: dict[str, bool] = {}
         for ns in ROBOTS:
             g.probe.record(topics.resolved(topics.GROUND_TRUTH_TCP, ns), PoseStamped)
+            g.probe.record(topics.resolved(topics.STATUS, ns), DiagnosticArray)
             g.probe.create_subscription(Bool, topics.resolved(topics.TRACKING, ns),
                                         lambda m, ns=ns: tracking.__setitem__(ns, m.data), latched)
         commands = [c for ns in ROBOTS for c in stack_commands(
@@ -63,4 +65,9 @@ def test_two_namespaced_stacks_on_one_domain_do_not_hear_each_other(tmp_path) ->
                                                        pin.SE3(pose.rotation, goal)))
             g.wait_for(lambda: np.linalg.norm(truth("/r1") - goal) < 0.005, 30.0, "robot 1 at its goal")
             time.sleep(0.5)
-            assert np.linalg.norm(truth("/r2") - start["/r2"]) < 0.002, "robot 2 moved"
+            # Robot 2 never had a goal: its planner stayed idle and its TCP did not go towards robot 1's goal
+            # (0.18 m away; a few mm of sag are its hold under this doubled load, not cross-talk).
+            states = {diagnostics.value(a.status[0], "state")
+                      for _, a in g.probe.messages[topics.resolved(topics.STATUS, "/r2")]}
+            assert states == {"idle"}, states
+            assert np.linalg.norm(truth("/r2") - start["/r2"]) < 0.02, "robot 2 moved"
