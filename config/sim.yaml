@@ -19,6 +19,7 @@
     torque_offset_error: [0.0, 0.0, 0.0, 0.0, 0.8, -0.6, 0.5, 0.1, -0.15, 0.1]
 /**/hybrid_controller:
   ros__parameters:
+    enable_on_start: true        # the simulation arms itself; the robot waits for ~/enable
     alpha: 8.0
     beta: 8.0
     k0: 15.0

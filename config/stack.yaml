@@ -20,6 +20,7 @@
 /**/hybrid_controller:
   ros__parameters:
     realtime_priority: 50
+    enable_on_start: true        # the simulation arms itself (config/hybrid_controller.yaml: the robot waits)
 /**/wheel_odometry:
   ros__parameters:
     realtime_priority: 45

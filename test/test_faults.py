@@ -250,6 +250,27 @@ class FrameCounter:
         self.bus.shutdown()
 
 
+def test_a_started_controller_leaves_the_drives_idle_until_enabled() -> None:
+    """enable_on_start false, the robot's setting: a start (a restart after a crash is one) with fresh state
+    and reference arms nothing, however long; ~/enable does."""
+    with controller_graph(enable_on_start=False) as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        counter = FrameCounter(g.channels["arm_bus_channel"])
+        feed = ReferenceFeed(g, controller.names, still(start_position(fake)))
+        try:
+            feed.play()
+            time.sleep(1.5)
+            assert controller.mode == "brake" and "~/enable" in controller.reason, controller.reason
+            assert not any(a.powered for a in fake._axes)
+            assert not [r for r in counter.requests if r[2] == AxisState.CLOSED_LOOP_CONTROL]
+            assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
+            g.wait_for(lambda: controller.mode == "active", 2.0, "active after ~/enable")
+            g.wait_for(lambda: all(a.powered for a in fake._axes), 1.0, "every drive armed")
+        finally:
+            feed.close()
+            counter.close()
+
+
 def test_flickering_feedback_does_not_toggle_the_drives() -> None:
     with controller_graph() as g:
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]

@@ -28,7 +28,9 @@ Modes, and what the motors get in each (every change starts from the measured st
 
 Leaving brake re-arms only after ``rearm_periods`` consecutive periods of trusted inputs (a flickering
 feedback cannot toggle the drives), with at most one axis-state request per drive and period.
-``~/stop`` latches brake; a fault latches itself; ``~/enable`` is the only way out of either: it sends
+``~/stop`` latches brake; a fault latches itself; so does every start unless ``enable_on_start`` (false by
+default, so a controller restarted after a crash leaves the drives idle; the simulation sets it true);
+``~/enable`` is the only way out: it sends
 Clear_Errors to every drive, then the controller re-arms as above. /hybrid_controller/tracking
 (std_msgs/Bool, latched) says whether the law tracks the reference, so the planner holds its reference
 at the measured pose otherwise. The node brakes every drive when it shuts down.
@@ -98,6 +100,8 @@ SPECS = CAN_SPECS + [
     ParameterSpec("max_state_age", 0.05, "state older than this (s) brakes the robot", 0.001, 10.0),
     ParameterSpec("max_reference_age", 0.05, "reference older than this (s) triggers the safe command", 0.001, 10.0),
     ParameterSpec("safe_mode", "hold", "on a stale reference: hold (stop, then PD to the pose) or brake"),
+    ParameterSpec("enable_on_start", False, "arm the drives at start once inputs are trusted; false: every start "
+                  "(a restart after a crash too) leaves them idle until ~/enable"),
     ParameterSpec("hold_kp", [0.0] * 4 + [800.0, 800.0, 500.0, 100.0, 100.0, 60.0], "hold stiffness (N m/rad)",
                   0.0, 1e5, length=10),
     ParameterSpec("hold_kd", [1.0] * 4 + [80.0, 80.0, 50.0, 10.0, 10.0, 6.0], "hold damping (N m s/rad)",
@@ -127,6 +131,7 @@ STOP_SETTLE = 0.2
 ARMING_GRACE_HEARTBEATS = 2.5
 """A drive's heartbeat this many heartbeat periods after it was armed must say CLOSED_LOOP_CONTROL."""
 STOP_REASON = "stopped by ~/stop; call ~/enable to resume"
+START_REASON = "not enabled since start (enable_on_start false); call ~/enable to arm the drives"
 REARM_GAP_FACTOR = 2.0
 """A gap between samples over this many max_state_age restarts the re-arming count (a loaded machine's
 shorter hiccups do not keep the robot from ever re-arming)."""
@@ -183,7 +188,7 @@ class HybridControllerNode(Node):
         self._lock = threading.RLock()
         self.mode = BRAKE
         self.reason = "waiting for state and reference"
-        self._latch: str | None = None          # why brake or fault is latched until ~/enable
+        self._latch = None if p["enable_on_start"] else START_REASON    # why brake is latched until ~/enable
         self._good_periods = 0
         self._trusted_stamp = float("-inf")      # the arm sample the debounce counted last
         self._armed = {"wheels": False, "arm": False}       # drives asked for closed loop (wall time below)
