@@ -1,10 +1,13 @@
 """Hybrid / SMC / PID: feed-forward against Eq. 8, identified-model round trip, closed-loop tracking."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
+from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller, retune
 from mobmanip_ros.core.controllers import (
     ActuatorReference,
     ActuatorState,
@@ -158,3 +161,28 @@ def test_controller_settings_round_trip_through_node_parameters() -> None:
     assert ControllerSettings.from_parameters({"mode": "pid"}) == ControllerSettings("pid")
     with pytest.raises(ValueError, match="mode"):
         ControllerSettings.from_parameters({"mode": "lqr"})
+
+
+def test_a_pid_retuned_mid_run_keeps_the_torque_its_integral_holds() -> None:
+    """Bumpless: at the error the integral has built up against, K_i and K_p change; the integral torque is
+    what it was (clamped to a new, lower limit), so only the retuned P term moves the output."""
+    pid = PidController(np.full(10, 2.0), np.full(10, 1.0), np.full(10, 0.5), np.full(10, 3.0))
+    state = ActuatorState(np.full(10, 0.1), np.zeros(10))
+    ref = ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10))
+    for _ in range(20):
+        before = pid.compute(state, ref, 0.1).torque          # integral -0.2 rad s -> -0.2 N m held
+    pid.retune(np.full(10, 4.0), np.full(10, 8.0), np.full(10, 0.5), np.full(10, 3.0))
+    after = pid.compute(ActuatorState(np.zeros(10), np.zeros(10)), ref, 0.0).torque
+    np.testing.assert_allclose(after, before + 2.0 * 0.1)     # the P term gone at zero error: the held -0.2 N m
+    pid.retune(np.full(10, 4.0), np.full(10, 8.0), np.full(10, 0.5), np.full(10, 0.1))
+    np.testing.assert_allclose(pid.compute(ActuatorState(np.zeros(10), np.zeros(10)), ref, 0.0).torque, -0.1)
+
+
+def test_retune_swaps_the_sliding_gains_and_refuses_another_law(combined) -> None:
+    settings = ControllerSettings()
+    controller = build_controller(settings, combined)
+    softer = replace(settings, sliding=replace(settings.sliding, k0=10.0, kp=12.0))
+    retune(controller, softer)
+    assert controller.gains == softer.sliding
+    with pytest.raises(ValueError, match="cannot retune"):
+        retune(controller, replace(settings, mode="pid"))

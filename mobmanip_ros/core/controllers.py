@@ -139,6 +139,15 @@ class PidController:
     def reset(self) -> None:
         self._integral = np.zeros(N)
 
+    def retune(self, kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
+               integral_limit: NDArray[np.float64]) -> None:
+        """New gains, bumpless: the integral is rescaled so that K_i times it (the torque it holds, e.g. a
+        payload's) is the same before and after, clamped to the new limit."""
+        held = self.ki * self._integral
+        self.kp, self.ki, self.kd, self.integral_limit = kp, ki, kd, integral_limit
+        held = np.clip(held, -integral_limit, integral_limit)
+        self._integral = np.where(ki > 0, held / np.maximum(ki, 1e-12), 0.0)
+
 
 def saturate(torque: NDArray[np.float64], limits: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
     """Clip to +-limits; also returns how many actuators were clipped."""

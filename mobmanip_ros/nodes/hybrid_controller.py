@@ -50,7 +50,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller
+from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller, retune
 from mobmanip_ros.core.controllers import (
     MODES,
     ActuatorReference,
@@ -73,7 +73,7 @@ from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_v
 from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, ControlMode, MessageId
 from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
-from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
+from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare, on_tunable_change
 
 DEFAULT = ControllerSettings()
 G = DEFAULT.sliding
@@ -81,31 +81,32 @@ TWO_PI = 2.0 * np.pi
 SPECS = CAN_SPECS + [
     ParameterSpec("mode", "hybrid", f"control law, one of {MODES}"),
     ParameterSpec("identified_parameters", "", "identified-arm YAML for the feed-forward; empty: nominal model"),
-    ParameterSpec("alpha", G.alpha, "Eq. 43 alpha", 1e-6, 1e4),
-    ParameterSpec("beta", G.beta, "Eq. 43 beta", 1e-6, 1e4),
-    ParameterSpec("gamma", G.gamma, "Eq. 43 gamma (> 1)", 1.000001, 10.0),
-    ParameterSpec("rho", G.rho, "Eq. 43 rho (0 < rho < 1)", 1e-6, 0.999999),
-    ParameterSpec("k0", G.k0, "switching gain K0 (rad/s^2)", 0.0, 1e4),
-    ParameterSpec("kp", G.kp, "reaching gain k_p (1/s)", 0.0, 1e4),
-    ParameterSpec("kd", G.kd, "damping k_D (1/s)", 0.0, 1e4),
-    ParameterSpec("boundary_layer", G.boundary_layer, "sat(s/Phi) boundary layer Phi (rad/s)", 1e-6, 100.0),
-    ParameterSpec("epsilon", G.epsilon, "error below which sig(e)^rho turns linear (rad)", 1e-9, 1.0),
+    ParameterSpec("alpha", G.alpha, "Eq. 43 alpha", 1e-6, 1e4, tunable=True),
+    ParameterSpec("beta", G.beta, "Eq. 43 beta", 1e-6, 1e4, tunable=True),
+    ParameterSpec("gamma", G.gamma, "Eq. 43 gamma (> 1)", 1.000001, 10.0, tunable=True),
+    ParameterSpec("rho", G.rho, "Eq. 43 rho (0 < rho < 1)", 1e-6, 0.999999, tunable=True),
+    ParameterSpec("k0", G.k0, "switching gain K0 (rad/s^2)", 0.0, 1e4, tunable=True),
+    ParameterSpec("kp", G.kp, "reaching gain k_p (1/s)", 0.0, 1e4, tunable=True),
+    ParameterSpec("kd", G.kd, "damping k_D (1/s)", 0.0, 1e4, tunable=True),
+    ParameterSpec("boundary_layer", G.boundary_layer, "sat(s/Phi) boundary layer Phi (rad/s)", 1e-6, 100.0,
+                  tunable=True),
+    ParameterSpec("epsilon", G.epsilon, "error below which sig(e)^rho turns linear (rad)", 1e-9, 1.0, tunable=True),
     ParameterSpec("smc_inertia_posture", list(DEFAULT.smc_inertia_posture),
                   "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
-    ParameterSpec("pid_kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10),
-    ParameterSpec("pid_ki", list(DEFAULT.pid.ki), "PID K_i (N m/(rad s))", 0.0, 1e5, length=10),
-    ParameterSpec("pid_kd", list(DEFAULT.pid.kd), "PID K_d (N m s/rad)", 0.0, 1e5, length=10),
+    ParameterSpec("pid_kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10, tunable=True),
+    ParameterSpec("pid_ki", list(DEFAULT.pid.ki), "PID K_i (N m/(rad s))", 0.0, 1e5, length=10, tunable=True),
+    ParameterSpec("pid_kd", list(DEFAULT.pid.kd), "PID K_d (N m s/rad)", 0.0, 1e5, length=10, tunable=True),
     ParameterSpec("pid_integral_limit", list(DEFAULT.pid.integral_limit), "PID integral clamp (N m)", 0.0, 1e5,
-                  length=10),
+                  length=10, tunable=True),
     ParameterSpec("max_state_age", 0.05, "state older than this (s) brakes the robot", 0.001, 10.0),
     ParameterSpec("max_reference_age", 0.05, "reference older than this (s) triggers the safe command", 0.001, 10.0),
     ParameterSpec("safe_mode", "hold", "on a stale reference: hold (stop, then PD to the pose) or brake"),
     ParameterSpec("enable_on_start", False, "arm the drives at start once inputs are trusted; false: every start "
                   "(a restart after a crash too) leaves them idle until ~/enable"),
     ParameterSpec("hold_kp", [0.0] * 4 + [800.0, 800.0, 500.0, 100.0, 100.0, 60.0], "hold stiffness (N m/rad)",
-                  0.0, 1e5, length=10),
+                  0.0, 1e5, length=10, tunable=True),
     ParameterSpec("hold_kd", [1.0] * 4 + [80.0, 80.0, 50.0, 10.0, 10.0, 6.0], "hold damping (N m s/rad)",
-                  0.0, 1e5, length=10),
+                  0.0, 1e5, length=10, tunable=True),
     ParameterSpec("wheel_stop_deceleration", 12.0, "wheel deceleration of every stop (rad/s^2; 1 m/s^2 at the rim)",
                   0.1, 1000.0),
     ParameterSpec("joint_stop_deceleration", 4.0, "arm joint deceleration of a hold's stop (rad/s^2)", 0.1, 1000.0),
@@ -222,6 +223,7 @@ class HybridControllerNode(Node):
         self.create_timer(1.0 / p["watchdog_rate"], self._watchdog)
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
         self._publish_tracking()
+        on_tunable_change(self, SPECS, self.params, self._retune)
         self._listener = listen(self._buses, self._on_frame, self._receive_failed)
         self.context.on_shutdown(self._listener.stop)
 
@@ -238,6 +240,19 @@ class HybridControllerNode(Node):
         if identified is not None:
             self.get_logger().info(f"feed-forward from identified parameters {p['identified_parameters']}")
         return build_controller(settings, combined, identified)
+
+    def _retune(self, changes: dict) -> None:
+        """New gains from ``ros2 param set``, checked as a whole, applied between two control cycles (the
+        cycle holds the same lock) and in place: the law keeps its state, a PID its integral's torque."""
+        p = {**self.params, **changes}
+        settings = ControllerSettings.from_parameters(p)      # ValueError: e.g. gamma <= 1 with the rest
+        if p["mode"] != "pid" and settings.sliding.boundary_layer < minimum_boundary_layer(settings.sliding, self.dt):
+            raise ValueError(f"boundary_layer {settings.sliding.boundary_layer} is below "
+                             f"{minimum_boundary_layer(settings.sliding, self.dt):.3f}, the least that does not "
+                             f"chatter at {1 / self.dt:.0f} Hz with these gains")
+        with self._lock:
+            retune(self.controller, settings)
+            self._hold_kp, self._hold_kd = np.array(p["hold_kp"]), np.array(p["hold_kd"])
 
     # -- inputs ------------------------------------------------------------------------------------------------
     def _on_reference(self, msg: JointTrajectory) -> None:

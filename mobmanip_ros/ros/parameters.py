@@ -1,5 +1,10 @@
 """Declare a node's parameters once, from a table, with descriptions and ranges.
 
+Parameters are read-only unless their row says ``tunable``; a node that has tunable ones registers
+``on_tunable_change``, which checks each requested value against its row (type, range, length, finite) and
+then hands the whole change to the node, which may refuse it with a reason (``ValueError``); the reply to
+``ros2 param set`` carries that reason, and it is logged.
+
 Each node lists ``ParameterSpec`` rows; ``declare`` registers them with
 descriptors (type, description, range) and returns the values as a plain
 dict. Defaults live in ``config/<node>.yaml``; the table's defaults only make
@@ -11,10 +16,11 @@ from __future__ import annotations
 
 import math
 from array import array
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -42,6 +48,7 @@ class ParameterSpec:
     high: float | None = None
     length: int | None = None        # required length of an array parameter
     array_of: type | None = None     # element type of an array parameter (for an empty default)
+    tunable: bool = False            # may change at run time (``on_tunable_change``); else read-only
 
     @property
     def is_list(self) -> bool:
@@ -60,7 +67,7 @@ class ParameterSpec:
         else:
             kind = _TYPES[type(self.default)]
         text = self.description + (f" ({self.length} values)" if self.length else "")
-        d = ParameterDescriptor(name=self.name, type=kind, description=text, read_only=True)
+        d = ParameterDescriptor(name=self.name, type=kind, description=text, read_only=not self.tunable)
         if self.low is not None and kind == ParameterType.PARAMETER_DOUBLE:
             d.floating_point_range = [FloatingPointRange(from_value=float(self.low), to_value=float(self.high))]
         elif self.low is not None and kind == ParameterType.PARAMETER_INTEGER:
@@ -149,3 +156,35 @@ CAN_SPECS = [REALTIME_SPEC,
     ParameterSpec("control_rate", 250.0, "control and feedback rate (Hz), for the bus-load check", 1.0, 2000.0),
 ]
 """Parameters every node on the CAN bus declares (same names everywhere, so one params file sets them)."""
+
+
+def on_tunable_change(node: Node, specs: list[ParameterSpec], values: dict[str, Any],
+                      apply: Callable[[dict[str, Any]], None]) -> None:
+    """Accept run-time changes of ``specs``' tunable parameters: checked per row, then ``apply(changes)``
+    (which raises ``ValueError`` to refuse); ``values`` (the node's ``declare`` dict) follows accepted ones."""
+    rows = {spec.name: spec for spec in specs}
+
+    def check(parameters: list[Parameter]) -> SetParametersResult:
+        changes: dict[str, Any] = {}
+        try:
+            for parameter in parameters:
+                spec = rows.get(parameter.name)
+                if spec is None:
+                    continue            # rclpy's own (use_sim_time): not ours to judge
+                if not spec.tunable:
+                    raise ValueError(f"{parameter.name} is set at start only")
+                value = list(parameter.value) if spec.is_list else parameter.value
+                if not spec.accepts(value):
+                    raise spec.rejection(node.get_name(), value)
+                changes[spec.name] = value
+            if changes:
+                apply(changes)
+        except ValueError as exc:
+            node.get_logger().warning(f"parameter change refused: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        values.update(changes)
+        if changes:
+            node.get_logger().info(f"parameters changed: {changes}")
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(check)

@@ -1,0 +1,67 @@
+"""Gains change at run time through the parameter services, as `ros2 param set` does it (issue 12, item 7):
+rclpy's own parameter client against the running controller. Accepted values reach the law in place;
+out-of-range, inconsistent, chattering or start-only values are refused with the reason."""
+from __future__ import annotations
+
+import time
+
+import pytest
+from harness import ReferenceFeed
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from test_faults import controller_graph, start_position, still
+
+
+def set_parameters(g, **values) -> list:
+    client = AsyncParameterClient(g.probe, "hybrid_controller")
+    assert client.wait_for_services(5.0)
+    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+    deadline = time.monotonic() + 5.0
+    while not future.done():
+        assert time.monotonic() < deadline, "no reply from the parameter service"
+        time.sleep(0.01)
+    return future.result().results
+
+
+@pytest.fixture
+def tracking():
+    with controller_graph() as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = ReferenceFeed(g, controller.names, still(start_position(fake)))
+        feed.play()
+        try:
+            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            yield g, controller
+        finally:
+            feed.close()
+
+
+def test_accepted_gains_reach_the_running_law(tracking) -> None:
+    g, controller = tracking
+    [k0, kp] = set_parameters(g, k0=12.0, kp=14.0)
+    assert k0.successful and kp.successful
+    assert (controller.controller.gains.k0, controller.controller.gains.kp) == (12.0, 14.0)
+    assert controller.get_parameter("k0").value == 12.0
+    hold = [0.0] * 4 + [700.0, 700.0, 450.0, 90.0, 90.0, 50.0]
+    assert set_parameters(g, hold_kp=hold)[0].successful
+    assert list(controller._hold_kp) == hold            # noqa: SLF001
+    time.sleep(0.5)
+    assert controller.mode == "active", controller.reason
+
+
+@pytest.mark.parametrize("values, reason", [
+    ({"k0": -1.0}, ""),                                        # rclpy's range check (the descriptor's)
+    ({"gamma": 1.0}, "gamma"),                                 # below the row's range (gamma > 1)
+    ({"boundary_layer": 0.001}, "chatter"),                    # in range, but too thin for the period
+    ({"hold_kp": [1.0, 2.0]}, "a list of 10"),                 # wrong length
+    ({"mode": "pid"}, ""),                                     # start-only: read-only
+])
+def test_refused_changes_say_why_and_leave_the_law_as_it_was(tracking, values, reason) -> None:
+    g, controller = tracking
+    gains = controller.controller.gains
+    [result] = set_parameters(g, **values)
+    assert not result.successful
+    assert reason in result.reason and result.reason, result.reason
+    assert controller.controller.gains == gains
+    [name] = values
+    assert controller.get_parameter(name).value != values[name]
