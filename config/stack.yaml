@@ -11,9 +11,12 @@
 /**:
   ros__parameters:
     can_interface: unix
-# Real-time scheduling (ros/realtime.py): SCHED_FIFO for every process on the control path, the fake
+# Real-time scheduling (ros/realtime.py): SCHED_FIFO for every process on the torque path, the fake
 # drives highest (on the robot they are the drives' own firmware), then the controller (ros2_control's
-# default, 50), the state nodes and the planner. Refused without CAP_SYS_NICE / an rtprio limit: a warning.
+# default, 50) and the state nodes. Refused without CAP_SYS_NICE / an rtprio limit: a warning. The planner
+# stays under the normal scheduler: it is the outer loop (a late step costs accuracy, not safety), and at
+# FIFO its start-up and catch-up bursts took whole cores for seconds, long enough for the kernel's RT
+# throttling to stall the drives past their watchdog (seen with two stacks on this 2-core machine).
 /**/fake_hardware:
   ros__parameters:
     realtime_priority: 60
@@ -29,4 +32,4 @@
     realtime_priority: 45
 /**/task_arbitration:
   ros__parameters:
-    realtime_priority: 40
+    realtime_priority: 0         # the outer loop: under the normal scheduler (see the comment above)

@@ -70,7 +70,7 @@ def wait_tracking(g: RosGraph, processes: NodeProcesses) -> None:
 
     def ready() -> bool:
         assert not processes.dead(), f"a node died: {processes.dead()}\n{log_tails(processes)}"
-        s = status_of(g, "hybrid_controller")
+        s = status_of(g, "hybrid_controller: control loop")
         if s is not None and diagnostics.value(s, "mode") == "fault" and not recovered:
             recovered.append(s.message)
             print(f"start-up fault, re-enabled once: {s.message[:120]}")
@@ -80,7 +80,7 @@ def wait_tracking(g: RosGraph, processes: NodeProcesses) -> None:
     try:
         g.wait_for(ready, 40.0, "the controller tracking")
     except AssertionError as e:
-        s = status_of(g, "hybrid_controller")
+        s = status_of(g, "hybrid_controller: control loop")
         seen = {topic: len(g.probe.messages[topic]) for topic in (DIAG, TRUTH_TCP, STATUS)}
         raise AssertionError(f"{e}; controller status {s.message if s else None!r}; messages seen {seen}\n"
                              f"{log_tails(processes)}") from None
@@ -115,8 +115,8 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
             if permitted():
                 wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[f"/**/{name}"]["ros__parameters"]
                           ["realtime_priority"] for name in processes.pids()}
-                assert {n: policies(pid) for n, pid in processes.pids().items()} == {
-                    n: {(os.SCHED_FIFO, priority)} for n, priority in wanted.items()}
+                expected = {n: {(os.SCHED_FIFO, p) if p else (os.SCHED_OTHER, 0)} for n, p in wanted.items()}
+                assert {n: policies(pid) for n, pid in processes.pids().items()} == expected
             goal = send_goal(g, [0.3, 0.1, -0.05])
 
             def reached() -> bool:
@@ -166,7 +166,7 @@ def test_a_killed_fake_hardware_is_reported_stale_and_nothing_unsafe_is_commande
             t0 = time.monotonic()
 
             def reported() -> bool:
-                controller = status_of(g, "hybrid_controller", t0 + 0.3)
+                controller = status_of(g, "hybrid_controller: control loop", t0 + 0.3)
                 arm = status_of(g, "arm_joint_state: CAN arm", t0 + 0.3)
                 wheels = status_of(g, "wheel_odometry: CAN wheels", t0 + 0.3)
                 return (controller is not None and diagnostics.value(controller, "mode") in ("brake", "fault")
