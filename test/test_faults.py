@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from mobmanip_ros.hardware.protocol import (
+    AXIS_ERROR_ESTOP_REQUESTED,
     AXIS_ERROR_WATCHDOG_TIMER_EXPIRED,
     AxisState,
     CanSimpleCodec,
@@ -92,7 +93,7 @@ def assert_holding_torques(g, efforts: np.ndarray, arm_dynamics, what: str) -> N
 def controller_status(g) -> DiagnosticArray | None:
     for _, arr in reversed(g.probe.messages[DIAG]):
         for s in arr.status:
-            if s.name == "hybrid_controller":
+            if s.name == "hybrid_controller: control loop":
                 return s
     return None
 
@@ -248,6 +249,31 @@ class FrameCounter:
     def close(self) -> None:
         self._notifier.stop()
         self.bus.shutdown()
+
+
+def test_estop_mid_motion_disarms_every_drive_and_it_stays_so_until_enabled(mecanum) -> None:
+    """~/estop while the platform drives: every drive gets ODrive's Estop frame before the reply and is
+    disarmed by it (its error says ESTOP_REQUESTED), however fresh the inputs stay; ~/enable re-arms."""
+    with controller_graph() as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = ReferenceFeed(g, controller.names, cruise(0.4, mecanum, fake.plant.state.q.copy()))
+        try:
+            feed.play()
+            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+            time.sleep(1.5)
+            assert np.linalg.norm(fake.plant.body_twist()[:2]) > 0.2, "the platform was not moving"
+            reply = g.probe.call(Trigger, "/hybrid_controller/estop", Trigger.Request())
+            assert reply.success, reply.message
+            # The frames went out before the reply; the drives act on them at their next period.
+            g.wait_for(lambda: all(not a.powered for a in fake._axes), 3 * controller.dt + 0.1, "every drive off")
+            assert all(a.error & AXIS_ERROR_ESTOP_REQUESTED for a in fake._axes)
+            time.sleep(1.0)                             # the reference and the feedback stay fresh
+            assert not any(a.powered for a in fake._axes)
+            assert "emergency stop" in controller.reason, controller.reason
+            assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
+            g.wait_for(lambda: controller.mode == "active", 3.0, "active after ~/enable")
+        finally:
+            feed.close()
 
 
 def test_a_started_controller_leaves_the_drives_idle_until_enabled() -> None:

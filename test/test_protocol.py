@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.feedback import FeedbackTracker
 from mobmanip_ros.hardware.protocol import (
     REJECT_REASONS,
@@ -17,6 +18,7 @@ from mobmanip_ros.hardware.protocol import (
     ClearErrorsRequest,
     ControllerModeRequest,
     EncoderEstimate,
+    EstopRequest,
     Heartbeat,
     IqFeedback,
     MessageId,
@@ -53,6 +55,27 @@ def test_clear_errors_and_input_vel_bytes_as_odrive_publishes_them() -> None:
     assert can_id == (2 << 5 | 0x18) and data == b"\x00"
     can_id, data = CODEC.encode_velocity(1, 1.25, -0.5)
     assert can_id == 0x02D and data == struct.pack("<ff", 1.25, -0.5)
+
+
+def test_estop_is_the_empty_0x002_message_and_a_drive_latches_it_until_clear_errors(robot_layout) -> None:
+    # ODrive's CAN Simple table: Estop is command 0x002 with no data; the axis then reports AxisError
+    # ESTOP_REQUESTED (0x4000 in firmware 0.5) and stays disarmed until Clear_Errors.
+    can_id, data = CODEC.encode_estop(5)
+    assert can_id == (5 << 5 | 0x02) and data == b""
+    assert CODEC.decode(can_id, data) == EstopRequest(5)
+    assert isinstance(CODEC.decode(can_id, b"\x00"), Rejected)
+    drives = robot_layout.drives
+    bus = DriveBusEmulator(drives[4:5], CODEC, watchdog_timeout=0.1, velocity_gain=1.0)
+    node = drives[4].node_id
+    bus.handle(*CODEC.encode_axis_state(node, AxisState.CLOSED_LOOP_CONTROL), now=0.0)
+    assert bus.axes[0].state == AxisState.CLOSED_LOOP_CONTROL
+    bus.handle(*CODEC.encode_estop(node), now=0.01)
+    assert bus.axes[0].state == AxisState.IDLE and bus.axes[0].error == 0x4000
+    bus.handle(*CODEC.encode_axis_state(node, AxisState.CLOSED_LOOP_CONTROL), now=0.02)
+    assert bus.axes[0].state == AxisState.IDLE and bus.refused_arming == 1, "no re-arm before Clear_Errors"
+    bus.handle(*CODEC.encode_clear_errors(node), now=0.03)
+    bus.handle(*CODEC.encode_axis_state(node, AxisState.CLOSED_LOOP_CONTROL), now=0.04)
+    assert bus.axes[0].state == AxisState.CLOSED_LOOP_CONTROL
 
 
 def test_float_signals_are_ieee754_little_endian() -> None:
@@ -102,8 +125,8 @@ def test_fuzzed_frames_never_raise(can_id, data, extended, remote) -> None:
     if isinstance(result, Rejected):
         assert result.reason in REJECT_REASONS
     else:
-        # ODrive's table: Clear_Errors is 1 byte, every other message here 8.
-        assert len(data) == (1 if (can_id & 0x1F) == MessageId.CLEAR_ERRORS else 8)
+        # ODrive's table: Clear_Errors is 1 byte, Estop none, every other message here 8.
+        assert len(data) == {MessageId.CLEAR_ERRORS: 1, MessageId.ESTOP: 0}.get(can_id & 0x1F, 8)
         assert not extended and not remote
         assert all(math.isfinite(v) for v in vars(result).values() if isinstance(v, float))
 

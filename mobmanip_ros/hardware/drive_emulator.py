@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from mobmanip_ros.hardware.drives import DriveSpec
 from mobmanip_ros.hardware.protocol import (
+    AXIS_ERROR_ESTOP_REQUESTED,
     AXIS_ERROR_WATCHDOG_TIMER_EXPIRED,
     AxisState,
     AxisStateRequest,
@@ -23,6 +24,7 @@ from mobmanip_ros.hardware.protocol import (
     ClearErrorsRequest,
     ControllerModeRequest,
     ControlMode,
+    EstopRequest,
     Rejected,
     TorqueCommand,
     VelocityCommand,
@@ -91,6 +93,8 @@ class DriveBusEmulator:
             axis.last_command = now
         elif isinstance(decoded, ClearErrorsRequest):
             axis.error = 0
+        elif isinstance(decoded, EstopRequest):
+            axis.disarm(AXIS_ERROR_ESTOP_REQUESTED)
         elif isinstance(decoded, AxisStateRequest):
             if decoded.state == AxisState.CLOSED_LOOP_CONTROL:
                 if axis.error:

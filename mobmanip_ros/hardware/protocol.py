@@ -27,6 +27,7 @@ NODE_ID_MAX = 0x3F
 
 class MessageId(IntEnum):
     HEARTBEAT = 0x001
+    ESTOP = 0x002
     SET_AXIS_STATE = 0x007
     GET_ENCODER_ESTIMATES = 0x009
     SET_CONTROLLER_MODE = 0x00B
@@ -55,6 +56,8 @@ class InputMode(IntEnum):
 
 AXIS_ERROR_WATCHDOG_TIMER_EXPIRED = 0x800
 """ODrive 0.5 AxisError bit: no command within the watchdog timeout."""
+AXIS_ERROR_ESTOP_REQUESTED = 0x4000
+"""ODrive 0.5 AxisError bit: an Estop message disarmed the axis."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,11 @@ class ClearErrorsRequest:
 
 
 @dataclass(frozen=True)
+class EstopRequest:
+    node_id: int
+
+
+@dataclass(frozen=True)
 class AxisStateRequest:
     node_id: int
     state: int
@@ -123,7 +131,7 @@ class Rejected:
 REJECT_REASONS = ("extended_id", "remote_frame", "unknown_message", "wrong_length", "non_finite", "unknown_node")
 
 Decoded = (EncoderEstimate | IqFeedback | Heartbeat | TorqueCommand | VelocityCommand | AxisStateRequest
-           | ControllerModeRequest | ClearErrorsRequest)
+           | ControllerModeRequest | ClearErrorsRequest | EstopRequest)
 _FLOAT_MESSAGES = {MessageId.GET_ENCODER_ESTIMATES: EncoderEstimate, MessageId.GET_IQ: IqFeedback,
                    MessageId.SET_INPUT_TORQUE: TorqueCommand, MessageId.SET_INPUT_VEL: VelocityCommand}
 
@@ -181,6 +189,9 @@ class CanSimpleCodec:
             raise ValueError(f"velocity command for node {node_id} is not finite: {velocity}, {torque_feedforward}")
         return self._encode_floats(node_id, MessageId.SET_INPUT_VEL, velocity, torque_feedforward)
 
+    def encode_estop(self, node_id: int) -> tuple[int, bytes]:
+        return self._encode(node_id, MessageId.ESTOP, {})
+
     def encode_clear_errors(self, node_id: int) -> tuple[int, bytes]:
         return self._encode(node_id, MessageId.CLEAR_ERRORS, {"Identify": 0})
 
@@ -235,5 +246,7 @@ class CanSimpleCodec:
                 return ControllerModeRequest(node_id, int(s["Control_Mode"]), int(s["Input_Mode"]))
             case MessageId.CLEAR_ERRORS:
                 return ClearErrorsRequest(node_id)
+            case MessageId.ESTOP:
+                return EstopRequest(node_id)
             case _:
                 return Rejected(can_id, "unknown_message")

@@ -172,9 +172,9 @@ class BagRecorder(Node):
         summary = f"recording {len(counts)} topics to {self.folder}"
         if rejected:
             summary += f"; not recording {len(rejected)} whose type is unknown here: {', '.join(sorted(rejected))}"
-        status = diagnostics.status("bag_recorder", level, self._error or summary, messages=sum(counts.values()),
-                                    files=len(self.writer.files) + 1, folder=str(self.folder),
-                                    rejected_topics=len(rejected))
+        status = diagnostics.status(f"{self.get_name()}: recording", level, self._error or summary,
+                                    messages=sum(counts.values()), files=len(self.writer.files) + 1,
+                                    folder=str(self.folder), rejected_topics=len(rejected))
         status.values += [KeyValue(key=f"rejected {topic}", value=why) for topic, why in sorted(rejected.items())]
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
 

@@ -79,7 +79,7 @@ SPECS = CAN_SPECS + [
                   0.0, 100.0),
 ]
 HOST_COMMANDS = (MessageId.SET_AXIS_STATE, MessageId.SET_CONTROLLER_MODE, MessageId.SET_INPUT_VEL,
-                 MessageId.SET_INPUT_TORQUE, MessageId.CLEAR_ERRORS)
+                 MessageId.SET_INPUT_TORQUE, MessageId.CLEAR_ERRORS, MessageId.ESTOP)
 """What a drive listens to: the other drives' feedback is filtered out by the bus."""
 MAX_CATCH_UP = 0.2
 """s: a longer stall of the executor is not integrated in one go (the plant would jump). Shorter ones are, in
@@ -287,7 +287,7 @@ class FakeHardware(Node):
             if loop.missing:
                 level, message = diagnostics.WARN, f"{message}; {loop.summary()}"
             status = diagnostics.status(
-                "fake_hardware: plant", level, message, sim_time=f"{self.plant.state.time:.3f}",
+                f"{self.get_name()}: plant", level, message, sim_time=f"{self.plant.state.time:.3f}",
                 slip_active=slipping, slip=" ".join(f"{x:.3f}" for x in self._slip_now),
                 feedback_enabled=self._feedback_enabled, drives_powered=sum(a.powered for a in self._axes),
                 **loop.values())

@@ -28,10 +28,11 @@ Modes, and what the motors get in each (every change starts from the measured st
 
 Leaving brake re-arms only after ``rearm_periods`` consecutive periods of trusted inputs (a flickering
 feedback cannot toggle the drives), with at most one axis-state request per drive and period.
-``~/stop`` latches brake; a fault latches itself; so does every start unless ``enable_on_start`` (false by
-default, so a controller restarted after a crash leaves the drives idle; the simulation sets it true);
-``~/enable`` is the only way out: it sends
-Clear_Errors to every drive, then the controller re-arms as above. /hybrid_controller/tracking
+``~/estop`` sends ODrive's Estop frame to every drive (each disarms at once, its error latched in the
+drive until Clear_Errors) and latches brake; ``~/stop`` latches brake; a fault latches itself; so does
+every start unless ``enable_on_start`` (false by default, so a controller restarted after a crash leaves
+the drives idle; the simulation sets it true). ``~/enable`` is the only way out: it sends Clear_Errors to
+every drive, then the controller re-arms as above. /hybrid_controller/tracking
 (std_msgs/Bool, latched) says whether the law tracks the reference, so the planner holds its reference
 at the measured pose otherwise. The node brakes every drive when it shuts down.
 """
@@ -132,6 +133,7 @@ STOP_SETTLE = 0.2
 ARMING_GRACE_HEARTBEATS = 2.5
 """A drive's heartbeat this many heartbeat periods after it was armed must say CLOSED_LOOP_CONTROL."""
 STOP_REASON = "stopped by ~/stop; call ~/enable to resume"
+ESTOP_REASON = "emergency stop (~/estop): every drive disarmed by Estop; call ~/enable to clear and re-arm"
 START_REASON = "not enabled since start (enable_on_start false); call ~/enable to arm the drives"
 REARM_GAP_FACTOR = 2.0
 """A gap between samples over this many max_state_age restarts the re-arming count (a loaded machine's
@@ -218,6 +220,7 @@ class HybridControllerNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self._on_reference, REFERENCE_QOS)
         self.create_service(Trigger, "~/stop", self._on_stop)
+        self.create_service(Trigger, "~/estop", self._on_estop)
         self.create_service(Trigger, "~/enable", self._on_enable)
         self._last_cycle = time.monotonic()
         self.create_timer(1.0 / p["watchdog_rate"], self._watchdog)
@@ -283,6 +286,24 @@ class HybridControllerNode(Node):
             self._latch = STOP_REASON
             self._cycle_locked(scheduled=False)    # the safe command goes out before the reply
             response.success, response.message = True, f"{self.mode}: {self.reason}"
+        return response
+
+    def _on_estop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Emergency stop: ODrive's Estop frame to every drive before the reply (each disarms at once with
+        ESTOP_REQUESTED, latched in the drive until Clear_Errors), and brake latched here until ~/enable."""
+        with self._lock:
+            self._send_failed = ""
+            self._send({bus: [self._codec.encode_estop(d.node_id) for d in self._drives if d.bus == bus]
+                        for bus in self._buses})
+            failed = self._send_failed
+            for bus in self._armed:
+                self._armed[bus], self._armed_at[bus] = False, float("inf")
+            self._stop = None
+            self._latch = ESTOP_REASON
+            self._cycle_locked(scheduled=False)
+            response.success = not failed
+            response.message = failed or f"{self.mode}: {self.reason}"
+        self.get_logger().error(f"emergency stop: {response.message}")
         return response
 
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -485,6 +506,8 @@ class HybridControllerNode(Node):
         self._trusted_stamp = stamp
 
     def _wanted_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
+        if self._latch == ESTOP_REASON:     # the drives' ESTOP_REQUESTED errors are its effect, not a new fault
+            return BRAKE, self._latch
         if self._drive_faults:
             return FAULT, "; ".join(self._drive_faults.values()) + "; call ~/enable to clear and re-arm"
         if self._latch:
@@ -589,7 +612,7 @@ class HybridControllerNode(Node):
             if loop.missing and self.mode in ARMED_MODES:
                 level, message = max(level, diagnostics.WARN), f"{message}; {loop.summary()}"
             statuses = [diagnostics.status(
-                "hybrid_controller", level, message, mode=self.mode, law=self.params["mode"],
+                f"{self.get_name()}: control loop", level, message, mode=self.mode, law=self.params["mode"],
                 saturated=self._saturated, latched=self._latch or "", callback_errors=self.callback_errors,
                 drive_faults=";".join(self._drive_faults.values()),
                 reference_limited_periods=self._limited_periods,
@@ -602,7 +625,7 @@ class HybridControllerNode(Node):
                 for d, (joint, state, error, _stamp) in zip(drives, tracker.axis_status(), strict=True):
                     fault = self._drive_faults.get(joint)
                     statuses.append(diagnostics.status(
-                        f"hybrid_controller: drive {joint}", diagnostics.ERROR if fault else diagnostics.OK,
+                        f"{self.get_name()}: drive {joint}", diagnostics.ERROR if fault else diagnostics.OK,
                         fault or "ok", hardware_id=f"{self._channels[bus]}:{d.node_id}", axis_state=state,
                         axis_error=f"0x{error:x}", armed=self._armed[bus]))
             self._publish_tracking()        # under the lock: a mode change cannot be overwritten by an old one

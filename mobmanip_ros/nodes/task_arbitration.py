@@ -204,6 +204,7 @@ class TaskArbitration(Node):
         self._ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, 10)
         self._tcp_pub = self.create_publisher(PoseStamped, topics.TCP_POSE, 10)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.STATUS, 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(PoseStamped, topics.GOAL, self._guarded(topics.GOAL, self._on_goal), 10)
         self.create_subscription(PoseStamped, topics.BASE_GOAL, self._guarded(topics.BASE_GOAL, self._on_base_goal),
                                  10)
@@ -447,8 +448,9 @@ class TaskArbitration(Node):
         goal = self.planner.goal
         tracking = ("not required" if not self.params["controller_tracking_topic"]
                     else "no" if self._not_tracking() else "yes")
-        self._status_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
-            "task_arbitration", max(levels), "; ".join([text for _, text in conditions] + [self._last_event]),
+        message = "; ".join([text for _, text in conditions] + [self._last_event])
+        status = diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
+            f"{self.get_name()}: planner", max(levels), message,
             state=s.state, psi=f"{s.psi:.3f}", priority=s.priority,
             mu=f"{s.mu:.2f}", tcp_error=f"{s.tcp_error:.5f}", orientation_error=f"{s.orientation_error:.4f}",
             base_error=f"{s.base_error:.4f}", tcp_distance=f"{s.tcp_distance:.4f}",
@@ -462,7 +464,9 @@ class TaskArbitration(Node):
             pending_platform_goal="none" if self._pending_base is None else " ".join(
                 f"{x:.4f}" for x in self._pending_base),
             goal="none" if goal is None else " ".join(f"{x:.4f}" for x in goal.position),
-            **report.values())))
+            **report.values()))
+        self._status_pub.publish(status)            # the planner's own topic, for whoever drives goals
+        self._diagnostics_pub.publish(status)       # and the robot's health, for the aggregator
 
 
 def main(args: list[str] | None = None) -> None:

@@ -11,7 +11,7 @@ config/sim.yaml's softened gains, at 250 Hz the package's (the paper's §5) gain
   and the late share of the fake drives' own periods ("drives %": where lateness starts);
 - CAN arm encoder frame -> torque frame on the bus, and frame -> /joint_states and /odom in another
   process (the probe's receive time against the message's stamp, the frame's time): median, p99, max. With
-  ``processes`` the probe runs at the priority of the topics' consumer on the robot (task_arbitration's);
+  ``processes`` the probe runs at a real-time consumer's priority, below the stack's;
   under the normal scheduler beside five FIFO processes it would measure its own wait for a core;
 - CPU (% of one core over the measured window) and RSS per process;
 - the hold: the largest arm joint error (measured vs reference) over the hold's last second;
@@ -52,7 +52,8 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 PAPER_RATE = 250.0
 MODES = ("one-process", "processes", "processes-normal")
 CONSUMER_PRIORITY = 40
-"""The probe's SCHED_FIFO priority with ``processes``: task_arbitration's in config/stack.yaml."""
+"""The probe's SCHED_FIFO priority with ``processes``: that of a real-time consumer of the topics, below
+the stack's own (config/stack.yaml)."""
 START_TIMEOUT = 20.0
 """s for the controller to track; a case whose controller never does is reported with its last reason."""
 
@@ -166,7 +167,7 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
 
         def controller_status():
             return next((s for _, arr in reversed(g.probe.messages["/diagnostics"][-20:]) for s in arr.status
-                         if s.name == "hybrid_controller"), None)
+                         if s.name == "hybrid_controller: control loop"), None)
 
         try:
             g.wait_for(lambda: (s := controller_status()) is not None and diagnostics.value(s, "mode") == "active"
@@ -250,7 +251,7 @@ def loop_statistics(g: RosGraph, since: float, result: CaseResult) -> None:
         for s in arr.status if t >= since else ():
             if diagnostics.value(s, "cycles") is None:
                 continue
-            if s.name == "hybrid_controller":
+            if s.name == "hybrid_controller: control loop":
                 result.cycles += int(diagnostics.value(s, "cycles"))
                 result.late_cycles += int(diagnostics.value(s, "late_cycles"))
                 rates.append(float(diagnostics.value(s, "achieved_rate_hz")))

@@ -79,7 +79,7 @@ class MissionView:
             raise NodeDied(", ".join(f"{d.name} (exit code {d.returncode})" for d in dead))
         arr = self.g.probe.latest("/diagnostics")
         for status in arr.status if arr is not None else ():
-            if status.name == "hybrid_controller" and diagnostics.value(status, "mode") == "fault":
+            if status.name == "hybrid_controller: control loop" and diagnostics.value(status, "mode") == "fault":
                 raise ControllerFault(status.message)
 
     def arbitration_state(self) -> str | None:

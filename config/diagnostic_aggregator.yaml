@@ -1,0 +1,31 @@
+# diagnostic_aggregator's analyzers for this stack (ros2 run diagnostic_aggregator aggregator_node
+# --ros-args --params-file .../diagnostic_aggregator.yaml): every status the nodes publish on /diagnostics
+# is named "<node>: <task>", as diagnostic_updater names them, and falls in exactly one group below
+# (test/test_diagnostics_names.py runs the stack and checks it).
+analyzers:
+  ros__parameters:
+    path: MobileManipulator
+    controller:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Controller
+      startswith: ["hybrid_controller: control loop"]
+    drives:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Drives
+      contains: [": drive "]
+    state:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: State
+      startswith: ["wheel_odometry: ", "arm_joint_state: "]
+    planner:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Planner
+      startswith: ["task_arbitration: "]
+    recording:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Recording
+      startswith: ["bag_recorder: "]
+    simulation:
+      type: diagnostic_aggregator/GenericAnalyzer
+      path: Simulation
+      startswith: ["fake_hardware: "]
