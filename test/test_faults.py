@@ -9,6 +9,7 @@ lacks (1.5 kg at the flange) and the PD's correction of it.
 """
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -203,16 +204,27 @@ def stopping_distance(g, t_cut: float) -> float:
     return float(np.linalg.norm(poses[-1][1] - poses[0][1]))
 
 
+@contextlib.contextmanager
+def cruising(g, mecanum, seconds: float):
+    """The controller tracking a 0.4 m/s forward cruise for ``seconds`` before the body runs; the feed
+    goes on until the block ends."""
+    fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+    feed = ReferenceFeed(g, controller.names, cruise(0.4, mecanum, fake.plant.state.q.copy()))
+    try:
+        feed.play()
+        g.wait_for(lambda: controller.mode == "active", 5.0, "active")
+        time.sleep(seconds)
+        yield
+    finally:
+        feed.close()
+
+
 @pytest.mark.parametrize("how", ["feedback_cut", "stop_service"])
 def test_the_safe_state_stops_the_platform_under_torque(how, mecanum) -> None:
     with controller_graph() as g:
         record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        feed = ReferenceFeed(g, controller.names, cruise(0.4, mecanum, fake.plant.state.q.copy()))
-        try:
-            feed.play()
-            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
-            time.sleep(3.0)
+        with cruising(g, mecanum, 3.0):
             speed = float(np.linalg.norm(fake.plant.body_twist()[:2]))
             assert speed == pytest.approx(0.4, abs=0.05)
             t_cut = time.monotonic()
@@ -229,8 +241,6 @@ def test_the_safe_state_stops_the_platform_under_torque(how, mecanum) -> None:
             bound = 1.5 * (speed**2 / (2 * rim) + speed * (controller.params["max_state_age"] + 0.02))
             print(f"{how}: stopped from {speed:.3f} m/s in {distance:.3f} m (bound {bound:.3f} m)")
             assert distance < bound
-        finally:
-            feed.close()
 
 
 class FrameCounter:
@@ -256,11 +266,7 @@ def test_estop_mid_motion_disarms_every_drive_and_it_stays_so_until_enabled(meca
     disarmed by it (its error says ESTOP_REQUESTED), however fresh the inputs stay; ~/enable re-arms."""
     with controller_graph() as g:
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        feed = ReferenceFeed(g, controller.names, cruise(0.4, mecanum, fake.plant.state.q.copy()))
-        try:
-            feed.play()
-            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
-            time.sleep(1.5)
+        with cruising(g, mecanum, 1.5):
             assert np.linalg.norm(fake.plant.body_twist()[:2]) > 0.2, "the platform was not moving"
             reply = g.probe.call(Trigger, "/hybrid_controller/estop", Trigger.Request())
             assert reply.success, reply.message
@@ -272,8 +278,6 @@ def test_estop_mid_motion_disarms_every_drive_and_it_stays_so_until_enabled(meca
             assert "emergency stop" in controller.reason, controller.reason
             assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
             g.wait_for(lambda: controller.mode == "active", 3.0, "active after ~/enable")
-        finally:
-            feed.close()
 
 
 def test_a_started_controller_leaves_the_drives_idle_until_enabled() -> None:

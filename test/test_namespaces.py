@@ -12,6 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics, topics
@@ -55,7 +56,15 @@ def test_two_namespaced_stacks_on_one_domain_do_not_hear_each_other(tmp_path) ->
             def ready() -> bool:
                 assert not p1.dead() and not p2.dead(), (p1.dead(), p2.dead())
                 return all(tracking.get(ns) for ns in ROBOTS) and all(truth(ns) is not None for ns in ROBOTS)
-            g.wait_for(ready, 60.0, "both robots tracking")
+            try:
+                g.wait_for(ready, 20.0, "both robots tracking")
+            except AssertionError:
+                # A stall of this VM at start-up trips a drive's watchdog and latches a fault (test_stack_processes
+                # says more): recover as an operator would, once, and say so.
+                for ns in ROBOTS:
+                    reply = g.probe.call(Trigger, f"{ns}/hybrid_controller/enable", Trigger.Request())
+                    print(f"{ns} not tracking after 20 s; ~/enable: {reply.message}")
+                g.wait_for(ready, 40.0, "both robots tracking after ~/enable")
             start = {ns: truth(ns) for ns in ROBOTS}
             pose = conversions.se3_from_pose(g.probe.latest(topics.resolved(topics.GROUND_TRUTH_TCP, "/r1")).pose)
             goal = start["/r1"] + np.array([0.0, 0.15, -0.1])
