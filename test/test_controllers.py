@@ -186,3 +186,16 @@ def test_retune_swaps_the_sliding_gains_and_refuses_another_law(combined) -> Non
     assert controller.gains == softer.sliding
     with pytest.raises(ValueError, match="cannot retune"):
         retune(controller, replace(settings, mode="pid"))
+
+
+def test_a_retune_that_would_drop_a_held_integral_torque_is_refused_and_changes_nothing() -> None:
+    pid = PidController(np.full(10, 2.0), np.full(10, 1.0), np.full(10, 0.5), np.full(10, 3.0))
+    state = ActuatorState(np.full(10, 0.1), np.zeros(10))
+    ref = ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10))
+    for _ in range(20):
+        before = pid.compute(state, ref, 0.1).torque
+    ki = np.full(10, 1.0)
+    ki[4] = 0.0
+    with pytest.raises(ValueError, match=r"K_i 0 on actuator\(s\) \[4\]"):
+        pid.retune(np.full(10, 2.0), ki, np.full(10, 0.5), np.full(10, 3.0))
+    np.testing.assert_allclose(pid.compute(state, ref, 0.0).torque, before)

@@ -276,6 +276,8 @@ def test_estop_mid_motion_disarms_every_drive_and_it_stays_so_until_enabled(meca
             time.sleep(1.0)                             # the reference and the feedback stay fresh
             assert not any(a.powered for a in fake._axes)
             assert "emergency stop" in controller.reason, controller.reason
+            g.probe.call(Trigger, "/hybrid_controller/stop", Trigger.Request())
+            assert "emergency stop" in controller.reason, "a stop must not hide the emergency stop"
             assert g.probe.call(Trigger, "/hybrid_controller/enable", Trigger.Request()).success
             g.wait_for(lambda: controller.mode == "active", 3.0, "active after ~/enable")
 

@@ -348,6 +348,17 @@ def test_a_scan_while_a_node_is_still_starting_does_not_take_it_for_dead(channel
     assert sorted(os.listdir(channel)) == sorted(f"{b._id}{s}" for b in (first, second) for s in (".filters", ".sock"))
 
 
+def test_a_staging_socket_left_by_a_killed_node_is_removed_a_young_one_kept(channel: str, buses: list) -> None:
+    first = opened(buses, channel)
+    old, young = Path(channel, ".4242-0badc0de.binding"), Path(channel, ".4243-0badc0de.binding")
+    old.write_text("")
+    young.write_text("")
+    os.utime(old, (time.time() - 60, time.time() - 60))
+    opened(buses, channel)                     # a newcomer: the others rescan the directory at their next send
+    first.send(can.Message(arbitration_id=0x21))
+    assert not old.exists() and young.exists()
+
+
 def test_shutdown_removes_own_files_and_peers_see_it_leave(channel: str, buses: list) -> None:
     staying, leaving = opened(buses, channel), UnixCanBus(channel)
     staying.send(can.Message(arbitration_id=0x21))

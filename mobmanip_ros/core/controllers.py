@@ -142,11 +142,15 @@ class PidController:
     def retune(self, kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
                integral_limit: NDArray[np.float64]) -> None:
         """New gains, bumpless: the integral is rescaled so that K_i times it (the torque it holds, e.g. a
-        payload's) is the same before and after, clamped to the new limit."""
-        held = self.ki * self._integral
+        payload's) is the same before and after, clamped to the new limit. ``ValueError`` for a K_i of 0 where
+        the integral holds a torque: that torque would drop in one period."""
+        held = np.clip(self.ki * self._integral, -integral_limit, integral_limit)
+        dropped = (ki <= 0) & (np.abs(held) > 1e-9)
+        if dropped.any():
+            raise ValueError(f"K_i 0 on actuator(s) {np.flatnonzero(dropped).tolist()} would drop the "
+                             f"{np.abs(held[dropped]).max():.3g} N m their integral holds at once")
         self.kp, self.ki, self.kd, self.integral_limit = kp, ki, kd, integral_limit
-        held = np.clip(held, -integral_limit, integral_limit)
-        self._integral = np.where(ki > 0, held / np.maximum(ki, 1e-12), 0.0)
+        self._integral = np.divide(held, ki, out=np.zeros_like(held), where=ki > 0)
 
 
 def saturate(torque: NDArray[np.float64], limits: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:

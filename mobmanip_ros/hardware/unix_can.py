@@ -51,6 +51,8 @@ INSTANCE_ID = re.compile(r"\d+-[0-9a-f]{8}")
 """``<pid>-<random>``: the name of an instance's files."""
 CHANNEL_NAME = re.compile(r"[A-Za-z0-9_.-]+")
 MAX_SOCKET_PATH = 107
+STAGING_LIFETIME = 10.0
+"""s after which a staging socket left in a channel directory is taken for a killed instance's."""
 """bytes of an AF_UNIX path (108 with its terminating NUL)."""
 FRAME = struct.Struct("<QdIBBB")
 """Per frame: per connection sequence number, send time, arbitration id, flags, dlc, data length; then the data."""
@@ -296,10 +298,19 @@ class UnixCanBus(can.BusABC):
             if peer is not None:
                 peer.filters = self._read_filters(peer_id)
         for name in names:   # files left by an instance whose socket is gone (killed while writing them)
-            owner = name.split(".", 1)[0]
+            owner = name.lstrip(".").split(".", 1)[0]
             if (not name.endswith(SOCKET_SUFFIX) and INSTANCE_ID.fullmatch(owner) and owner not in present
-                    and not (self.directory / (owner + SOCKET_SUFFIX)).exists()):
+                    and not (self.directory / (owner + SOCKET_SUFFIX)).exists()
+                    and not (name.startswith(".") and self._young(name))):
                 (self.directory / name).unlink(missing_ok=True)
+
+    def _young(self, name: str) -> bool:
+        """A staging socket (".<id>.binding") of an instance that may still be starting: it lives for
+        microseconds between bind and rename, so one older than STAGING_LIFETIME was left by a killed one."""
+        try:
+            return time.time() - os.stat(self.directory / name).st_mtime < STAGING_LIFETIME
+        except FileNotFoundError:
+            return True
 
     def _connect(self, peer_id: str) -> _Peer | None:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)

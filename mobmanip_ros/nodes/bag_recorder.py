@@ -132,7 +132,7 @@ class BagRecorder(Node):
             try:
                 msg_type = message_class(type_name)
                 with self._lock:
-                    hashes = {str(i.topic_type_hash) for i in infos}
+                    hashes = {str(i.topic_type_hash) for i in infos} - {"INVALID"}    # rclpy's "not known"
                     self.writer.add_topic(name, type_name, offered_qos_profiles(infos),
                                           rihs01=hashes.pop() if len(hashes) == 1 else None)
             except (ValueError, OSError) as exc:       # UnknownMessageType, or no readable schema

@@ -177,7 +177,7 @@ class HybridControllerNode(Node):
         self._stop_deceleration = np.concatenate([np.full(4, p["wheel_stop_deceleration"]),
                                                   np.full(6, p["joint_stop_deceleration"])])
         self._hold_kp, self._hold_kd = np.array(p["hold_kp"]), np.array(p["hold_kd"])
-        self._reference: tuple[ActuatorReference, float] | None = None
+        self._reference: tuple[ActuatorReference, float, float] | None = None   # (reference, stamp, arrival)
         self._codec = CanSimpleCodec()
         self._drives = layout.drives
         self._channels = {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]}
@@ -272,18 +272,23 @@ class HybridControllerNode(Node):
             stamp = conversions.seconds_from_stamp(msg.header.stamp)
             if stamp <= 0:
                 raise ValueError("no header stamp (it is what the reference's age is taken from)")
-            ahead = stamp - time.time()
+            ahead = stamp - self._ros_now()
             if ahead > self.params["max_reference_age"]:
                 raise ValueError(f"stamped {ahead:.3f} s in the future: the planner's clock and this one disagree")
         except (ValueError, TypeError) as exc:
             self.get_logger().warning(f"reference ignored: {exc}", throttle_duration_sec=1.0)
             return
         with self._lock:
-            self._reference = (ActuatorReference(*arrays), stamp)
+            self._reference = (ActuatorReference(*arrays), stamp, time.monotonic())
+
+    def _ros_now(self) -> float:
+        """s on the node's clock, the one the planner stamps its references with (ROS time under use_sim_time)."""
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
-            self._latch = STOP_REASON
+            if self._latch != ESTOP_REASON:       # a stop does not hide an emergency stop
+                self._latch = STOP_REASON
             self._cycle_locked(scheduled=False)    # the safe command goes out before the reply
             response.success, response.message = True, f"{self.mode}: {self.reason}"
         return response
@@ -292,17 +297,20 @@ class HybridControllerNode(Node):
         """Emergency stop: ODrive's Estop frame to every drive before the reply (each disarms at once with
         ESTOP_REQUESTED, latched in the drive until Clear_Errors), and brake latched here until ~/enable."""
         with self._lock:
-            self._send_failed = ""
-            self._send({bus: [self._codec.encode_estop(d.node_id) for d in self._drives if d.bus == bus]
-                        for bus in self._buses})
-            failed = self._send_failed
-            for bus in self._armed:
-                self._armed[bus], self._armed_at[bus] = False, float("inf")
-            self._stop = None
+            failed = []
+            for bus in self._buses:
+                self._send_failed = ""
+                self._send({bus: [self._codec.encode_estop(d.node_id) for d in self._drives if d.bus == bus]})
+                if self._send_failed:        # its drives may still run: left armed, so the brake below acts
+                    failed.append(self._send_failed)
+                else:
+                    self._armed[bus], self._armed_at[bus] = False, float("inf")
+            if not failed:
+                self._stop = None
             self._latch = ESTOP_REASON
             self._cycle_locked(scheduled=False)
             response.success = not failed
-            response.message = failed or f"{self.mode}: {self.reason}"
+            response.message = "; ".join(failed) or f"{self.mode}: {self.reason}"
         self.get_logger().error(f"emergency stop: {response.message}")
         return response
 
@@ -533,8 +541,10 @@ class HybridControllerNode(Node):
         actuators = self._measured(now_wall)
         if actuators is not None:
             self._last_state = actuators
-        reference_fresh = (self._reference is not None
-                           and now_wall - self._reference[1] <= self.params["max_reference_age"])
+        # Fresh by its stamp and by its arrival: a wall-clock step cannot keep an old reference fresh.
+        age_limit = self.params["max_reference_age"]
+        reference_fresh = (self._reference is not None and self._ros_now() - self._reference[1] <= age_limit
+                           and now - self._reference[2] <= age_limit)
         self._failed_send_periods = self._failed_send_periods + 1 if self._send_failed else 0
         self._send_failed = ""
         self._check_drives(now_wall)

@@ -239,7 +239,7 @@ class BagWriter:
 
     def close(self) -> Path:
         """Finish the open file and write metadata.yaml; returns the folder."""
-        if self._file is not None:
+        if self._file is not None and not self._file.stream.closed:    # closed: a split that failed already
             try:
                 self._close_file()
             except OSError as exc:
