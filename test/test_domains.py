@@ -1,10 +1,15 @@
-"""Domain reservation: two sessions on one machine never share a ROS domain; a killed one leaks nothing."""
+"""Domain reservation: two sessions on one machine never share a ROS domain; a killed one leaks nothing.
+A graph changes nothing in the process's environment."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
+import pytest
+
 from mobmanip_ros.ros.domains import DomainReservation
+from mobmanip_ros.ros.graph import RosGraph
 
 HOLD = """
 import sys, time
@@ -47,3 +52,16 @@ def test_another_process_holds_its_domain_until_it_is_killed() -> None:
     finally:
         for r in taken:
             r.release()
+
+
+@pytest.mark.parametrize("before", [None, "SUBNET"])
+def test_a_graph_leaves_the_process_environment_as_it_found_it(monkeypatch, before) -> None:
+    """Its own context gets loopback discovery; the variable is back as it was once the graph is up."""
+    if before is None:
+        monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+    else:
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", before)
+    with RosGraph([]) as g:
+        assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == before
+        assert g.probe.get_name() == "probe"
+    assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == before

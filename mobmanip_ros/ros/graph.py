@@ -29,6 +29,7 @@ GIL_SWITCH_INTERVAL = 2e-4
 """s. CPython hands the GIL to a waiting thread after 5 ms by default; with the CAN notifier threads and the
 executor in one process that alone adds milliseconds to the feedback-to-torque path (measured: 9.4 -> 7.1 ms)."""
 _channels = itertools.count()
+DISCOVERY_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 
 
 def unique_channels() -> dict[str, str]:
@@ -104,19 +105,22 @@ class RosGraph:
         # freeze what exists, so later collections only scan what the graph itself allocates.
         gc.collect()
         gc.freeze()
-        # A graph is a simulation on this machine: its discovery stays on loopback (set when a graph starts,
-        # never at import, so importing the package on a robot changes nothing).
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        # A graph is a simulation on this machine: its discovery stays on loopback. The variable is what rcl and
+        # the middleware read while the context and its participant are made; it is put back as it was once
+        # the graph's nodes exist, so the process's environment (and anything else in it) is unchanged.
+        self._discovery_range = os.environ.get(DISCOVERY_RANGE)
+        os.environ[DISCOVERY_RANGE] = "LOCALHOST"
         if self.domain_id is None:
             self.domain_id = self._domain.acquire()
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.executor = SingleThreadedExecutor(context=self.context)
         try:
+            rclpy.init(context=self.context, domain_id=self.domain_id)
+            self.executor = SingleThreadedExecutor(context=self.context)
             for factory in self._factories:
                 node = factory(context=self.context, parameter_overrides=self.overrides_for(factory.NODE_NAME))
                 self.nodes[node.get_name()] = node
         except Exception:
+            self._restore_discovery_range()
             self.__exit__(None, None, None)
             raise
         self.probe = Probe(self.context)
@@ -124,7 +128,14 @@ class RosGraph:
             self.executor.add_node(node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+        self._restore_discovery_range()
         return self
+
+    def _restore_discovery_range(self) -> None:
+        if self._discovery_range is None:
+            os.environ.pop(DISCOVERY_RANGE, None)
+        else:
+            os.environ[DISCOVERY_RANGE] = self._discovery_range
 
     def overrides_for(self, name: str) -> list[Parameter]:
         values = {**self._params, **self._per_node.get(name, {})}
