@@ -15,8 +15,14 @@
       k0: 35.0
       kp: 39.0
       kd: 0.1
-      boundary_layer: 0.5        # rad/s; >= K0 dt / (1 - kp dt) = 0.167 at 250 Hz
+      boundary_layer: 1.0        # rad/s (not the paper's: it writes sign(s)); >= K0 dt / (1 - kp dt) = 0.167
+                                 # at 250 Hz, and wide enough that a cycle 3 periods late keeps (K0/Phi + kp) dt < 1
       epsilon: 0.001             # rad
+      # Beyond the paper: the conditional integral of s (core/sliding_mode.py). Without it the layer holds the
+      # payload the model lacks only with a standing error (4.4 mrad on wrist_1 at Phi = 1.0, 2.7 at 0.5).
+      # k_I = 300 1/s^2 is overdamped (zeta = 2.1) against (K0/Phi + kp) = 74 1/s.
+      integral_gain: 300.0       # 1/s^2
+      integral_limit: 50.0       # rad/s^2 (the fake's 1.5 kg payload needs up to 22 on wrist_1)
     max_state_age: 0.05          # s
     max_reference_age: 0.05      # s
     safe_mode: hold              # hold | brake

@@ -6,6 +6,7 @@ import pytest
 
 from mobmanip_ros.core.sliding_mode import (
     SlidingModeGains,
+    SurfaceIntegral,
     minimum_boundary_layer,
     sig,
     sliding_mode_acceleration,
@@ -92,3 +93,57 @@ def test_acceleration_is_eq44_written_out(rng) -> None:
     np.testing.assert_allclose(s_out, s, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(s_out, sliding_surface(e, e_dot, g), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(a, expected, rtol=1e-12, atol=1e-10)
+
+
+def hold_against(disturbance: float, gains: SlidingModeGains, dt: float = 0.004, t_end: float = 4.0
+                 ) -> tuple[float, float, SurfaceIntegral]:
+    """A double integrator pushed by a constant ``disturbance`` (rad/s^2, a payload the model lacks), held at
+    e = 0 by the law with its surface integral (on when ``gains.integral_gain`` > 0): (final e, final s, the
+    integral), integrated finely between the law's zero-order-hold samples."""
+    e, v, integral = np.array([0.0]), np.array([0.0]), SurfaceIntegral(1)
+    for _ in range(round(t_end / dt)):
+        a, s = sliding_mode_acceleration(e, v, gains)
+        if gains.integral_gain > 0:
+            a = a - integral.acceleration(s, gains, dt)
+        for _ in range(10):
+            v = v + (a + disturbance) * dt / 10
+            e = e + v * dt / 10
+    return float(e[0]), float(sliding_surface(e, v, gains)[0]), integral
+
+
+def test_without_the_integral_a_constant_disturbance_leaves_the_layers_standing_surface() -> None:
+    # Inside the layer at rest: 0 = -(K0/Phi + kp) s + d, so s = d / (K0/Phi + kp) and e solves s(e) = that.
+    gains, d = SlidingModeGains(boundary_layer=1.0), 5.0
+    e, s, _ = hold_against(d, gains)
+    assert s == pytest.approx(d / (gains.k0 / gains.boundary_layer + gains.kp), rel=1e-3)
+    assert abs(e) > 1e-4
+
+
+def test_the_surface_integral_removes_the_standing_error_and_holds_the_disturbance() -> None:
+    gains, d = SlidingModeGains(boundary_layer=1.0, integral_gain=300.0), 5.0
+    e, s, integral = hold_against(d, gains)
+    assert abs(e) < 1e-6 and abs(s) < 1e-5
+    assert gains.integral_gain * integral.sigma[0] == pytest.approx(d, rel=1e-4)   # it carries the disturbance
+
+
+def test_the_surface_integral_is_clamped_and_frozen_outside_the_layer() -> None:
+    gains, integral = SlidingModeGains(boundary_layer=1.0, integral_gain=300.0, integral_limit=2.0), SurfaceIntegral(2)
+    held = integral.acceleration(np.array([0.5, 3.0]), gains, 0.004)        # |s| = 3 > Phi: the second is reaching
+    np.testing.assert_allclose(held, [300.0 * 0.5 * 0.004, 0.0])
+    for _ in range(1000):
+        held = integral.acceleration(np.array([0.5, -0.5]), gains, 0.004)
+    np.testing.assert_allclose(held, [2.0, -2.0])
+
+
+def test_a_retune_keeps_what_the_integral_holds_and_refuses_to_drop_it() -> None:
+    old, integral = SlidingModeGains(integral_gain=300.0), SurfaceIntegral(1)
+    for _ in range(100):
+        integral.acceleration(np.array([0.2]), old, 0.004)
+    held = old.integral_gain * integral.sigma[0]
+    integral.retune(old, SlidingModeGains(integral_gain=50.0))
+    assert 50.0 * integral.sigma[0] == pytest.approx(held)
+    with pytest.raises(ValueError, match="would drop"):
+        integral.retune(SlidingModeGains(integral_gain=50.0), SlidingModeGains(integral_gain=0.0))
+    assert 50.0 * integral.sigma[0] == pytest.approx(held)                  # a refused retune changes nothing
+    integral.reset()
+    integral.retune(SlidingModeGains(integral_gain=50.0), SlidingModeGains(integral_gain=0.0))

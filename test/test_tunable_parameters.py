@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 from harness import ReferenceFeed
 from rclpy.parameter import Parameter
@@ -89,3 +90,24 @@ def test_the_packages_params_file_sets_the_grouped_names_as_rclpy_reads_it(ros_d
         node.destroy_node()
     finally:
         context.try_shutdown()
+
+
+def test_the_surface_integral_retunes_bumplessly_and_is_not_dropped_while_it_holds_the_payload(tracking) -> None:
+    g, controller = tracking
+    law = controller.controller
+
+    def held() -> np.ndarray:
+        with controller._lock:                                # noqa: SLF001 - between two control cycles
+            return law.gains.integral_gain * law.integral.sigma
+
+    time.sleep(2.0)                                           # the fake's payload: the integral has taken it up
+    before = held()
+    assert abs(before).max() > 0.1, before
+    [dropped] = set_parameters(g, {"smc.integral_gain": 0.0})
+    assert not dropped.successful and "would drop" in dropped.reason, dropped.reason
+    [changed] = set_parameters(g, {"smc.integral_gain": 2 * law.gains.integral_gain})
+    assert changed.successful, changed.reason
+    # Rescaled, it holds the same acceleration (unscaled it would double); the rest is its slow drift.
+    np.testing.assert_allclose(held(), before, rtol=0.1, atol=0.05)
+    time.sleep(0.5)
+    assert controller.mode == "active", controller.reason

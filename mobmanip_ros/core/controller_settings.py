@@ -92,11 +92,13 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics,
 
 def retune(controller: Controller, settings: ControllerSettings) -> None:
     """Give a running ``controller`` the gains of ``settings`` in place, keeping its state (the law and the
-    model stay; a PID's integral keeps its torque). ``ValueError`` if ``settings`` is for another law."""
+    model stay; a PID's integral keeps its torque, the surface integral its acceleration). ``ValueError`` if
+    ``settings`` is for another law."""
     if isinstance(controller, PidController) and settings.mode == "pid":
         g = settings.pid
         controller.retune(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
     elif isinstance(controller, (HybridController, SlidingModeController)) and settings.mode != "pid":
+        controller.integral.retune(controller.gains, settings.sliding)
         controller.gains = settings.sliding
     else:
         raise ValueError(f"cannot retune a {type(controller).__name__} with {settings.mode} settings")

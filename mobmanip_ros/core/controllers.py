@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
 from mobmanip_ros.core.errors import finite_vector
-from mobmanip_ros.core.sliding_mode import SlidingModeGains, sliding_mode_acceleration
+from mobmanip_ros.core.sliding_mode import SlidingModeGains, SurfaceIntegral, sliding_mode_acceleration
 
 N = 10
 MODES = ("hybrid", "smc", "pid")
@@ -60,6 +60,13 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
 
+def _sliding_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64], gains: SlidingModeGains,
+                          integral: SurfaceIntegral, dt: float) -> NDArray[np.float64]:
+    """Eq. 44's commanded acceleration, less the surface integral's when ``gains`` turn it on."""
+    a_smc, s = sliding_mode_acceleration(e, e_dot, gains)
+    return a_smc - integral.acceleration(s, gains, dt) if gains.integral_gain > 0 else a_smc
+
+
 def _errors(state: ActuatorState, reference: ActuatorReference
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(q, q_dot, q_dot_d, e, e_dot) as float vectors of N; ``ValueError`` naming the input that is not N finite
@@ -83,6 +90,7 @@ class HybridController:
     dynamics: CombinedDynamics
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     identified_arm: ArmDynamics | None = None
+    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         q, v, v_d, e, e_dot = _errors(state, reference)
@@ -92,7 +100,7 @@ class HybridController:
         q_arm, arm, model = q[4:], self.feedforward_arm, self.dynamics
         inertia = model.mass_matrix_unchecked(q_arm, arm)
         feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
-        a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
+        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, dt)
         # The law's inertia is the nominal one; with the nominal feed-forward it is the same matrix.
         nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
         return ControlOutput(feedforward, nominal @ a_smc)
@@ -103,7 +111,8 @@ class HybridController:
         return self.identified_arm or self.dynamics.arm
 
     def reset(self) -> None:
-        """Stateless."""
+        """The surface integral back to 0 (a new activation starts from the law alone)."""
+        self.integral.reset()
 
 
 @dataclass
@@ -112,14 +121,16 @@ class SlidingModeController:
 
     inertia_diagonal: NDArray[np.float64]
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
+    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
-        a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
-        return ControlOutput(np.zeros(N), self.inertia_diagonal * a_smc)
+        return ControlOutput(np.zeros(N), self.inertia_diagonal * _sliding_acceleration(e, e_dot, self.gains,
+                                                                                        self.integral, dt))
 
     def reset(self) -> None:
-        """Stateless."""
+        """The surface integral back to 0."""
+        self.integral.reset()
 
 
 @dataclass

@@ -106,6 +106,10 @@ SPECS = CAN_SPECS + [
                   tunable=True),
     ParameterSpec("smc.epsilon", G.epsilon, "error below which sig(e)^rho turns linear (rad)", 1e-9, 1.0,
                   tunable=True),
+    ParameterSpec("smc.integral_gain", G.integral_gain, "k_I of the surface's conditional integral (1/s^2; an "
+                  "extension beyond the paper, core/sliding_mode.py; 0: off)", 0.0, 1e5, tunable=True),
+    ParameterSpec("smc.integral_limit", G.integral_limit, "clamp of the surface integral's acceleration (rad/s^2)",
+                  0.0, 1e4, tunable=True),
     ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture),
                   "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
     ParameterSpec("pid.kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10, tunable=True),
