@@ -1,10 +1,13 @@
-# The sim executable (and the test harness): every node in ONE Python process on python-can's
-# in-process virtual buses. Measured on this 2-core machine (docs/performance.md): rclpy costs
-# ~0.5 ms per executor callback and all nodes share one GIL, so the feedback-to-torque latency
-# is 8-12 ms and 250 Hz cannot be sustained. The composition therefore runs at 100 Hz, and the
-# sliding-mode gains are softened for that latency: the paper's gains (the package default,
-# config/hybrid_controller.yaml) need a loop latency of a few ms, which separate processes on
-# socketcan give, and limit-cycle at 10 ms (offline check in test/test_closed_loop_offline.py).
+# The one-process composition (`sim --one-process`, `mission --one-process`, the test harness, `excite`):
+# every node in ONE Python process on python-can's in-process virtual buses. The separate processes
+# (`sim`, `mission`, the launch files) do not use this file: they run each node's own config at the
+# paper's 250 Hz (config/stack.yaml). Measured on this 2-core machine (docs/performance.md,
+# bench_realtime): one process at 250 Hz achieves 181 Hz with 37 % of its cycles late and 7-340 ms from
+# a CAN frame to its topic, as all nodes share one GIL. So the composition runs at 100 Hz, with the
+# sliding-mode gains softened for its ~10 ms feedback-to-torque latency: the paper's gains limit-cycle
+# there (offline check in test/test_closed_loop_offline.py). The surface integral (an extension beyond the
+# paper, core/sliding_mode.py) holds the fake's payload: 42.6 mrad on wrist_1 without it, 0.56 with it
+# (offline, 100 Hz, 10 ms).
 /**:
   ros__parameters:
     can_interface: virtual
@@ -27,6 +30,7 @@
       kp: 15.0
       boundary_layer: 1.0
       epsilon: 0.01
+      integral_gain: 100.0       # 1/s^2: zeta = 1.5 against K0/Phi + kp = 30 1/s
     max_reference_age: 0.1       # s: the shared executor can stall a 10 ms timer for tens of ms
 /**/task_arbitration:
   ros__parameters:

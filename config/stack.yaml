@@ -1,13 +1,11 @@
 # The stack as separate processes on the fake hardware (mission, sim, the multi-process tests). Each node
-# is started with its own config/<node>.yaml, then config/sim.yaml, then this file, then the run's own
-# overrides (mobmanip_ros.ros.launcher.stack_commands), over the cross-process CAN bus (python-can
-# interface "unix", loopback only); each run gets channels of its own.
+# is started with its own config/<node>.yaml, then this file, then the run's own overrides
+# (mobmanip_ros.ros.launcher.stack_commands), over the cross-process CAN bus (python-can interface "unix",
+# loopback only); each run gets channels of its own.
 #
-# Rate and gains are still sim.yaml's 100 Hz and softened sliding-mode gains (the five processes: 54 % of a
-# core here). Measured with the paper's 250 Hz and gains under the priorities below (bench_realtime,
-# mission): goals within 0.5 mm, hold within 1 mrad, 95 % of a core, 0.2-0.7 % late cycles, shoulder_pan
-# peaks 26-33 N m (150 before real-time scheduling), but the wheels still hit their 6 N m limit in short
-# chattering bursts during platform motion. docs/performance.md has the figures.
+# So it runs as the robot does: 250 Hz, the paper's sliding-mode gains with config/hybrid_controller.yaml's
+# boundary layer and surface integral. Measured (bench_realtime, mission; docs/performance.md): the five
+# processes use about 95 % of one core here, every goal within 1 mm, the arm held within 1 mrad.
 /**:
   ros__parameters:
     can_interface: unix

@@ -1,5 +1,5 @@
 # The simulated robot: the same nodes with fake_hardware standing in for the drives, over the
-# cross-process `unix` CAN bus (no vcan needed), with config/sim.yaml and config/stack.yaml as `sim` and
+# cross-process `unix` CAN bus (no vcan needed), with each node's config and config/stack.yaml as `sim` and
 # the mission use them. `ros2 launch mobmanip_ros sim.launch.yaml`; to send goals from RViz's "2D Goal
 # Pose" tool, start with goal_topic:=/goal_pose. The managed nodes configure themselves at start; the
 # `activate` step brings them to active in order, the drives first, as the launcher does.
@@ -16,7 +16,6 @@ launch:
     namespace: $(var namespace)
     param:
     - {from: $(find-pkg-share mobmanip_ros)/config/fake_hardware.yaml}
-    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
     - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
     - {name: wheel_bus_channel, value: $(var wheel_bus)}
     - {name: arm_bus_channel, value: $(var arm_bus)}
@@ -25,7 +24,6 @@ launch:
     exec: wheel_odometry
     namespace: $(var namespace)
     param:
-    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
     - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
     - {name: wheel_bus_channel, value: $(var wheel_bus)}
     - {name: arm_bus_channel, value: $(var arm_bus)}
@@ -34,7 +32,6 @@ launch:
     exec: arm_joint_state
     namespace: $(var namespace)
     param:
-    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
     - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
     - {name: wheel_bus_channel, value: $(var wheel_bus)}
     - {name: arm_bus_channel, value: $(var arm_bus)}
@@ -44,7 +41,6 @@ launch:
     namespace: $(var namespace)
     param:
     - {from: $(find-pkg-share mobmanip_ros)/config/task_arbitration.yaml}
-    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
     - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
     remap:
     - {from: whole_body/goal, to: $(var goal_topic)}
@@ -54,7 +50,6 @@ launch:
     namespace: $(var namespace)
     param:
     - {from: $(find-pkg-share mobmanip_ros)/config/hybrid_controller.yaml}
-    - {from: $(find-pkg-share mobmanip_ros)/config/sim.yaml}
     - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
     - {name: wheel_bus_channel, value: $(var wheel_bus)}
     - {name: arm_bus_channel, value: $(var arm_bus)}

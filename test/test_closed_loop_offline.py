@@ -1,9 +1,16 @@
 """The control loop without ROS: the paper's gains need a short loop latency (what config/sim.yaml relies on)."""
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import replace
 
+import numpy as np
+import pytest
+import yaml
+
+from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
+from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
 
 FAR_GOAL = np.array([2.29, 0.13, 0.74])     # 1.5 m ahead of the start TCP
@@ -32,3 +39,36 @@ def test_paper_gains_degrade_at_the_single_process_latency_and_sim_gains_do_not(
     log, sim_joint, sim_tcp = far_run(robot_config, SIM_GAINS, 100.0, 0.010)
     assert log["state"][-1] == "reached" and sim_tcp < 0.005
     assert sim_joint < paper_joint, (sim_joint, paper_joint)
+
+
+HOLD_POSTURE = np.array([-0.5, -1.9, 2.0, -0.4, 1.2, -0.7])   # issue 11's start posture
+
+
+def hold_error(robot_config, settings: ControllerSettings, rate: float, delay: float) -> np.ndarray:
+    """Per arm joint, the largest |q - q_ref| after 2 s of holding HOLD_POSTURE under the fake's payload."""
+    controller, _ = make_controller(settings, robot_config)
+    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay)
+    loop.plant.state.q[:] = HOLD_POSTURE
+    reference = ActuatorReference(np.concatenate([np.zeros(4), HOLD_POSTURE]), np.zeros(10), np.zeros(10))
+    times, positions, _ = loop.track(lambda t: reference, 3.0)
+    return np.abs(positions[times > 2.0] - HOLD_POSTURE).max(axis=0)
+
+
+def shipped(name: str) -> ControllerSettings:
+    """The hybrid controller's law and sliding-mode gains as the package's config ``name`` gives them, on top of
+    the core defaults (the one-process composition starts from those, not from hybrid_controller.yaml)."""
+    section = yaml.safe_load(config_file(name).read_text())["/**/hybrid_controller"]["ros__parameters"]
+    return ControllerSettings.from_parameters({f"smc.{key}": value for key, value in section["smc"].items()})
+
+
+@pytest.mark.parametrize(("config", "rate", "delay"), [("hybrid_controller.yaml", 250.0, 0.002),
+                                                       ("sim.yaml", 100.0, 0.010)])
+def test_the_shipped_gains_hold_the_payload_within_1_mrad_and_need_the_surface_integral(
+        robot_config, config, rate, delay) -> None:
+    settings = shipped(config)
+    assert settings.sliding.integral_gain > 0
+    with_integral = hold_error(robot_config, settings, rate, delay)
+    without = hold_error(robot_config, replace(settings, sliding=replace(settings.sliding, integral_gain=0.0)),
+                         rate, delay)
+    assert with_integral.max() < 1e-3, with_integral
+    assert without.max() > 2e-3, without          # 4.4 mrad (250 Hz) and 43 mrad (100 Hz) on wrist_1

@@ -40,8 +40,11 @@ def test_two_namespaced_stacks_on_one_domain_do_not_hear_each_other(tmp_path) ->
             g.probe.record(topics.resolved(topics.STATUS, ns), DiagnosticArray)
             g.probe.create_subscription(Bool, topics.resolved(topics.TRACKING, ns),
                                         lambda m, ns=ns: tracking.__setitem__(ns, m.data), latched)
+        # Two stacks at 250 Hz would need two of this machine's two cores: both run config/sim.yaml's 100 Hz
+        # and softened gains under the stack's own settings (what is tested here is the names, not the rate).
         commands = [c for ns in ROBOTS for c in stack_commands(
-            overrides={"can_interface": "unix", **unique_stack_channels()}, namespace=ns)]
+            overrides={"can_interface": "unix", **unique_stack_channels()}, namespace=ns,
+            stack_params=("sim.yaml", "stack.yaml"))]
         # One NodeProcesses per robot: the launcher names its children by node, and both robots have the same.
         env = {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)}
         first, second = commands[:len(STACK)], commands[len(STACK):]

@@ -1,7 +1,7 @@
 """``sim``: the simulated robot, fake_hardware and every node of the stack.
 
 By default each node is its own process over the cross-process CAN bus, as on the robot
-(``ros.launcher``: config/<node>.yaml, then config/sim.yaml and config/stack.yaml, then the user's
+(``ros.launcher``: config/<node>.yaml, then config/stack.yaml, then the user's
 ``--ros-args``, which every node gets). ``sim --one-process`` composes them in this process over
 python-can's virtual bus with config/sim.yaml. Either way each node keeps its own name, so
 ``--ros-args --params-file my.yaml`` addresses it as it would the separate executables, and the user's

@@ -31,8 +31,8 @@ STACK = ("fake_hardware", "wheel_odometry", "arm_joint_state", "task_arbitration
 NODE_CONFIGS = {"fake_hardware": "fake_hardware.yaml", "task_arbitration": "task_arbitration.yaml",
                 "hybrid_controller": "hybrid_controller.yaml"}
 """The package's own params file of each node that has one."""
-STACK_PARAMS = ("sim.yaml", "stack.yaml")
-"""The simulation's params files, after each node's own (see config/stack.yaml for why sim.yaml is there)."""
+STACK_PARAMS = ("stack.yaml",)
+"""The simulation's params files, after each node's own (config/stack.yaml)."""
 STOP_ORDER = ("hybrid_controller",)
 """Stopped first, alone: the controller brakes the drives before anything it depends on goes away."""
 
