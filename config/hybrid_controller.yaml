@@ -7,6 +7,11 @@
     control_rate: 250.0
     law: hybrid                  # hybrid | smc | pid
     identified_parameters: ""    # identify's output file; empty: nominal model
+    # Beyond the paper: the feedback's inertia couples arm and platform (core/coupled_inertia.py). Eq. 11's
+    # block-diagonal one is up to 2.5x too large in the arm-against-platform modes, and with it the paper's
+    # gains go unstable at 3 ms of feedback-to-torque latency (offline, the mission's goals); coupled: stable
+    # to 4 ms, a whole 250 Hz period.
+    feedback_inertia: coupled    # eq11 | coupled
     smc:                         # Eq. 42-44, paper §5 (the hybrid law's feedback, and plain SMC)
       alpha: 20.0
       beta: 20.0

@@ -23,6 +23,7 @@
     torque_offset_error: [0.0, 0.0, 0.0, 0.0, 0.8, -0.6, 0.5, 0.1, -0.15, 0.1]
 /**/hybrid_controller:
   ros__parameters:
+    feedback_inertia: coupled    # as config/hybrid_controller.yaml; with Eq. 11's the loop chatters at 10 ms
     smc:
       alpha: 8.0
       beta: 8.0

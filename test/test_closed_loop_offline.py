@@ -58,7 +58,8 @@ def shipped(name: str) -> ControllerSettings:
     """The hybrid controller's law and sliding-mode gains as the package's config ``name`` gives them, on top of
     the core defaults (the one-process composition starts from those, not from hybrid_controller.yaml)."""
     section = yaml.safe_load(config_file(name).read_text())["/**/hybrid_controller"]["ros__parameters"]
-    return ControllerSettings.from_parameters({f"smc.{key}": value for key, value in section["smc"].items()})
+    return ControllerSettings.from_parameters({"feedback_inertia": section["feedback_inertia"],
+                                               **{f"smc.{key}": value for key, value in section["smc"].items()}})
 
 
 @pytest.mark.parametrize(("config", "rate", "delay"), [("hybrid_controller.yaml", 250.0, 0.002),
@@ -72,3 +73,24 @@ def test_the_shipped_gains_hold_the_payload_within_1_mrad_and_need_the_surface_i
                          rate, delay)
     assert with_integral.max() < 1e-3, with_integral
     assert without.max() > 2e-3, without          # 4.4 mrad (250 Hz) and 43 mrad (100 Hz) on wrist_1
+
+
+@pytest.mark.parametrize(("config", "rate", "delay"), [("hybrid_controller.yaml", 250.0, 0.004),
+                                                       ("sim.yaml", 100.0, 0.010)])
+def test_the_shipped_gains_need_the_coupled_inertia_at_their_latency(robot_config, config, rate, delay) -> None:
+    """A whole period of latency at 250 Hz, the one-process composition's 10 ms at 100 Hz: with Eq. 11's
+    block-diagonal inertia the arm-against-platform modes get up to 2.5x the designed gain and the torque
+    chatters; with the coupled one it does not."""
+    settings = shipped(config)
+    assert settings.feedback_inertia == "coupled"
+    variation = {}
+    for inertia in ("coupled", "eq11"):
+        controller, _ = make_controller(replace(settings, feedback_inertia=inertia), robot_config)
+        loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay)
+        log = loop.run([FAR_GOAL], duration_per_goal=20.0).arrays()
+        variation[inertia] = np.abs(np.diff(log["torque"], axis=0)).sum() / log["time"][-1]
+        if inertia == "coupled":
+            assert log["state"][-1] == "reached"
+    # Measured (the torque's total variation summed over the actuators): 48 against 36 000 N m/s at 250 Hz, 25
+    # against 6 200 at 100 Hz.
+    assert variation["coupled"] < 100.0 < 10 * 100.0 < variation["eq11"], variation

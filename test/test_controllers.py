@@ -183,9 +183,9 @@ def test_a_pid_retuned_mid_run_keeps_the_torque_its_integral_holds() -> None:
     np.testing.assert_allclose(pid.compute(ActuatorState(np.zeros(10), np.zeros(10)), ref, 0.0).torque, -0.1)
 
 
-def test_retune_swaps_the_sliding_gains_and_refuses_another_law(combined) -> None:
+def test_retune_swaps_the_sliding_gains_and_refuses_another_law(combined, robot_config) -> None:
     settings = ControllerSettings()
-    controller = build_controller(settings, combined)
+    controller = build_controller(settings, combined, robot_config)
     softer = replace(settings, sliding=replace(settings.sliding, k0=10.0, kp=12.0))
     retune(controller, softer)
     assert controller.gains == softer.sliding
@@ -204,3 +204,18 @@ def test_a_retune_that_would_drop_a_held_integral_torque_is_refused_and_changes_
     with pytest.raises(ValueError, match=r"K_i 0 on actuator\(s\) \[4\]"):
         pid.retune(np.full(10, 2.0), ki, np.full(10, 0.5), np.full(10, 3.0))
     np.testing.assert_allclose(pid.compute(state, ref, 0.0).torque, before)
+
+
+def test_a_shifted_reference_is_the_constant_acceleration_motion_at_the_other_instant() -> None:
+    # q(t) = q0 + v0 t + a t^2 / 2 sampled at t = 0.004, shifted to t = 0.004 + tau, against q(t + tau) itself.
+    q0, v0, a = np.linspace(-1.0, 1.0, 10), np.linspace(2.0, -3.0, 10), np.linspace(0.5, -4.0, 10)
+
+    def at(t: float) -> ActuatorReference:
+        return ActuatorReference(q0 + v0 * t + 0.5 * a * t * t, v0 + a * t, a)
+
+    for tau in (0.004, -0.004, 0.05):
+        shifted, exact = at(0.004).shifted(tau), at(0.004 + tau)
+        np.testing.assert_allclose(shifted.position, exact.position, atol=1e-12)
+        np.testing.assert_allclose(shifted.velocity, exact.velocity, atol=1e-12)
+    sample = at(0.004)
+    assert sample.shifted(0.0) is sample

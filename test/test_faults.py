@@ -567,3 +567,32 @@ def test_a_drive_without_heartbeats_is_stale_in_diagnostics() -> None:
         assert "no heartbeat" in drive_status(g, "elbow_joint").message
         g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
         g.wait_for(lambda: drive_status(g, "elbow_joint").level != diagnostics.STALE, 2.0, "the elbow back")
+
+
+def test_a_sparse_reference_is_tracked_as_smoothly_as_one_at_the_control_rate() -> None:
+    """The law compares each sample with the reference brought to the sample's instant (its stamp, velocity and
+    acceleration), so a reference that comes every fifth period, as from a planner a period late now and then,
+    moves the joint as smoothly as one every period: no torque step where a new reference lands."""
+    variation = {}
+    for rate in (100.0, 20.0):
+        with controller_graph() as g:
+            record(g)
+            fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+            start = start_position(fake)
+            feed = ReferenceFeed(g, controller.names, still(start), rate=rate)
+            feed.play()
+            try:
+                g.wait_for(lambda controller=controller: controller.mode == "active", 5.0, "active")
+                delta = np.zeros(10)
+                delta[5] = 0.3                                       # shoulder_lift, against gravity
+                feed.play(smooth_move(start, delta, 1.5))
+                t = time.monotonic()
+                time.sleep(1.5)
+                efforts = efforts_between(g, t + 0.2, t + 1.3)[:, 5]
+                assert controller.mode == "active", controller.reason
+            finally:
+                feed.close()
+        variation[rate] = np.abs(np.diff(efforts)).sum()
+    # Measured: 84 against 79 N m; unshifted, the 20 Hz reference steps at each message and so does the torque
+    # (992 against 206 N m: the shift also takes 60 % off the variation at 100 Hz).
+    assert variation[20.0] < 2.0 * variation[100.0], variation

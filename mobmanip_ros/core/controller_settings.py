@@ -21,7 +21,9 @@ from mobmanip_ros.core.controllers import (
     PidController,
     SlidingModeController,
 )
+from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
+from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
 
 HOME_POSTURE = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
@@ -42,6 +44,8 @@ class PidGains:
 
 
 LAW = "law"
+FEEDBACK_INERTIA = "feedback_inertia"
+FEEDBACK_INERTIAS = ("eq11", "coupled")
 SLIDING_KEYS = {f"smc.{f.name}": f.name for f in fields(SlidingModeGains)}
 PID_KEYS = {f"pid.{f.name}": f.name for f in fields(PidGains)}
 SMC_POSTURE = "smc.inertia_posture"
@@ -53,10 +57,13 @@ class ControllerSettings:
     sliding: SlidingModeGains = field(default_factory=SlidingModeGains)
     pid: PidGains = field(default_factory=PidGains)
     smc_inertia_posture: tuple[float, ...] = HOME_POSTURE
+    feedback_inertia: str = "eq11"      # the hybrid law's: Eq. 11's block-diagonal, or the coupled (an extension)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"controller law must be one of {MODES}, got {self.mode!r}")
+        if self.feedback_inertia not in FEEDBACK_INERTIAS:
+            raise ValueError(f"feedback_inertia must be one of {FEEDBACK_INERTIAS}, got {self.feedback_inertia!r}")
 
     @classmethod
     def from_parameters(cls, p: Mapping[str, Any]) -> ControllerSettings:
@@ -66,7 +73,8 @@ class ControllerSettings:
         pid = replace(default.pid, **{name: tuple(float(x) for x in p[key]) for key, name in PID_KEYS.items()
                                       if key in p})
         posture = tuple(float(x) for x in p.get(SMC_POSTURE, default.smc_inertia_posture))
-        return cls(str(p.get(LAW, default.mode)), sliding, pid, posture)
+        return cls(str(p.get(LAW, default.mode)), sliding, pid, posture,
+                   str(p.get(FEEDBACK_INERTIA, default.feedback_inertia)))
 
     def to_parameters(self) -> dict[str, Any]:
         """The hybrid_controller parameters that reproduce these settings."""
@@ -74,20 +82,22 @@ class ControllerSettings:
         out.update({key: float(getattr(self.sliding, name)) for key, name in SLIDING_KEYS.items()})
         out.update({key: [float(x) for x in getattr(self.pid, name)] for key, name in PID_KEYS.items()})
         out[SMC_POSTURE] = list(self.smc_inertia_posture)
+        out[FEEDBACK_INERTIA] = self.feedback_inertia
         return out
 
 
-def build_controller(settings: ControllerSettings, combined: CombinedDynamics,
+def build_controller(settings: ControllerSettings, combined: CombinedDynamics, robot: RobotConfig,
                      identified_arm: ArmDynamics | None = None) -> Controller:
-    """The controller ``settings`` describe, on the nominal model ``combined`` (feed-forward: ``identified_arm``
-    when given)."""
+    """The controller ``settings`` describe, on the nominal model ``combined`` of ``robot`` (feed-forward:
+    ``identified_arm`` when given)."""
     if settings.mode == "pid":
         g = settings.pid
         return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
     if settings.mode == "smc":
         return SlidingModeController(np.diag(combined.mass_matrix(np.array(settings.smc_inertia_posture))),
                                      settings.sliding)
-    return HybridController(combined, settings.sliding, identified_arm)
+    coupled = CoupledInertia(robot) if settings.feedback_inertia == "coupled" else None
+    return HybridController(combined, settings.sliding, identified_arm, coupled)
 
 
 def retune(controller: Controller, settings: ControllerSettings) -> None:

@@ -4,7 +4,8 @@
   along the reference, arm H(q) q_dd_d + C(q, q_dot) q_dot_d + G(q) (+ friction
   when the model has it) and wheels Eq. 10, from the nominal model or an
   identified one; a_smc is the sliding-mode acceleration of ``sliding_mode``;
-  M is the nominal block-diagonal inertia of Eq. 11 (always positive definite).
+  M is the nominal block-diagonal inertia of Eq. 11 (always positive definite), or, as an extension
+  (``core.coupled_inertia``), the whole body's coupled actuator-space inertia.
 * ``smc``: the same sliding-mode law with no model: tau = M0 a_smc with M0 the
   constant diagonal of the inertia at the start pose (no feed-forward, no gravity).
 * ``pid``: tau = K_p e + K_i int(e) + K_d e_dot, independent per actuator
@@ -21,6 +22,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
 from mobmanip_ros.core.errors import finite_vector
 from mobmanip_ros.core.sliding_mode import SlidingModeGains, SurfaceIntegral, sliding_mode_acceleration
@@ -42,6 +44,14 @@ class ActuatorReference:
     position: NDArray[np.float64]
     velocity: NDArray[np.float64]
     acceleration: NDArray[np.float64]
+
+    def shifted(self, tau: float) -> ActuatorReference:
+        """The reference ``tau`` s later (earlier if negative), at constant acceleration: a reference stamped
+        for another instant than the measurement it is compared with, brought to the measurement's."""
+        if tau == 0.0:
+            return self
+        return ActuatorReference(self.position + self.velocity * tau + 0.5 * self.acceleration * tau * tau,
+                                 self.velocity + self.acceleration * tau, self.acceleration)
 
 
 @dataclass(frozen=True)
@@ -90,6 +100,7 @@ class HybridController:
     dynamics: CombinedDynamics
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     identified_arm: ArmDynamics | None = None
+    coupled_inertia: CoupledInertia | None = None     # the feedback's inertia; None: Eq. 11's
     integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
@@ -101,8 +112,10 @@ class HybridController:
         inertia = model.mass_matrix_unchecked(q_arm, arm)
         feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
         a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, dt)
-        # The law's inertia is the nominal one; with the nominal feed-forward it is the same matrix.
-        nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
+        if self.coupled_inertia is not None:
+            nominal = self.coupled_inertia.matrix_unchecked(q_arm)
+        else:     # Eq. 11's nominal inertia; with the nominal feed-forward it is the same matrix
+            nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
         return ControlOutput(feedforward, nominal @ a_smc)
 
     @property

@@ -11,7 +11,9 @@ clipped to the actuators' limits and sent as CAN Simple torque commands;
 
 Modes, and what the motors get in each (every change starts from the measured state):
 
-* ``active``: the law tracks the reference, passed through ``core.reference_limiter`` (a step or a
+* ``active``: the law tracks the reference, brought from the instant its header is stamped for to the arm
+  sample's at its own velocity and acceleration (a planner step that comes a period late is no error jump),
+  then passed through ``core.reference_limiter`` (a step or a
   rate beyond the actuators' velocity and the configured acceleration limits is slewed, and the excess
   reported), started at the measured state on every arming.
 * ``hold`` (state fresh, reference missing or stamped longer than ``max_reference_age`` ago, ``safe_mode: hold``;
@@ -57,7 +59,15 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.core.controller_settings import LAW, SMC_POSTURE, ControllerSettings, build_controller, retune
+from mobmanip_ros.core.controller_settings import (
+    FEEDBACK_INERTIA,
+    FEEDBACK_INERTIAS,
+    LAW,
+    SMC_POSTURE,
+    ControllerSettings,
+    build_controller,
+    retune,
+)
 from mobmanip_ros.core.controllers import (
     MODES,
     ActuatorReference,
@@ -94,6 +104,8 @@ G = DEFAULT.sliding
 TWO_PI = 2.0 * np.pi
 SPECS = CAN_SPECS + [
     ParameterSpec(LAW, "hybrid", f"control law, one of {MODES}"),
+    ParameterSpec(FEEDBACK_INERTIA, DEFAULT.feedback_inertia, f"the hybrid law's feedback inertia, one of "
+                  f"{FEEDBACK_INERTIAS}: Eq. 11's block-diagonal, or the whole body's (core/coupled_inertia.py)"),
     ParameterSpec("identified_parameters", "", "identified-arm YAML for the feed-forward; empty: nominal model"),
     ParameterSpec("smc.alpha", G.alpha, "Eq. 43 alpha", 1e-6, 1e4, tunable=True),
     ParameterSpec("smc.beta", G.beta, "Eq. 43 beta", 1e-6, 1e4, tunable=True),
@@ -362,7 +374,7 @@ class HybridControllerNode(ManagedNode):
                       if p["identified_parameters"] and p[LAW] == "hybrid" else None)
         if identified is not None:
             self.get_logger().info(f"feed-forward from identified parameters {p['identified_parameters']}")
-        return build_controller(settings, combined, identified)
+        return build_controller(settings, combined, robot, identified)
 
     def _retune(self, changes: dict) -> None:
         """New gains from ``ros2 param set``, checked as a whole, applied between two control cycles (the
@@ -707,7 +719,7 @@ class HybridControllerNode(ManagedNode):
         position, velocity = actuators
         try:
             if self.mode == ACTIVE:
-                wanted = self._reference[0]
+                wanted = self._reference[0].shifted(self._reference_lag())
                 limited = self.limiter.step(wanted.position, wanted.velocity, wanted.acceleration, elapsed)
                 if limited.limited:
                     self._limited_periods += 1
@@ -725,6 +737,14 @@ class HybridControllerNode(ManagedNode):
         self._send_torques(torque)
         self._sent_torque = torque
         return torque
+
+    def _reference_lag(self) -> float:
+        """s from the instant the reference is stamped for to the arm sample's (each on its own clock, so taken as
+        their ages now): the planner's reference is a period ahead of the sample it stepped on, and this sample
+        usually meets the one before it, but a late planner step must not show up as a jump of the error."""
+        lag = (self._ros_now() - self._reference[1]) - (time.time() - self._samples["arm"].stamp)
+        bound = self.params["max_reference_age"]
+        return min(max(lag, -bound), bound)
 
     def _refuse(self, reason: str) -> np.ndarray:
         """The law cannot be trusted with this input: zero torque now, brake from the next period (one transition

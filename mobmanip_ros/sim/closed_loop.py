@@ -72,7 +72,7 @@ def make_controller(mode: str | ControllerSettings, robot: RobotConfig, gains: S
     combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(p.wheel_radius, p.half_wheelbase,
                                                                           p.half_track)), arm)
     settings = mode if isinstance(mode, ControllerSettings) else ControllerSettings(mode, gains or SlidingModeGains())
-    return build_controller(settings, combined, identified_arm), combined
+    return build_controller(settings, combined, robot, identified_arm), combined
 
 
 class OfflineLoop:
