@@ -596,3 +596,31 @@ def test_a_sparse_reference_is_tracked_as_smoothly_as_one_at_the_control_rate() 
     # Measured: 84 against 79 N m; unshifted, the 20 Hz reference steps at each message and so does the torque
     # (992 against 206 N m: the shift also takes 60 % off the variation at 100 Hz).
     assert variation[20.0] < 2.0 * variation[100.0], variation
+
+
+def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
+    """active -> hold (reference stale) -> active: the surface integral that carries the payload the model lacks
+    is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on wrist_1 in this sim)."""
+    with controller_graph() as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        start = start_position(fake)
+        feed = armed_graph(g, controller, fake)
+        try:
+            time.sleep(2.0)
+            law = controller.controller
+            with controller._lock:                                # noqa: SLF001 - between two control cycles
+                held = law.gains.integral_gain * law.integral.sigma
+            assert np.abs(held).max() > 0.5, held
+            feed.pause()
+            g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
+            feed.play(still(start))
+            g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
+            worst = 0.0
+            for _ in range(40):                                   # 0.4 s of tracking again
+                worst = max(worst, float(np.abs(fake.plant.state.q - start[4:]).max()))
+                time.sleep(0.01)
+            with controller._lock:                                # noqa: SLF001
+                np.testing.assert_allclose(law.gains.integral_gain * law.integral.sigma, held, rtol=0.2, atol=0.2)
+            assert worst < 2e-3, worst
+        finally:
+            feed.close()

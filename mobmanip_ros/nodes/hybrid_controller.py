@@ -11,9 +11,9 @@ clipped to the actuators' limits and sent as CAN Simple torque commands;
 
 Modes, and what the motors get in each (every change starts from the measured state):
 
-* ``active``: the law tracks the reference, brought from the instant its header is stamped for to the arm
-  sample's at its own velocity and acceleration (a planner step that comes a period late is no error jump),
-  then passed through ``core.reference_limiter`` (a step or a
+* ``active``: the law tracks the reference, brought from the instant it is for (its stamp plus its point's
+  time_from_start) to the arm sample's at its own velocity and acceleration (a planner step that comes a
+  period late is no error jump), then passed through ``core.reference_limiter`` (a step or a
   rate beyond the actuators' velocity and the configured acceleration limits is slewed, and the excess
   reported), started at the measured state on every arming.
 * ``hold`` (state fresh, reference missing or stamped longer than ``max_reference_age`` ago, ``safe_mode: hold``;
@@ -220,7 +220,8 @@ class HybridControllerNode(ManagedNode):
         self._stop_deceleration = np.concatenate([np.full(4, p["wheel_stop_deceleration"]),
                                                   np.full(6, p["joint_stop_deceleration"])])
         self._hold_kp, self._hold_kd = np.array(p["hold.kp"]), np.array(p["hold.kd"])
-        self._reference: tuple[ActuatorReference, float, float] | None = None   # (reference, stamp, arrival)
+        # (reference, stamp, arrival, the instant it is for: stamp + time_from_start)
+        self._reference: tuple[ActuatorReference, float, float, float] | None = None
         self._codec = CanSimpleCodec()
         self._drives = layout.drives
         self._channels = {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]}
@@ -407,11 +408,12 @@ class HybridControllerNode(ManagedNode):
             ahead = stamp - self._ros_now()
             if ahead > self.params["max_reference_age"]:
                 raise ValueError(f"stamped {ahead:.3f} s in the future: the planner's clock and this one disagree")
+            lead = conversions.seconds_from_duration(point.time_from_start)    # the shift is bounded in the law
         except (ValueError, TypeError) as exc:
             self.get_logger().warning(f"reference ignored: {exc}", throttle_duration_sec=1.0)
             return
         with self._lock:
-            self._reference = (ActuatorReference(*arrays), stamp, time.monotonic())
+            self._reference = (ActuatorReference(*arrays), stamp, time.monotonic(), stamp + lead)
 
     def _ros_now(self) -> float:
         """s on the node's clock, the one the planner stamps its references with (ROS time under use_sim_time)."""
@@ -546,7 +548,8 @@ class HybridControllerNode(ManagedNode):
                 if previous not in ARMED_MODES or not self._armed[bus]:
                     self._arm(bus)
             if mode == ACTIVE:
-                self.controller.reset()
+                if previous not in ARMED_MODES:     # the law's integral holds the payload through a hold
+                    self.controller.reset()
                 self.limiter.reset(position, velocity)
                 self._stop = None
             else:
@@ -739,11 +742,11 @@ class HybridControllerNode(ManagedNode):
         return torque
 
     def _reference_lag(self) -> float:
-        """s from the instant the reference is stamped for to the arm sample's (each on its own clock, so taken as
-        their ages now): the planner's reference is a period ahead of the sample it stepped on, and this sample
-        usually meets the one before it, but a late planner step must not show up as a jump of the error."""
-        lag = (self._ros_now() - self._reference[1]) - (time.time() - self._samples["arm"].stamp)
-        bound = self.params["max_reference_age"]
+        """s from the instant the reference is for to the arm sample's (each on its own clock, so taken as their
+        ages now): the planner's reference is a period ahead of the sample it stepped on, and this sample usually
+        meets the one before it, but a late planner step must not show up as a jump of the error."""
+        lag = (self._ros_now() - self._reference[3]) - (time.time() - self._samples["arm"].stamp)
+        bound = self.params["max_reference_age"]     # a point further than this from its sample: as if that far
         return min(max(lag, -bound), bound)
 
     def _refuse(self, reason: str) -> np.ndarray:

@@ -47,7 +47,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
@@ -406,13 +405,13 @@ class TaskArbitration(Node):
         self.planner.step(self._dt, measured=(base, position[4:]), traction=traction)
 
     def _publish_reference(self, position: np.ndarray, base: np.ndarray) -> None:
-        """The reference stamped with the instant it is for (JointTrajectory's header: the point's time): the
-        planner's time, a period past the sample it stepped on; the controller compares it with its state there."""
-        now = self.get_clock().now()
+        """The reference, stamped when it is sent (its age) with the instant it is for in time_from_start: the
+        planner's time, a period past the sample it stepped on (more when it catches up); the controller compares
+        it with its state there."""
+        stamp = self.get_clock().now().to_msg()
         lead = 0.0 if self._planned_to is None else self._planned_to - time.monotonic()
-        stamp = Time(nanoseconds=now.nanoseconds + round(1e9 * lead), clock_type=now.clock_type).to_msg()
         self._ref_pub.publish(conversions.trajectory_point_reference(
-            stamp, self.names, self.planner.position, self.planner.velocity, self.planner.acceleration))
+            stamp, self.names, self.planner.position, self.planner.velocity, self.planner.acceleration, lead))
         now = time.monotonic()
         if now - self._tcp_pose_at >= self._tcp_pose_period:
             self._tcp_pose_at = now

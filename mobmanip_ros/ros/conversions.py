@@ -89,8 +89,10 @@ def joint_state(stamp: Time, names: tuple[str, ...], position=None, velocity=Non
     return msg
 
 
-def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, velocity, acceleration):
-    """A one-point JointTrajectory: the reference of every actuator now."""
+def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, velocity, acceleration,
+                               time_from_start: float = 0.0):
+    """A one-point JointTrajectory: the reference of every actuator at ``time_from_start`` s after ``stamp``
+    (negative: before it)."""
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -101,9 +103,15 @@ def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, ve
     point.positions = [float(x) for x in position]
     point.velocities = [float(x) for x in velocity]
     point.accelerations = [float(x) for x in acceleration]
-    point.time_from_start = Duration(sec=0, nanosec=0)
+    nanoseconds = round(1e9 * time_from_start)
+    point.time_from_start = Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
     msg.points = [point]
     return msg
+
+
+def seconds_from_duration(duration) -> float:
+    """builtin_interfaces/Duration in s (``sec`` may be negative, ``nanosec`` adds to it)."""
+    return duration.sec + duration.nanosec * 1e-9
 
 
 MAX_NAMES = 256
