@@ -57,3 +57,12 @@ def test_a_reference_without_a_stamp_is_refused() -> None:
             time.sleep(0.02)
         time.sleep(0.3)
         assert controller._reference is None          # noqa: SLF001
+
+
+@pytest.mark.parametrize("lead", [0.004, -0.0123, -1.5, 0.0])
+def test_the_instant_a_reference_is_for_round_trips_through_time_from_start(lead) -> None:
+    """builtin_interfaces/Duration: a negative time is a negative ``sec`` plus a positive ``nanosec``."""
+    msg = conversions.trajectory_point_reference(Time(sec=100), ("a",), [0.0], [0.0], [0.0], time_from_start=lead)
+    duration = msg.points[0].time_from_start
+    assert 0 <= duration.nanosec < 1_000_000_000
+    assert conversions.seconds_from_duration(duration) == pytest.approx(lead, abs=1e-9)
