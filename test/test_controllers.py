@@ -217,5 +217,6 @@ def test_a_shifted_reference_is_the_constant_acceleration_motion_at_the_other_in
         shifted, exact = at(0.004).shifted(tau), at(0.004 + tau)
         np.testing.assert_allclose(shifted.position, exact.position, atol=1e-12)
         np.testing.assert_allclose(shifted.velocity, exact.velocity, atol=1e-12)
-    sample = at(0.004)
-    assert sample.shifted(0.0) is sample
+    per_actuator = at(0.004).shifted(np.repeat([0.004, -0.004], (4, 6)))       # wheels and arm each to its own
+    np.testing.assert_allclose(per_actuator.position[:4], at(0.008).position[:4], atol=1e-12)
+    np.testing.assert_allclose(per_actuator.position[4:], at(0.0).position[4:], atol=1e-12)

@@ -45,11 +45,10 @@ class ActuatorReference:
     velocity: NDArray[np.float64]
     acceleration: NDArray[np.float64]
 
-    def shifted(self, tau: float) -> ActuatorReference:
-        """The reference ``tau`` s later (earlier if negative), at constant acceleration: a reference stamped
-        for another instant than the measurement it is compared with, brought to the measurement's."""
-        if tau == 0.0:
-            return self
+    def shifted(self, tau: float | NDArray[np.float64]) -> ActuatorReference:
+        """The reference ``tau`` s later (earlier if negative; one value, or one per actuator), at constant
+        acceleration: a reference stamped for another instant than the measurement it is compared with, brought
+        to the measurement's."""
         return ActuatorReference(self.position + self.velocity * tau + 0.5 * self.acceleration * tau * tau,
                                  self.velocity + self.acceleration * tau, self.acceleration)
 

@@ -741,13 +741,15 @@ class HybridControllerNode(ManagedNode):
         self._sent_torque = torque
         return torque
 
-    def _reference_lag(self) -> float:
-        """s from the instant the reference is for to the arm sample's (each on its own clock, so taken as their
-        ages now): the planner's reference is a period ahead of the sample it stepped on, and this sample usually
-        meets the one before it, but a late planner step must not show up as a jump of the error."""
-        lag = (self._ros_now() - self._reference[3]) - (time.time() - self._samples["arm"].stamp)
+    def _reference_lag(self) -> np.ndarray:
+        """Per actuator, s from the instant the reference is for to its bus's sample (each on its own clock, so
+        taken as their ages now): the planner's reference is a period ahead of the sample it stepped on, the law
+        usually meets it with the arm sample after, and the wheels' sample may be a period older or not; a late
+        planner step or a wheel sample that came first must not show up as a jump of the error."""
+        reference_age, now = self._ros_now() - self._reference[3], time.time()
         bound = self.params["max_reference_age"]     # a point further than this from its sample: as if that far
-        return min(max(lag, -bound), bound)
+        lag = [min(max(reference_age - (now - self._samples[bus].stamp), -bound), bound) for bus in ("wheels", "arm")]
+        return np.repeat(lag, (4, 6))
 
     def _refuse(self, reason: str) -> np.ndarray:
         """The law cannot be trusted with this input: zero torque now, brake from the next period (one transition
