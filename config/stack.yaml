@@ -4,8 +4,9 @@
 # loopback only); each run gets channels of its own.
 #
 # So it runs as the robot does: 250 Hz, the paper's sliding-mode gains with config/hybrid_controller.yaml's
-# boundary layer and surface integral. Measured (bench_realtime, mission; docs/performance.md): the five
-# processes use about 95 % of one core here, every goal within 1 mm, the arm held within 1 mrad.
+# extensions (coupled feedback inertia, boundary layer 1.0, surface integral). Measured (bench_realtime,
+# mission; docs/performance.md): the five processes use about one core here, 0.01 % late cycles over 60 s
+# with a 1.5 m goal, every goal within 1 mm, the arm held within 1 mrad.
 /**:
   ros__parameters:
     can_interface: unix

@@ -3,9 +3,10 @@
 Each case starts the simulated robot (``one-process``: composed in this process on the virtual bus;
 ``processes``: every node its own process on the unix bus, as ``sim`` and the mission start it, each under
 SCHED_FIFO at config/stack.yaml's ``realtime_priority``; ``processes-normal``: the same under the normal
-scheduler, realtime_priority 0), holds still
-for ``--hold`` s, then drives a goal 0.3 m away and lets it settle. At 100 Hz the controller runs
-config/sim.yaml's softened gains, at 250 Hz the package's (the paper's §5) gains. Printed per case:
+scheduler, realtime_priority 0), holds still for ``--hold`` s, then drives a goal ``--goal-offset`` away
+(default 0.33 m) and lets it settle. At 100 Hz the controller runs config/sim.yaml's softened gains, at
+250 Hz the package's (the paper's §5 gains, with config/hybrid_controller.yaml's extensions). Printed per
+case:
 
 - the controller's loop: achieved rate, late cycles (> 1.5 periods apart), worst gap (its /diagnostics);
   and the late share of the fake drives' own periods ("drives %": where lateness starts);
@@ -157,7 +158,7 @@ def start(stack: ExitStack, mode: str, rate: float) -> tuple[RosGraph, dict[str,
     return g, processes.pids(), "unix", channels["arm_bus_channel"]
 
 
-def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseResult:
+def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offset: np.ndarray) -> CaseResult:
     result = CaseResult(f"{mode} {rate:.0f} Hz")
     with ExitStack() as stack:
         g, pids, interface, arm_channel = start(stack, mode, rate)
@@ -196,7 +197,7 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float) -> CaseRe
         if result.note or g.probe.latest(TRUTH_TCP) is None:
             return finish(result, g, bus, pids, cpu0, t0, wall0)
         tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
-        goal = tcp.translation + np.array([0.3, 0.1, -0.05])
+        goal = tcp.translation + goal_offset
         publisher = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
         time.sleep(0.3)
         publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
@@ -296,6 +297,8 @@ def main(argv: list[str] | None = None) -> None:
                                  "processes-normal:250"])
     parser.add_argument("--hold", type=float, default=4.0, help="s holding still before the goal")
     parser.add_argument("--goal-timeout", type=float, default=25.0, help="s for the goal to be reached")
+    parser.add_argument("--goal-offset", type=float, nargs=3, default=(0.3, 0.1, -0.05), metavar=("X", "Y", "Z"),
+                        help="m from the start TCP to the goal, in odom (1.5 0 -0.1: issue 11's long goal)")
     args = parser.parse_args(argv)
     results = []
     for case in args.cases:
@@ -303,7 +306,7 @@ def main(argv: list[str] | None = None) -> None:
         if mode not in MODES:
             parser.error(f"unknown mode {mode!r} in {case!r}: one of {', '.join(MODES)}")
         print(f"bench_realtime: {mode} at {rate} Hz ...", flush=True)
-        results.append(run_case(mode, float(rate), args.hold, args.goal_timeout))
+        results.append(run_case(mode, float(rate), args.hold, args.goal_timeout, np.array(args.goal_offset)))
     print_results(results)
 
 
