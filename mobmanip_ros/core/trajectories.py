@@ -11,6 +11,7 @@ Paths start and end at rest: the speed along the path ramps up and down with a r
 """
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +33,15 @@ class TrajectorySample:
     tcp_angular_velocity: NDArray[np.float64]  # rad/s
     base_pose: NDArray[np.float64]             # x m, y m, yaw rad
     base_velocity: NDArray[np.float64]         # x_dot, y_dot m/s, yaw_dot rad/s (odom frame)
+
+
+def _cubic(knots: list[float], coefficients: list[list[float]], s: float) -> float:
+    """A cubic spline (scipy's ``CubicSpline``: its knots, its ``c.T``) at ``s``, extrapolated beyond the ends, in
+    scipy's own order of operations (the same float), without its per-call overhead."""
+    i = min(max(bisect.bisect_right(knots, s) - 1, 0), len(knots) - 2)
+    c3, c2, c1, c0 = coefficients[i]
+    u = s - knots[i]
+    return c0 + c1 * u + c2 * (u * u) + c3 * (u * u * u)
 
 
 def rotation_z(yaw: float) -> NDArray[np.float64]:
@@ -89,12 +99,12 @@ class StadiumPath:
         k = 1.0 / radius
         turn = [(transition, 0.0, k), (math.pi * radius - transition, k, k), (transition, k, 0.0)]
         self._segments = [s for s in [(length, 0.0, 0.0), *turn, (length, 0.0, 0.0), *turn] if s[0] > 0]
-        self._starts = np.cumsum([0.0] + [s[0] for s in self._segments])
-        self._heading0 = np.cumsum([0.0] + [ell * (k0 + k1) / 2 for ell, k0, k1 in self._segments])
+        self._starts = np.cumsum([0.0] + [s[0] for s in self._segments]).tolist()
+        self._heading0 = np.cumsum([0.0] + [ell * (k0 + k1) / 2 for ell, k0, k1 in self._segments]).tolist()
         self.perimeter = float(self._starts[-1])
         # Each segment is smooth (the curvature is only piecewise linear): one spline per segment, so no
-        # spline smooths across a joint.
-        self._splines = []
+        # spline smooths across a joint. Kept as (knots, x coefficients, y coefficients) for ``_cubic``.
+        self._splines: list[tuple[list[float], list[list[float]], list[list[float]]]] = []
         x0 = y0 = 0.0
         for i, (ell, _, _) in enumerate(self._segments):
             grid = np.linspace(self._starts[i], self._starts[i] + ell, max(2, int(math.ceil(ell / self.GRID))) + 1)
@@ -105,11 +115,12 @@ class StadiumPath:
             dx = step / 6 * (np.cos(heading[:-1]) + 4 * np.cos(mid) + np.cos(heading[1:]))
             dy = step / 6 * (np.sin(heading[:-1]) + 4 * np.sin(mid) + np.sin(heading[1:]))
             xs, ys = x0 + np.concatenate([[0.0], np.cumsum(dx)]), y0 + np.concatenate([[0.0], np.cumsum(dy)])
-            self._splines.append((CubicSpline(grid, xs), CubicSpline(grid, ys)))
+            self._splines.append((grid.tolist(), CubicSpline(grid, xs).c.T.tolist(),
+                                  CubicSpline(grid, ys).c.T.tolist()))
             x0, y0 = float(xs[-1]), float(ys[-1])
 
     def _segment(self, s: float) -> int:
-        return min(int(np.searchsorted(self._starts, s, side="right")) - 1, len(self._segments) - 1)
+        return min(bisect.bisect_right(self._starts, s) - 1, len(self._segments) - 1)
 
     def _heading(self, s: float, i: int | None = None) -> float:
         i = self._segment(s) if i is None else i
@@ -119,10 +130,14 @@ class StadiumPath:
 
     def pose(self, s: float) -> NDArray[np.float64]:
         """(x, y, heading) at arc length ``s`` (wraps around; the heading keeps counting turns)."""
+        return np.array(self.point(s))
+
+    def point(self, s: float) -> tuple[float, float, float]:
+        """``pose`` as floats."""
         laps, s = divmod(s, self.perimeter)
         i = self._segment(s)
-        x, y = self._splines[i]
-        return np.array([float(x(s)), float(y(s)), self._heading(s, i) + 2 * math.pi * laps])
+        knots, x, y = self._splines[i]
+        return _cubic(knots, x, s), _cubic(knots, y, s), self._heading(s, i) + 2 * math.pi * laps
 
     def curvature(self, s: float) -> float:
         s = s % self.perimeter
@@ -137,7 +152,10 @@ class StraightPath:
     perimeter = math.inf
 
     def pose(self, s: float) -> NDArray[np.float64]:
-        return np.array([s, 0.0, 0.0])
+        return np.array(self.point(s))
+
+    def point(self, s: float) -> tuple[float, float, float]:
+        return s, 0.0, 0.0
 
     def curvature(self, s: float) -> float:
         return 0.0
@@ -153,8 +171,11 @@ class CirclePath:
         self.perimeter = 2.0 * math.pi * self.radius
 
     def pose(self, s: float) -> NDArray[np.float64]:
+        return np.array(self.point(s))
+
+    def point(self, s: float) -> tuple[float, float, float]:
         a = s / self.radius
-        return np.array([self.radius * math.sin(a), self.radius * (1.0 - math.cos(a)), a])
+        return self.radius * math.sin(a), self.radius * (1.0 - math.cos(a)), a
 
     def curvature(self, s: float) -> float:
         return 1.0 / self.radius
@@ -170,29 +191,35 @@ class WholeBodyTrajectory:
         self.path, self.profile, self.tcp_offset = path, profile, tcp_offset
         self.tool_rotation = np.asarray(tool_rotation, float)
         self.start = np.zeros(3) if start_pose is None else np.asarray(start_pose, float)
+        self._start = tuple(self.start.tolist())
         self.duration = profile.duration
 
     def base_pose(self, t: float) -> NDArray[np.float64]:
-        local = self.path.pose(self.profile.distance(t))
-        c, s = math.cos(self.start[2]), math.sin(self.start[2])
-        return np.array([self.start[0] + c * local[0] - s * local[1], self.start[1] + s * local[0] + c * local[1],
-                         self.start[2] + local[2]])
+        return np.array(self._base(t))
 
-    def tcp_position(self, t: float, base: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    def _base(self, t: float) -> tuple[float, float, float]:
+        """``base_pose`` as floats."""
+        lx, ly, lyaw = self.path.point(self.profile.distance(t))
+        x, y, yaw = self._start
+        c, s = math.cos(yaw), math.sin(yaw)
+        return x + c * lx - s * ly, y + s * lx + c * ly, yaw + lyaw
+
+    def tcp_position(self, t: float, base: NDArray[np.float64] | tuple[float, float, float] | None = None
+                     ) -> NDArray[np.float64]:
         """The TCP at ``t`` (``base``: the platform pose at ``t``, if already known)."""
-        base = self.base_pose(t) if base is None else base
-        return np.array([base[0], base[1], 0.0]) + rotation_z(base[2]) @ self.tcp_offset(t)
+        x, y, yaw = self._base(t) if base is None else base
+        return np.array([x, y, 0.0]) + rotation_z(yaw) @ self.tcp_offset(t)
 
     def curvature(self, t: float) -> float:
         return self.path.curvature(self.profile.distance(t)) if self.profile.distance(t) > 0 else 0.0
 
     def sample(self, t: float) -> TrajectorySample:
         h = DIFF_STEP
-        base, ahead, behind = self.base_pose(t), self.base_pose(t + h), self.base_pose(t - h)
-        base_velocity = (ahead - behind) / (2 * h)
+        base, ahead, behind = self._base(t), self._base(t + h), self._base(t - h)
+        base_velocity = [(a - b) / (2 * h) for a, b in zip(ahead, behind, strict=True)]
         tcp_velocity = (self.tcp_position(t + h, ahead) - self.tcp_position(t - h, behind)) / (2 * h)
         return TrajectorySample(self.tcp_position(t, base), tcp_velocity, rotation_z(base[2]) @ self.tool_rotation,
-                                np.array([0.0, 0.0, base_velocity[2]]), base, base_velocity)
+                                np.array([0.0, 0.0, base_velocity[2]]), np.array(base), np.array(base_velocity))
 
 
 def fixed_offset(offset: NDArray[np.float64]) -> Callable[[float], NDArray[np.float64]]:
