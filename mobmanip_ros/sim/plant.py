@@ -19,15 +19,17 @@ arm joint is held at zero velocity.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from mobmanip_ros.core.errors import finite_vector
 from mobmanip_ros.core.kinematics import planar_rotation
 from mobmanip_ros.core.mecanum import MecanumKinematics
-from mobmanip_ros.core.odometry import integrate_twist
+from mobmanip_ros.core.odometry import arc_step
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.robot_model import FLANGE_FRAME, TCP_FRAME, build_whole_body_model
 
@@ -91,8 +93,10 @@ class MobileManipulatorPlant:
                                         np.asarray(pp.arm_coulomb_friction, float)])
         self._t = np.zeros((3 + N_ARM, N_WHEELS + N_ARM))       # T of Eq. 16; its arm block is constant
         self._t[3:, N_WHEELS:] = np.eye(N_ARM)
-        self._lower = np.tril_indices(3 + N_ARM, -1)
-        self._diagonal = np.diag_indices(N_WHEELS + N_ARM)
+        self._forward = self.mecanum.forward_matrix
+        self._t_dot_u = np.zeros(3 + N_ARM)                 # T_dot u: its arm part is zero
+        self._q_wb = np.zeros(3 + N_ARM)                    # (x, y, yaw, q), the whole-body configuration
+        self._no_slip = np.zeros(N_WHEELS)
         self.state = PlantState(finite_vector("base_pose", base_pose, 3).copy(), np.zeros(N_WHEELS),
                                 np.zeros(N_WHEELS), finite_vector("q_arm", q_arm, N_ARM).copy(), np.zeros(N_ARM))
 
@@ -102,39 +106,53 @@ class MobileManipulatorPlant:
         th = np.tanh(u / vs)
         return self._viscous * u + self._coulomb * th, self._viscous + self._coulomb * (1.0 - th**2) / vs
 
-    def _substep(self, tau: np.ndarray, dt: float, slip: np.ndarray, braked: np.ndarray,
-                 loop_gain: np.ndarray, loop_target: np.ndarray) -> None:
+    def _substep(self, tau: np.ndarray, dt: float, slip: np.ndarray, braked: np.ndarray | None,
+                 velocity_loop: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """One linearly implicit Euler step of the equations of motion (module docstring); ``braked``: None when
+        no joint is, ``velocity_loop``: None when no drive closes one."""
         s = self.state
         yaw = s.base_pose[2]
-        jc_slip = self.mecanum.forward_matrix * (1.0 - slip)          # J_c (E - S)
+        c, sn = np.cos(yaw), np.sin(yaw)
+        jc_slip = self._forward * (1.0 - slip)          # J_c (E - S)
         t = self._t
-        t[:3, :N_WHEELS] = planar_rotation(yaw) @ jc_slip
+        t[:3, :N_WHEELS] = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]]) @ jc_slip    # R(yaw) J_c (E - S)
         u = np.concatenate([s.wheel_rate, s.q_dot])
         v = t @ u
-        c, sn = np.cos(yaw), np.sin(yaw)
         d_rotation = np.array([[-sn, -c, 0.0], [c, -sn, 0.0], [0.0, 0.0, 0.0]])
-        t_dot_u = np.concatenate([v[2] * d_rotation @ jc_slip @ s.wheel_rate, np.zeros(N_ARM)])
-        q_wb = np.concatenate([s.base_pose, s.q])
-        m = pin.crba(self.model, self.data, q_wb)       # upper triangle
-        m[self._lower] = m.T[self._lower]
+        t_dot_u = self._t_dot_u                         # its arm part stays zero
+        t_dot_u[:3] = v[2] * d_rotation @ jc_slip @ s.wheel_rate
+        q_wb = self._q_wb
+        q_wb[:3], q_wb[3:] = s.base_pose, s.q
+        m = pin.crba(self.model, self.data, q_wb)       # the Python binding returns it symmetric, filled in
         h = pin.nonLinearEffects(self.model, self.data, q_wb, v)
         m_u = t.T @ m @ t
         friction, slope = self._friction(u)
-        m_u[self._diagonal[0][:N_WHEELS], self._diagonal[1][:N_WHEELS]] += self.wheel_inertia
-        m_u[self._diagonal] += dt * (slope + loop_gain)     # linearly implicit friction and velocity loop
-        rhs = tau + loop_gain * (loop_target - u) - t.T @ (m @ t_dot_u + h) - friction
-        if braked.any():
+        diagonal = m_u.reshape(-1)[::N_WHEELS + N_ARM + 1]      # a view of m_u's diagonal
+        diagonal[:N_WHEELS] += self.wheel_inertia
+        if velocity_loop is None:
+            diagonal += dt * slope                      # linearly implicit friction
+            rhs = tau - t.T @ (m @ t_dot_u + h) - friction
+        else:
+            gain, target = velocity_loop
+            diagonal += dt * (slope + gain)             # ... and velocity loop
+            rhs = tau + gain * (target - u) - t.T @ (m @ t_dot_u + h) - friction
+        if braked is None:
+            u_new = u + dt * _solve(m_u, rhs)
+        else:
             free = np.concatenate([np.ones(N_WHEELS, bool), ~braked])
             u_dot = np.zeros_like(u)
-            u_dot[free] = np.linalg.solve(m_u[np.ix_(free, free)], rhs[free])
-        else:
-            free = None
-            u_dot = np.linalg.solve(m_u, rhs)
-        u_new = u + dt * u_dot if free is None else np.where(free, u + dt * u_dot, 0.0)
+            u_dot[free] = _solve(m_u[np.ix_(free, free)], rhs[free])
+            u_new = np.where(free, u + dt * u_dot, 0.0)
         s.wheel_rate, s.q_dot = u_new[:N_WHEELS], u_new[N_WHEELS:]
         s.wheel_angle = s.wheel_angle + dt * s.wheel_rate
         s.q = s.q + dt * s.q_dot
-        s.base_pose = integrate_twist(s.base_pose, jc_slip @ s.wheel_rate, dt)
+        twist = jc_slip @ s.wheel_rate                  # Eq. 2 over the step, along the exact arc
+        x, y, heading = s.base_pose.tolist()
+        vx, vy, omega = twist.tolist()
+        if not math.isfinite(x + y + heading + vx + vy + omega):     # a sum is finite iff its terms are (or it
+            finite_vector("twist", twist, 3)                        # overflowed): name the culprit
+            finite_vector("pose", s.base_pose, 3)
+        s.base_pose = np.array(arc_step(x, y, heading, vx * dt, vy * dt, omega * dt))
         s.time += dt
 
     def step(self, tau: np.ndarray, dt: float, slip: np.ndarray | None = None,
@@ -142,22 +160,24 @@ class MobileManipulatorPlant:
              velocity_loop: tuple[np.ndarray, np.ndarray] | None = None) -> PlantState:
         """Advance ``dt`` seconds (in sub-steps of at most ``max_step``) under actuator torques ``tau`` (10), plus
         ``velocity_loop`` = (gain N m s/rad, target rad/s) per actuator (0 gain: none)."""
+        if dt < 0:
+            raise ValueError(f"dt must be finite and >= 0, got {dt}")
         tau = finite_vector("tau", tau, N_WHEELS + N_ARM)
-        slip_v = np.zeros(N_WHEELS) if slip is None else finite_vector("slip", slip, N_WHEELS)
-        if np.any(np.abs(slip_v) > 1.0):
+        slip_v = self._no_slip if slip is None else finite_vector("slip", slip, N_WHEELS)
+        if slip is not None and max(map(abs, slip_v.tolist())) > 1.0:
             raise ValueError(f"slip ratios must lie in [-1, 1], got {slip_v.tolist()}")
-        braked_v = np.zeros(N_ARM, bool) if braked is None else np.asarray(braked, bool)
-        gain, target = (np.zeros(N_WHEELS + N_ARM), np.zeros(N_WHEELS + N_ARM)) if velocity_loop is None \
-            else velocity_loop
-        n = max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+        braked_v = None if braked is None else np.asarray(braked, bool)
+        if braked_v is not None and not braked_v.any():
+            braked_v = None
+        n = max(1, math.ceil(dt / self.max_step - 1e-9))
         for _ in range(n):
-            self._substep(tau, dt / n, slip_v, braked_v, gain, target)
+            self._substep(tau, dt / n, slip_v, braked_v, velocity_loop)
         return self.state
 
     def body_twist(self, slip: np.ndarray | None = None) -> np.ndarray:
         """The platform's true twist (v_x, v_y, omega) in base_link (Eq. 16)."""
-        slip_v = np.zeros(N_WHEELS) if slip is None else slip
-        return self.mecanum.forward_matrix @ ((1.0 - slip_v) * self.state.wheel_rate)
+        slip_v = self._no_slip if slip is None else slip
+        return self._forward @ ((1.0 - slip_v) * self.state.wheel_rate)
 
     def tcp_pose(self) -> pin.SE3:
         """The TCP in odom (true)."""
@@ -175,3 +195,11 @@ class MobileManipulatorPlant:
         kinetic = pin.computeKineticEnergy(self.model, self.data, q_wb, v)
         potential = pin.computePotentialEnergy(self.model, self.data, q_wb)
         return float(kinetic + potential + 0.5 * self.wheel_inertia * s.wheel_rate @ s.wheel_rate)
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x of a x = b by LAPACK's LU (what ``np.linalg.solve`` calls, without its per-call checks)."""
+    _, _, x, info = lapack.dgesv(a, b)
+    if info > 0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x
