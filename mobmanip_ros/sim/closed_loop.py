@@ -23,7 +23,7 @@ from mobmanip_ros.core.controllers import (
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
-from mobmanip_ros.core.kinematics import WholeBodyKinematics
+from mobmanip_ros.core.kinematics import N_WHEELS, WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.odometry import integrate_wheel_increments, wrap_angle
 from mobmanip_ros.core.robot_config import RobotConfig
@@ -171,8 +171,9 @@ class OfflineLoop:
         log.compute_time.append((t1 - t0, time.perf_counter() - t1))
         self._pending.append((self.time + self.delay, torque))
         log.time.append(self.time)
-        log.tcp_true.append(self.plant.tcp_pose().translation)
-        log.tcp_reference.append(self.planner.tcp_pose().translation)
+        log.tcp_true.append(self.plant.tcp_position())
+        log.tcp_reference.append(self.kinematics.tcp_pose_unchecked(self.planner.base_pose,
+                                                                    self.planner.position[N_WHEELS:]).translation)
         log.base_true.append(s.base_pose.copy())
         log.torque.append(torque)
         log.feedforward.append(out.feedforward)

@@ -33,4 +33,4 @@ class SlipSchedule:
         slip = self.ratio.copy() if self.active(t) else np.zeros_like(self.ratio)
         if self.noise_std > 0:
             slip = slip + np.abs(self._rng.normal(0.0, self.noise_std, slip.size))
-        return np.clip(slip, 0.0, 1.0)
+        return np.minimum(np.maximum(slip, 0.0), 1.0)      # np.clip's value, without its wrapper's cost

@@ -184,6 +184,13 @@ class MobileManipulatorPlant:
         pin.framesForwardKinematics(self.model, self.data, np.concatenate([self.state.base_pose, self.state.q]))
         return self.data.oMf[self.tcp_frame].copy()
 
+    def tcp_position(self) -> np.ndarray:
+        """The TCP's position in odom (true): ``tcp_pose().translation``, placing the TCP frame alone."""
+        q_wb = self._q_wb
+        q_wb[:3], q_wb[3:] = self.state.base_pose, self.state.q
+        pin.forwardKinematics(self.model, self.data, q_wb)
+        return pin.updateFramePlacement(self.model, self.data, self.tcp_frame).translation.copy()
+
     def energy(self) -> float:
         """Kinetic plus potential energy (J), for conservation checks."""
         s = self.state
