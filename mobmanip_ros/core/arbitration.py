@@ -91,6 +91,11 @@ def bounded_vector(name: str, value: NDArray, size: int) -> NDArray[np.float64]:
     array = np.asarray(value, dtype=float).reshape(-1)
     if array.size != size:
         raise GoalRejected(f"{name}: expected {size} values, got {array.size}")
+    values = array.tolist()
+    # A float sum is finite iff every term is (a sum of terms within the bound cannot overflow): checked in
+    # floats first, numpy's checks left to say what is wrong.
+    if math.isfinite(sum(values)) and max(map(abs, values), default=0.0) <= MAX_COORDINATE:
+        return array
     if not np.isfinite(array).all():
         raise GoalRejected(f"{name} contains NaN or inf")
     if not (np.abs(array) <= MAX_COORDINATE).all():
@@ -247,15 +252,16 @@ class WholeBodyPlanner:
 
     def validate(self, position: NDArray, rotation: NDArray) -> None:
         """Raise ``GoalRejected`` for a goal no base pose can reach, or that is not a position and a rotation."""
-        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(rotation))):
-            raise GoalRejected("goal contains NaN or inf")
-        bounded_vector("goal position", position, 3)
-        rotation = np.asarray(rotation, dtype=float)
-        # Entries of a rotation are within [-1, 1]: checked first, so that R^T R cannot overflow.
-        if (rotation.shape != (3, 3) or not (np.abs(rotation) <= 1.0 + ROTATION_TOLERANCE).all()
-                or np.abs(rotation.T @ rotation - np.eye(3)).max() > ROTATION_TOLERANCE
-                or np.linalg.det(rotation) <= 0):
-            raise GoalRejected("goal orientation is not a rotation matrix")
+        if not _plainly_valid(position, rotation):      # the checks one by one, to say what is wrong
+            if not (np.all(np.isfinite(position)) and np.all(np.isfinite(rotation))):
+                raise GoalRejected("goal contains NaN or inf")
+            bounded_vector("goal position", position, 3)
+            rotation = np.asarray(rotation, dtype=float)
+            # Entries of a rotation are within [-1, 1]: checked first, so that R^T R cannot overflow.
+            if (rotation.shape != (3, 3) or not (np.abs(rotation) <= 1.0 + ROTATION_TOLERANCE).all()
+                    or np.abs(rotation.T @ rotation - np.eye(3)).max() > ROTATION_TOLERANCE
+                    or np.linalg.det(rotation) <= 0):
+                raise GoalRejected("goal orientation is not a rotation matrix")
         shoulder_z = self._shoulder_in_base[2]
         low, high = max(self.params.floor_clearance, shoulder_z - 0.95 * self._reach), shoulder_z + 0.95 * self._reach
         if not low <= position[2] <= high:
@@ -274,10 +280,11 @@ class WholeBodyPlanner:
     def track(self, sample: TrajectorySample) -> Goal:
         """Follow a moving goal: the trajectory's pose now, its rates fed forward. Unlike ``set_goal`` the
         priority switch and the motion time carry on (one continuing task, not a new goal each period)."""
-        goal = replace(self.checked_goal(sample.tcp_position, sample.tcp_rotation, sample.base_pose),
-                       velocity=bounded_vector("tcp velocity", sample.tcp_velocity, 3),
-                       angular_velocity=bounded_vector("tcp angular velocity", sample.tcp_angular_velocity, 3),
-                       base_velocity=bounded_vector("base velocity", sample.base_velocity, 3))
+        pose = self.checked_goal(sample.tcp_position, sample.tcp_rotation, sample.base_pose)
+        goal = Goal(pose.position, pose.rotation, pose.base_pose, pose.base_given,
+                    velocity=bounded_vector("tcp velocity", sample.tcp_velocity, 3),
+                    angular_velocity=bounded_vector("tcp angular velocity", sample.tcp_angular_velocity, 3),
+                    base_velocity=bounded_vector("base velocity", sample.base_velocity, 3))
         if self.goal is None:
             self.status = replace(self.status, state="moving")
         self.goal = goal
@@ -420,6 +427,27 @@ class WholeBodyPlanner:
         vx, vy, omega = (self._forward @ self.velocity[:N_WHEELS]).tolist()
         k = self._traction
         self.base_pose = np.array(arc_step(*self.base_pose.tolist(), k * vx * dt, k * vy * dt, k * omega * dt))
+
+
+def _plainly_valid(position: NDArray, rotation: NDArray) -> bool:
+    """True if ``validate``'s checks of the position and the rotation pass for certain, worked out in floats: a
+    float vector of 3 within ``MAX_COORDINATE`` and a 3x3 float matrix with entries within 1 +
+    ``ROTATION_TOLERANCE``, R^T R within half the tolerance of I and det R > 1/2 (numpy's own R^T R and det
+    differ from these by rounding, far less than those margins). False leaves it to numpy's checks."""
+    if not (isinstance(position, np.ndarray) and isinstance(rotation, np.ndarray) and position.shape == (3,)
+            and rotation.shape == (3, 3) and position.dtype == rotation.dtype == np.float64):
+        return False
+    p = position.tolist()
+    r = rotation.ravel().tolist()
+    if not (math.isfinite(sum(p) + sum(r)) and max(map(abs, p)) <= MAX_COORDINATE
+            and max(map(abs, r)) <= 1.0 + ROTATION_TOLERANCE):
+        return False
+    a, b, c, d, e, f, g, h, i = r
+    deviation = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+                    abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h), abs(a * c + d * f + g * i),
+                    abs(b * c + e * f + h * i))
+    determinant = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return deviation <= 0.5 * ROTATION_TOLERANCE and determinant > 0.5
 
 
 def _saturate(v: list[float], limit: float) -> list[float]:
