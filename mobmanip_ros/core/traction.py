@@ -24,14 +24,14 @@ class TractionEstimator:
                              f"{time_constant}, {min_speed}, {floor}")
         self.lever_arm, self.time_constant, self.min_speed, self.floor = lever_arm, time_constant, min_speed, floor
         self.traction = 1.0
+        self._scale = np.array([1.0, 1.0, lever_arm])
 
     def update(self, measured_twist: ArrayLike, wheel_twist: ArrayLike, dt: float) -> float:
         """Fold in one period's body twists (v_x, v_y, omega): external, and from the wheel odometry."""
-        scale = np.array([1.0, 1.0, self.lever_arm])
-        measured = finite_vector("measured twist", measured_twist, 3) * scale
-        wheels = finite_vector("wheel twist", wheel_twist, 3) * scale
+        measured = finite_vector("measured twist", measured_twist, 3) * self._scale
+        wheels = finite_vector("wheel twist", wheel_twist, 3) * self._scale
         speed2 = float(wheels @ wheels)
         if speed2 >= self.min_speed**2 and dt > 0:
-            ratio = float(np.clip(measured @ wheels / speed2, self.floor, 1.0))
+            ratio = min(max(float(measured @ wheels) / speed2, self.floor), 1.0)
             self.traction += (ratio - self.traction) * dt / (self.time_constant + dt)
         return self.traction

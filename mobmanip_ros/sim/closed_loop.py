@@ -150,9 +150,10 @@ class OfflineLoop:
         """The traction estimate after this period's motion (1 without an estimator)."""
         if self.traction is None:
             return 1.0
-        c, s = np.cos(self._last_base[2]), np.sin(self._last_base[2])
-        dx, dy = base[:2] - self._last_base[:2]
-        moved = np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(base[2] - self._last_base[2])]) / self.dt
+        (x0, y0, yaw0), (x, y, yaw) = self._last_base.tolist(), base.tolist()
+        c, s = np.cos(yaw0), np.sin(yaw0)
+        dx, dy, dt = x - x0, y - y0, self.dt
+        moved = [(c * dx + s * dy) / dt, (-s * dx + c * dy) / dt, wrap_angle(yaw - yaw0) / dt]
         self._last_base = base.copy()
         return self.traction.update(moved, self.kinematics.mecanum.body_twist(wheel_rates), self.dt)
 
