@@ -23,7 +23,13 @@ from mobmanip_ros.experiments.scenarios import (
     Case,
     slip_windows,
 )
-from mobmanip_ros.sim.closed_loop import LoopLog, OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import (
+    COMPUTE_PARTS,
+    LoopLog,
+    OfflineLoop,
+    fake_hardware_plant,
+    make_controller,
+)
 from mobmanip_ros.sim.disturbances import SlipSchedule
 
 
@@ -33,13 +39,12 @@ class CaseResult:
     log: dict[str, NDArray]
     metrics: dict[str, float]
     wall_time: float            # s spent simulating
-    step_time_median: float     # s per control period (planner, law, plant and logging), median over 1 s chunks
+    step_time_median: float     # s per control period (all of it), median over 1 s chunks
 
     @property
-    def compute_median(self) -> tuple[float, float]:
-        """Median s per control period of the planner step and of the control law."""
-        planner, law = np.median(self.log["compute_time"], axis=0)
-        return float(planner), float(law)
+    def compute_median(self) -> dict[str, float]:
+        """Median s per control period of each of ``COMPUTE_PARTS``."""
+        return dict(zip(COMPUTE_PARTS, np.median(self.log["compute_time"], axis=0).tolist(), strict=True))
 
 
 def simulate(case: Case, robot: RobotConfig, identified: str | None = None,

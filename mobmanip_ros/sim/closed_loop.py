@@ -36,6 +36,12 @@ from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 HOME = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
 """The arm posture the fake hardware starts in (config/fake_hardware.yaml)."""
 
+COMPUTE_PARTS = ("trajectory", "inputs", "planner", "law", "logging", "plant")
+"""Where a control period's time goes (``LoopLog.compute_time``): sampling the trajectory and tracking it
+(``follow`` only), the measured state and traction estimate, the planner step, the control law with its
+saturation, logging, and integrating the plant until the next period."""
+
+
 @dataclass
 class LoopLog:
     """Everything a run produced, one row per control period."""
@@ -57,7 +63,7 @@ class LoopLog:
     base_desired: list[np.ndarray] = field(default_factory=list)
     slip: list[np.ndarray] = field(default_factory=list)                # slip ratio applied, per wheel
     traction: list[float] = field(default_factory=list)                 # what the planner was told (1: none)
-    compute_time: list[tuple[float, float]] = field(default_factory=list)   # s: planner step, control law
+    compute_time: list[tuple[float, ...]] = field(default_factory=list)     # s per period, one per COMPUTE_PARTS
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in vars(self).items()}
@@ -157,8 +163,10 @@ class OfflineLoop:
         self._last_base = base.copy()
         return self.traction.update(moved, self.kinematics.mecanum.body_twist(wheel_rates), self.dt)
 
-    def control_step(self, log: LoopLog) -> None:
-        """One control period: plan, control from the measured state, send with ``delay``, integrate."""
+    def control_step(self, log: LoopLog, started: float | None = None) -> None:
+        """One control period: plan, control from the measured state, send with ``delay``, integrate.
+        ``started``: the ``time.perf_counter()`` at which this period's work began, if before this call."""
+        entered = time.perf_counter()
         s = self.plant.state
         base = self._base_estimate()
         state = self._measured()
@@ -169,7 +177,7 @@ class OfflineLoop:
         reference = ActuatorReference(self.planner.position, self.planner.velocity, self.planner.acceleration)
         out = self.controller.compute(state, reference, self.dt)
         torque, _ = saturate(out.torque, self.effort_limits)
-        log.compute_time.append((t1 - t0, time.perf_counter() - t1))
+        t2 = time.perf_counter()
         self._pending.append((self.time + self.delay, torque))
         log.time.append(self.time)
         log.tcp_true.append(self.plant.tcp_position())
@@ -187,7 +195,10 @@ class OfflineLoop:
         log.base_estimate.append(base.copy())
         log.slip.append(self.last_slip)
         log.traction.append(traction)
+        t3 = time.perf_counter()
         self._advance_plant(self.time + self.dt)
+        log.compute_time.append((0.0 if started is None else entered - started, t0 - entered, t1 - t0, t2 - t1,
+                                 t3 - t2, time.perf_counter() - t3))
 
     def track(self, reference: Callable[[float], ActuatorReference], duration: float
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -219,7 +230,6 @@ class OfflineLoop:
                 reached_for = reached_for + self.dt if log.state[-1] == "reached" else 0.0
         return log
 
-
     def follow(self, trajectory: WholeBodyTrajectory, duration: float | None = None, log: LoopLog | None = None,
                progress: Callable[[float], None] | None = None) -> LoopLog:
         """Track ``trajectory`` (time measured from now) for ``duration`` s (default: the trajectory's);
@@ -229,11 +239,12 @@ class OfflineLoop:
         end = start + (trajectory.duration if duration is None else duration)
         next_report = start + 1.0
         while self.time < end - 1e-9:
+            started = time.perf_counter()
             sample = trajectory.sample(self.time - start)
             self.planner.track(sample)
             log.tcp_desired.append(sample.tcp_position)
             log.base_desired.append(sample.base_pose)
-            self.control_step(log)
+            self.control_step(log, started)
             if progress is not None and self.time >= next_report:
                 progress(self.time - start)
                 next_report += 1.0

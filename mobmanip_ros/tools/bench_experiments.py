@@ -2,9 +2,10 @@
 
 Runs the slip experiment's hybrid case (the longest, 300 s at full length) at several lengths, one
 at a time (so the runs do not share a core), and prints: wall time, simulated seconds per wall second
-(multiples of real time), the median cost per control period of the whole loop and of its parts
-(planner step, control law), and the memory of the run's log. Then the whole experiment set on all
-cores, the way ``experiments`` runs it.
+(multiples of real time), the median cost per control period of the whole loop (over 1 s chunks) and of
+its parts (``closed_loop.COMPUTE_PARTS``: trajectory sample and tracking, measured inputs and traction,
+planner step, control law, logging, plant), and the memory of the run's log. Then the whole experiment
+set on all cores, the way ``experiments`` runs it. The machine may be shared: quote medians of a few runs.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.experiments.runner import run_cases, simulate
 from mobmanip_ros.experiments.scenarios import SCENARIOS, cases
 from mobmanip_ros.resources import config_file
+from mobmanip_ros.sim.closed_loop import COMPUTE_PARTS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,16 +28,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-all", action="store_true", help="skip the run of every experiment on all cores")
     args = parser.parse_args(argv)
     robot = load_robot_config(config_file("robot.yaml"))
-    print("| simulated (s) | wall (s) | x real time | per period: loop (ms) | planner (ms) | law (ms) | log (MB) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| simulated (s) | wall (s) | x real time | per period (ms) | "
+          + " | ".join(COMPUTE_PARTS) + " | log (MB) |")
+    print("|---" * (5 + len(COMPUTE_PARTS)) + "|")
     for fraction in args.lengths:
         case = cases(["slip"], fraction, 1, {})[0]
         result = simulate(case, robot)
-        planner, law = result.compute_median
+        parts = " | ".join(f"{1e3 * t:.3f}" for t in result.compute_median.values())
         megabytes = sum(a.nbytes for a in result.log.values()) / 1e6
         print(f"| {case.duration:.0f} | {result.wall_time:.1f} | {case.duration / result.wall_time:.2f} | "
-              f"{1e3 * result.step_time_median:.2f} | {1e3 * planner:.2f} | {1e3 * law:.3f} | {megabytes:.1f} |",
-              flush=True)
+              f"{1e3 * result.step_time_median:.3f} | {parts} | {megabytes:.1f} |", flush=True)
     if not args.skip_all:
         todo = cases(list(SCENARIOS), None, 1, {})
         start = time.perf_counter()
