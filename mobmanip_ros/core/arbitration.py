@@ -317,7 +317,7 @@ class WholeBodyPlanner:
         return self.kin.tcp_pose(self.base_pose, self.position[N_WHEELS:])
 
     def _task_rates(self, goal: Goal, tcp: pin.SE3, base_pose: NDArray
-                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float]]:
+                    ) -> tuple[list[float], list[float], tuple[float, float, float]]:
         """x_dot of R1 (TCP position), R2 (platform pose) and the TCP orientation, one after the other, as (the
         moving goal's own rates, the error corrections), and the norms of the errors. (On 3-vectors plain float
         arithmetic is faster than numpy's small calls.)"""
@@ -332,8 +332,8 @@ class WholeBodyPlanner:
         corrections = (_saturate([p.tcp_gain * e for e in e1], p.tcp_max_speed)
                        + _saturate([p.base_gain * e for e in e2], p.base_max_speed) + [yaw_rate]
                        + _saturate([p.orientation_gain * e for e in e3], p.orientation_max_speed))
-        feed_forward = np.concatenate([goal.velocity, goal.base_velocity, goal.angular_velocity])
-        return feed_forward, np.array(corrections), (math.hypot(*e1), math.hypot(*e2), math.hypot(*e3))
+        feed_forward = goal.velocity.tolist() + goal.base_velocity.tolist() + goal.angular_velocity.tolist()
+        return feed_forward, corrections, (math.hypot(*e1), math.hypot(*e2), math.hypot(*e3))
 
     def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None, traction: float = 1.0
              ) -> PlannerStatus:
@@ -360,7 +360,7 @@ class WholeBodyPlanner:
             q_tcp = q_arm if measured is None else finite_vector("q_arm", measured[1], N_ARM)
             feed_forward, corrections, errors = self._task_rates(goal, self.kin.tcp_pose_unchecked(base_now, q_tcp),
                                                                  base_now)
-            rates = feed_forward + corrections
+            rates = np.array([f + c for f, c in zip(feed_forward, corrections, strict=True)])
             x12, x3 = rates[:6], rates[6:]
             if self.params.priority_formulation == "successive":
                 # Eq. 24-25 arbitrate the error corrections; a moving goal's own rates (one trajectory for the
@@ -369,8 +369,8 @@ class WholeBodyPlanner:
                 # ran v/K ahead of a goal the platform carried, docs/paper-mapping.md §3).
                 j12_pinv, n1, free1 = stacked_unchecked(j12)
                 n2, free2 = n1, free1
-                q1, q2 = successive_projection_unchecked(j12, corrections[:6], 3)      # Eq. 24, Eq. 25
-                q_ff = j12_pinv @ feed_forward[:6]
+                q1, q2 = successive_projection_unchecked(j12, np.array(corrections[:6]), 3)      # Eq. 24, Eq. 25
+                q_ff = j12_pinv @ np.array(feed_forward[:6])
                 q1, q2 = q1 + q_ff, q2 + q_ff
             else:
                 (q1, n1, free1), (q2, n2, free2) = both_orders_unchecked(j12, x12, 3)
