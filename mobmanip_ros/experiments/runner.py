@@ -40,6 +40,7 @@ class CaseResult:
     metrics: dict[str, float]
     wall_time: float            # s spent simulating
     step_time_median: float     # s per control period (all of it), median over 1 s chunks
+    cpu_time: float             # s of this process's CPU time spent simulating (wall time less other load)
 
     @property
     def compute_median(self) -> dict[str, float]:
@@ -73,10 +74,10 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
         if progress is not None:
             progress(done)
 
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     log = loop.follow(trajectory, case.duration, LoopLog(), report).arrays()
-    wall = time.perf_counter() - start
-    return CaseResult(case, log, run_metrics(log), wall, float(np.median(chunk_times)) if chunk_times else wall)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    return CaseResult(case, log, run_metrics(log), wall, float(np.median(chunk_times)) if chunk_times else wall, cpu)
 
 
 _PROGRESS = None

@@ -2,10 +2,11 @@
 
 Runs the slip experiment's hybrid case (the longest, 300 s at full length) at several lengths, one
 at a time (so the runs do not share a core), and prints: wall time, simulated seconds per wall second
-(multiples of real time), the median cost per control period of the whole loop (over 1 s chunks) and of
-its parts (``closed_loop.COMPUTE_PARTS``: trajectory sample and tracking, measured inputs and traction,
-planner step, control law, logging, plant), and the memory of the run's log. Then the whole experiment
-set on all cores, the way ``experiments`` runs it. The machine may be shared: quote medians of a few runs.
+(multiples of real time, of wall and of CPU time), the median cost per control period of the whole loop
+(over 1 s chunks) and of its parts (``closed_loop.COMPUTE_PARTS``: trajectory sample and tracking,
+measured inputs and traction, planner step, control law, logging, plant), and the memory of the run's
+log; with ``--repeat N`` each figure is the median of N runs (the machine may be shared). Then the whole
+experiment set on all cores, the way ``experiments`` runs it.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import argparse
 import os
 import sys
 import time
+from statistics import median
 
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.experiments.runner import run_cases, simulate
@@ -26,18 +28,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lengths", type=float, nargs="*", default=[0.1, 0.333, 1.0],
                         help="fractions of the slip experiment's 300 s")
     parser.add_argument("--skip-all", action="store_true", help="skip the run of every experiment on all cores")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per length; the table gives their medians")
     args = parser.parse_args(argv)
     robot = load_robot_config(config_file("robot.yaml"))
-    print("| simulated (s) | wall (s) | x real time | per period (ms) | "
-          + " | ".join(COMPUTE_PARTS) + " | log (MB) |")
-    print("|---" * (5 + len(COMPUTE_PARTS)) + "|")
+    print("| simulated (s) | wall (s) | x real time | x real time (CPU) | per period (ms) | "
+          + " | ".join(f"{part} (ms)" for part in COMPUTE_PARTS) + " | log (MB) |")
+    print("|---" * (6 + len(COMPUTE_PARTS)) + "|")
     for fraction in args.lengths:
         case = cases(["slip"], fraction, 1, {})[0]
-        result = simulate(case, robot)
-        parts = " | ".join(f"{1e3 * t:.3f}" for t in result.compute_median.values())
-        megabytes = sum(a.nbytes for a in result.log.values()) / 1e6
-        print(f"| {case.duration:.0f} | {result.wall_time:.1f} | {case.duration / result.wall_time:.2f} | "
-              f"{1e3 * result.step_time_median:.3f} | {parts} | {megabytes:.1f} |", flush=True)
+        results = [simulate(case, robot) for _ in range(max(1, args.repeat))]
+        wall = median(r.wall_time for r in results)
+        cpu = median(r.cpu_time for r in results)
+        period = median(r.step_time_median for r in results)
+        parts = " | ".join(f"{1e3 * median(r.compute_median[part] for r in results):.3f}" for part in COMPUTE_PARTS)
+        megabytes = sum(a.nbytes for a in results[0].log.values()) / 1e6
+        print(f"| {case.duration:.0f} | {wall:.1f} | {case.duration / wall:.2f} | {case.duration / cpu:.2f} | "
+              f"{1e3 * period:.3f} | {parts} | {megabytes:.1f} |", flush=True)
     if not args.skip_all:
         todo = cases(list(SCENARIOS), None, 1, {})
         start = time.perf_counter()
