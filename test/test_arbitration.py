@@ -4,6 +4,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from mobmanip_ros.core.arbitration import GoalBounds, GoalRejected, KeepOutBox, PlannerParameters, WholeBodyPlanner
@@ -287,3 +288,27 @@ def test_psi_moves_the_reference_continuously_when_a_criterion_switches(kinemati
     psis = np.array(psis)
     assert psis.min() == 0.0 and psis.max() == 1.0, "the criterion switched the priority on the way"
     assert np.abs(np.diff(psis)).max() <= planner.params.switching.psi_rate * DT + 1e-12
+
+
+def test_goal_checks_decide_as_numpy_does(planner) -> None:
+    """``validate`` checks in floats first: near every bound it takes and refuses what numpy's checks do."""
+    rng = np.random.default_rng(13)
+    tolerance = 1e-6
+    taken = refused = 0
+    for k in range(3000):
+        rotation = pin.exp3(rng.normal(size=3))
+        rotation = rotation + rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-8.5, -5.5)      # straddles R^T R ~ I
+        if k % 10 == 0:
+            rotation = -rotation                                                            # a reflection
+        position = np.array([*rng.uniform(-2.0, 2.0, 2), rng.uniform(-0.3, 1.8)])           # some out of reach
+        expected = (np.abs(rotation).max() <= 1.0 + tolerance
+                    and np.abs(rotation.T @ rotation - np.eye(3)).max() <= tolerance
+                    and np.linalg.det(rotation) > 0)
+        try:
+            planner.validate(position, rotation)
+            assert expected, (rotation, position)
+            taken += 1
+        except GoalRejected as error:
+            assert not expected or "height" in str(error), (rotation, position, error)
+            refused += 1
+    assert taken > 500 and refused > 500

@@ -60,3 +60,9 @@ def test_slip_schedule_paper_windows() -> None:
     np.testing.assert_allclose(s.at(75.0), 0.8)
     with pytest.raises(ValueError, match="pairs"):
         SlipSchedule(np.zeros(4), [1.0])
+
+
+def test_tcp_position_is_the_tcp_poses_translation(robot_config) -> None:
+    plant = MobileManipulatorPlant(robot_config, PlantParameters(payload_mass=1.5), np.array([0.3, -0.2, 2.0]), Q0)
+    plant.state.q = Q0 + 0.3
+    assert plant.tcp_position().tolist() == plant.tcp_pose().translation.tolist()

@@ -94,3 +94,18 @@ def test_circle_offset_draws_a_circle_from_its_lowest_point() -> None:
         assert offset(t)[1] == pytest.approx(centre[1])
     assert np.linalg.norm(derivative(offset, 30.0)) == pytest.approx(2 * math.pi * r / 20.0)
     assert np.linalg.norm(derivative(offset, 60.0 - 1e-4)) == pytest.approx(0.0, abs=1e-3)
+
+
+def test_spline_evaluated_as_scipy_evaluates_it() -> None:
+    """The stadium's splines are evaluated from their coefficients: the same floats as scipy's own call, at the
+    knots, between them and beyond both ends."""
+    from scipy.interpolate import CubicSpline
+
+    from mobmanip_ros.core.trajectories import _cubic
+
+    rng = np.random.default_rng(5)
+    knots = np.cumsum(rng.uniform(0.004, 0.006, 300))
+    spline = CubicSpline(knots, np.sin(3 * knots) + rng.normal(0, 0.01, knots.size))
+    points = np.concatenate([knots, rng.uniform(knots[0] - 0.01, knots[-1] + 0.01, 5000)])
+    ours = [_cubic(knots.tolist(), spline.c.T.tolist(), s) for s in points.tolist()]
+    assert ours == spline(points).tolist()
