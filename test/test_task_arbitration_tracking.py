@@ -192,11 +192,11 @@ def test_no_lunge_after_deactivate_and_activate(source) -> None:
                 r.points[0].positions[4:]))[:3] @ np.array(r.points[0].velocities))
                 for r in g.probe.since(REFERENCE, t_enable)]
             assert len(commanded) > 100 and max(commanded) <= 1.01 * limit, max(commanded)
-            # What the TCP really does, over 0.2 s: a lunge is a sustained motion (the one this guards against
-            # was 0.82 m/s). Over 50 ms the one-process sim's controller (softened gains at 100 Hz,
-            # config/sim.yaml) adds short jerks on this machine, intermittently: up to 0.7 m/s for 50 ms, 0.30
-            # over 0.2 s (a defect of that composition's tracking, not of the re-arming this test is about).
-            speeds = tcp_speeds(samples, window=0.2)
+            # What the TCP really does, over 0.1 s: a lunge is a sustained motion (the one this guards against
+            # was 0.82 m/s). Measured in six runs: 0.26-0.35 m/s over 50 ms, 0.26-0.28 over 0.2 s; before the
+            # controller compared each reference at its sample's instant with the coupled inertia, the
+            # one-process sim added jerks of up to 0.7 m/s over 50 ms.
+            speeds = tcp_speeds(samples, window=0.1)
             assert speeds.max() <= TRACKING_ALLOWANCE * limit, \
                 f"lunge: {speeds.max():.3f} m/s against tcp_max_speed {limit}"
             progress = np.linalg.norm(tcp_stopped - goal) - np.linalg.norm(fake.plant.tcp_pose().translation - goal)
