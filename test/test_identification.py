@@ -8,6 +8,7 @@ import pytest
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.current_calibration import calibrate_drives, payload_parameter_change
 from mobmanip_ros.core.identification.estimation import (
+    TABLE_1,
     base_parameters,
     consistent_full_parameters,
     full_parameters,
@@ -17,9 +18,12 @@ from mobmanip_ros.core.identification.estimation import (
     stacked_regressor,
 )
 from mobmanip_ros.core.identification.excitation import FourierExcitation, optimise_excitation, scaled_to_limits
+from mobmanip_ros.core.identification.pipeline import IdentificationError, identify, locate_excitation
 from mobmanip_ros.core.robot_model import FLANGE_FRAME
 from mobmanip_ros.sim.closed_loop import HOME, fake_hardware_plant
 
+JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+          "wrist_3_joint")
 POS, VEL, ACC = np.array([1.2, 0.6, 0.9, 1.2, 1.2, 1.5]), np.full(6, 1.5), np.full(6, 6.0)
 
 
@@ -59,11 +63,14 @@ def test_eq33_boundary_conditions_and_eq34_derivatives(rng) -> None:
     np.testing.assert_allclose((qd_plus - qd_minus) / (2 * h), qdd, atol=1e-5)
 
 
-def test_scaled_trajectory_touches_the_tightest_limit(rng) -> None:
+def test_every_joint_touches_its_own_tightest_limit(rng) -> None:
     traj = random_excitation(rng)
     q, qd, qdd = traj.sample(np.linspace(0, traj.period, 400))
-    ratios = [np.max(np.abs(q - HOME), 0) / POS, np.max(np.abs(qd), 0) / VEL, np.max(np.abs(qdd), 0) / ACC]
-    assert max(r.max() for r in ratios) == pytest.approx(0.95, rel=1e-6)
+    ratios = np.array([np.max(np.abs(q - HOME), 0) / POS, np.max(np.abs(qd), 0) / VEL, np.max(np.abs(qdd), 0) / ACC])
+    np.testing.assert_allclose(ratios.max(axis=0), 0.95, rtol=1e-6)
+    # Eq. 33 still holds after the per-joint scaling: at rest at q_init at both ends.
+    for x, target in zip(traj.sample(np.array([0.0, traj.period])), (HOME, 0.0, 0.0), strict=True):
+        np.testing.assert_allclose(x, np.broadcast_to(target, x.shape), atol=1e-9)
 
 
 def test_base_parameters_reproduce_the_full_model(arm_dynamics, true_arm, base, rng) -> None:
@@ -77,6 +84,62 @@ def test_base_parameters_reproduce_the_full_model(arm_dynamics, true_arm, base, 
         expected = true_arm.inverse_dynamics(q, v, a) + true_arm.friction(v)
         np.testing.assert_allclose(y @ p_full, expected, atol=1e-9)
         np.testing.assert_allclose(base.reduce(y[None, :][0]) @ p_base, expected, atol=1e-8)
+
+
+def test_rigid_body_base_set_is_table_1s_and_as_large_as_the_link_columns_rank(arm_dynamics, base, rng) -> None:
+    # The reference: the rank of the regressor's columns by SVD, link columns alone and all of them.
+    q, v, a = rng.uniform(-np.pi, np.pi, (150, 6)), rng.normal(0, 2, (150, 6)), rng.normal(0, 5, (150, 6))
+    y = stacked_regressor(arm_dynamics, q, v, a)
+
+    def rank(columns):
+        nonzero = columns[:, np.linalg.norm(columns, axis=0) > 1e-9]
+        return np.linalg.matrix_rank(nonzero / np.linalg.norm(nonzero, axis=0), tol=1e-8)
+    assert (base.independent < 60).sum() == 36 == rank(y[:, :60])
+    assert base.rank == rank(y)
+    # Table 1's pattern: ZZ alone for link 1, then XX, XY, XZ, YZ, ZZ, MX, MY for links 2-6 (Eq. 30's set).
+    names = base.names(JOINTS)
+    expected = ["I_zz_1"] + [f"{p}_{link}" for link in range(2, 7) for p in TABLE_1]
+    assert sorted(n for n in names if n[:2] in ("I_", "mc")) == sorted(expected)
+    # Rotor inertias 1 and 2 only add to columns the links already have (lumped); the others and all friction stay.
+    assert [n for n in names if n.startswith("Ia")] == ["Ia_3", "Ia_4", "Ia_5", "Ia_6"]
+    assert sum(n.startswith(("Fv", "Fc")) for n in names) == 12
+
+
+def periodic_run(true_arm, traj, periods, rng, offset, noise, start=1.3, dt=0.01):
+    """A synthetic run: at rest for ``start`` s, then ``periods`` periods, torques of ``true_arm`` plus ``offset``
+    and white noise."""
+    t = np.arange(0.0, start + periods * traj.period + 1.0, dt)
+    q, v, a = traj.sample(np.clip(t - start, 0.0, periods * traj.period))
+    tau = np.array([true_arm.inverse_dynamics(*x) + true_arm.friction(x[1]) for x in zip(q, v, a, strict=True)])
+    return t, q, tau + offset + rng.normal(0.0, noise, tau.shape)
+
+
+def test_whole_periods_recover_the_truth_within_the_reported_uncertainty(arm_dynamics, true_arm, base, rng) -> None:
+    traj = random_excitation(rng)
+    offset = np.array([0.7, 0.0, 0.0, 0.0, -0.15, 0.1])
+    t, q, tau = periodic_run(true_arm, traj, 5, rng, offset, noise=0.05)
+    assert locate_excitation(t, q, traj) == pytest.approx(1.3, abs=0.01)
+    result = identify(t, q, tau, arm_dynamics, excitation=traj, held_out=1, max_condition=1e9)
+    assert result.periods == (4, 1) and result.dropped_periods == 0
+    truth = base.matrix() @ full_parameters(true_arm)
+    estimate, std = result.wls.parameters[:base.rank], result.wls.std[:base.rank]
+    assert np.mean(np.abs(estimate - truth) < 3 * std) > 0.95        # the standard deviations are honest
+    value, value_std = result.offsets
+    identified = result.offset_identified
+    assert identified[0] and identified[5]                             # no gravity to hide them
+    np.testing.assert_allclose(value[identified], offset[identified], atol=4 * np.nanmax(value_std))
+    assert np.all(result.nmse_test < 0.01)
+    # A gap in the recording (the run stalled) drops that period, and only that one.
+    keep = (t < 1.3 + 2 * traj.period + 2.0) | (t > 1.3 + 2 * traj.period + 2.5)
+    gapped = identify(t[keep], q[keep], tau[keep], arm_dynamics, excitation=traj, held_out=1, max_condition=1e9)
+    assert gapped.periods == (3, 1) and gapped.dropped_periods == 1
+
+
+def test_too_few_whole_periods_refused_with_the_reason(arm_dynamics, true_arm, rng) -> None:
+    traj = random_excitation(rng)
+    t, q, tau = periodic_run(true_arm, traj, 2, rng, np.zeros(6), noise=0.01)
+    with pytest.raises(IdentificationError, match="need at least 3"):
+        identify(t, q, tau, arm_dynamics, excitation=traj, held_out=2)
 
 
 def test_least_squares_recovers_the_base_parameters(arm_dynamics, true_arm, base, rng) -> None:

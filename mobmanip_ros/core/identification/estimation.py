@@ -2,9 +2,9 @@
 
 The full parameter vector is the 66 inertial parameters of ``ArmDynamics`` (10 per link plus the
 rotor inertias) followed by viscous and Coulomb friction per joint: tau = Y(q, q_dot, q_dd) P.
-Base parameters (Eq. 32) come from a QR decomposition with column pivoting of Y stacked over random
-states: the first r pivots are independent columns, the rest are combinations of them,
-Y_dep = Y_ind beta, so P_base = P_ind + beta P_dep = K P with K = [I beta] (in pivot order).
+Base parameters (Eq. 32) come from Y stacked over random states: columns are kept in a fixed order
+(``base_parameters``) while they add to the span of those kept, the rest are combinations of them,
+Y_dep = Y_ind beta, so P_base = P_ind + beta P_dep = K P.
 """
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import qr
 from scipy.signal import savgol_filter
 
 from mobmanip_ros.core.dynamics import ArmDynamics
@@ -63,6 +62,8 @@ class BaseParameters:
 
 
 PER_LINK = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
+TABLE_1 = ("I_xx", "I_xy", "I_xz", "I_yz", "I_zz", "mc_x", "mc_y")
+"""The paper's Table 1 columns (Eq. 30's set): tried first in each link, so the base set keeps them where it can."""
 
 
 def full_parameter_name(i: int, joint_names: tuple[str, ...]) -> str:
@@ -73,32 +74,57 @@ def full_parameter_name(i: int, joint_names: tuple[str, ...]) -> str:
     return f"{kind}_{(i - 10 * n) % n + 1}"
 
 
-def base_parameters(arm: ArmDynamics, samples: int = 200, seed: int = 0, tolerance: float = 1e-8) -> BaseParameters:
-    """Eq. 32 by numerical QR on random states (the structure does not depend on the values)."""
+def _independent_in_order(y: NDArray, order: list[int], tolerance: float) -> list[int]:
+    """The columns of ``y``, tried in ``order``, that are not combinations of those kept before them."""
+    norms = np.linalg.norm(y, axis=0)
+    basis = np.zeros((y.shape[0], 0))
+    kept = []
+    for i in order:
+        if norms[i] <= tolerance * norms.max():
+            continue
+        c = y[:, i] / norms[i]
+        for _ in range(2):                          # Gram-Schmidt, re-orthogonalised
+            c = c - basis @ (basis.T @ c)
+        if np.linalg.norm(c) > tolerance ** 0.5:
+            basis = np.column_stack([basis, c / np.linalg.norm(c)])
+            kept.append(i)
+    return kept
+
+
+def base_parameters(arm: ArmDynamics, samples: int = 200, seed: int = 0, tolerance: float = 1e-12) -> BaseParameters:
+    """Eq. 32 on random states (the structure does not depend on the values), in two steps.
+
+    The rigid-body base set comes from the link columns alone, each link's tried in Table 1's order, so it is
+    Table 1's XX, XY, XZ, YZ, ZZ, MX, MY wherever the kinematics allow (36 for this arm: ZZ alone for link 1).
+    Then each rotor inertia and friction column is kept if the links do not already span it (Ia_1 does
+    not add to ZZ_1's column, so it is lumped into it). The dependent columns are regressed on the kept ones.
+    """
     rng = np.random.default_rng(seed)
     n = arm.n
     q = rng.uniform(-np.pi, np.pi, (samples, n))
     v, a = rng.normal(0, 2, (samples, n)), rng.normal(0, 5, (samples, n))
     y = stacked_regressor(arm, q, v, a)
-    _, r, pivots = qr(y, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(r))
-    rank = int(np.sum(diag > tolerance * diag[0]))
-    independent, dependent = np.sort(pivots[:rank]), np.sort(pivots[rank:])
+    rank = {name: k for k, name in enumerate(TABLE_1 + tuple(x for x in PER_LINK if x not in TABLE_1))}
+    links = sorted(range(10 * n), key=lambda i: (i // 10, rank[PER_LINK[i % 10]]))
+    independent = np.sort(_independent_in_order(y, links + list(range(10 * n, y.shape[1])), tolerance))
+    dependent = np.setdiff1d(np.arange(y.shape[1]), independent)
     beta, *_ = np.linalg.lstsq(y[:, independent], y[:, dependent], rcond=None)
     beta[np.abs(beta) < 1e-10] = 0.0
     return BaseParameters(independent, dependent, beta, y.shape[1])
 
 
-def differentiate(position: NDArray, dt: float, window: float = 0.25, order: int = 4
+def differentiate(position: NDArray, dt: float, window: float = 0.25, order: int = 4, periodic: bool = False
                   ) -> tuple[NDArray, NDArray, NDArray]:
-    """Smoothed position, velocity and acceleration by a Savitzky-Golay filter (zero phase) over ``window`` s."""
+    """Smoothed position, velocity and acceleration by a Savitzky-Golay filter (zero phase) over ``window`` s;
+    ``periodic``: the rows are one period of a periodic signal, filtered across its wrap-around."""
     length = max(order + 3, int(round(window / dt)) | 1)
-    return tuple(savgol_filter(position, length, order, deriv=k, delta=dt, axis=0) for k in (0, 1, 2))
+    mode = "wrap" if periodic else "interp"
+    return tuple(savgol_filter(position, length, order, deriv=k, delta=dt, axis=0, mode=mode) for k in (0, 1, 2))
 
 
-def smooth(signal: NDArray, dt: float, window: float = 0.25, order: int = 4) -> NDArray:
+def smooth(signal: NDArray, dt: float, window: float = 0.25, order: int = 4, periodic: bool = False) -> NDArray:
     """The same zero-phase smoothing applied to torques, so they match the differentiated motion."""
-    return differentiate(signal, dt, window, order)[0]
+    return differentiate(signal, dt, window, order, periodic)[0]
 
 
 @dataclass(frozen=True)
@@ -107,18 +133,32 @@ class Estimate:
     condition_number: float            # cond(W) of Eq. 37
     residual_std: NDArray[np.float64]  # per joint, N m
     weighted: bool
+    std: NDArray[np.float64]           # standard deviation of each parameter
 
 
-def least_squares(w: NDArray, tau: NDArray, n: int, weighted: bool = True) -> Estimate:
-    """Ordinary, then (optionally) weighted least squares with weights 1/sigma_j^2 per joint."""
+def least_squares(w: NDArray, tau: NDArray, n: int, weighted: bool = True, correlated_samples: int = 1) -> Estimate:
+    """Ordinary, then (optionally) weighted least squares with weights 1/sigma_j^2 per joint.
+
+    The parameters' covariance is sigma^2 (W^T W)^-1 with the weights, inflated by ``correlated_samples``, the
+    number of neighbouring samples the smoothing makes dependent."""
     stacked = tau.reshape(-1)
     p, *_ = np.linalg.lstsq(w, stacked, rcond=None)
     sigma = np.sqrt(np.mean((w @ p - stacked).reshape(-1, n) ** 2, axis=0)) + 1e-9
+    pooled = np.full(stacked.size, 1.0 / np.sqrt(np.mean(sigma ** 2)))
+    weights = np.tile(1.0 / sigma, stacked.size // n) if weighted else pooled
     if weighted:
-        weights = np.tile(1.0 / sigma, stacked.size // n)
         p, *_ = np.linalg.lstsq(w * weights[:, None], stacked * weights, rcond=None)
         sigma = np.sqrt(np.mean((w @ p - stacked).reshape(-1, n) ** 2, axis=0))
-    return Estimate(p, float(np.linalg.cond(w)), sigma, weighted)
+    weighted_w = w * weights[:, None]
+    std = np.sqrt(correlated_samples * np.diag(np.linalg.pinv(weighted_w.T @ weighted_w)))
+    return Estimate(p, float(np.linalg.cond(w)), sigma, weighted, std)
+
+
+def variance_inflation(w: NDArray, weights: NDArray) -> NDArray[np.float64]:
+    """Each column's variance inflation factor in the row-weighted least squares: how much its estimate's
+    variance grows because the other columns can partly reproduce it (1: orthogonal to them)."""
+    a = w * weights[:, None]
+    return np.diag(np.linalg.pinv(a.T @ a)) * np.sum(a**2, axis=0)
 
 
 def nmse(measured: NDArray, predicted: NDArray) -> NDArray[np.float64]:

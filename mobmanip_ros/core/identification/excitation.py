@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
@@ -61,15 +63,17 @@ class FourierExcitation:
 
 def scaled_to_limits(traj: FourierExcitation, position: NDArray, velocity: NDArray, acceleration: NDArray,
                      margin: float = 0.95, samples: int = 400) -> FourierExcitation:
-    """The same trajectory shape scaled to touch the tightest limit (times ``margin``).
+    """The trajectory with each joint scaled to touch its own tightest limit (times ``margin``).
 
-    q - q_init, q_dot and q_dd are linear in the coefficients, so one factor scales all three.
-    ``position`` bounds |q - q_init| per joint.
+    Joint i's q_i - q_init,i, q_dot_i and q_dd_i are linear in its coefficients a_i, b_i alone, so one factor
+    per joint scales all three and keeps Eq. 33. A common factor would leave every joint but one short of its
+    limits: the weakly loaded joints (the pan, the wrists) would then be excited least, and their columns of W
+    drown in the torque noise. ``position`` bounds |q - q_init| per joint.
     """
     q, qd, qdd = traj.sample(np.linspace(0, traj.period, samples))
-    peaks = [np.max(np.abs(q - traj.q_init), axis=0) / position, np.max(np.abs(qd), axis=0) / velocity,
-             np.max(np.abs(qdd), axis=0) / acceleration]
-    factor = margin / max(float(np.max(p)) for p in peaks)
+    peaks = np.max([np.max(np.abs(q - traj.q_init), axis=0) / position, np.max(np.abs(qd), axis=0) / velocity,
+                    np.max(np.abs(qdd), axis=0) / acceleration], axis=0)
+    factor = (margin / np.maximum(peaks, 1e-12))[:, None]
     return FourierExcitation(traj.a * factor, traj.b * factor, traj.omega, traj.q_init)
 
 
@@ -80,7 +84,7 @@ def optimise_excitation(condition_number: Callable[[FourierExcitation], float], 
                         ) -> tuple[FourierExcitation, float]:
     """Minimise cond(W) (Eq. 37) over trajectories that meet the limits.
 
-    Every candidate is scaled onto the limits (``scaled_to_limits``), so the search is over shapes
+    Every candidate's joints are scaled onto their limits (``scaled_to_limits``), so the search is over shapes
     only: a random search over ``candidates`` shapes, then Nelder-Mead from the best.
     """
     rng = np.random.default_rng(seed)
@@ -106,3 +110,16 @@ def optimise_excitation(condition_number: Callable[[FourierExcitation], float], 
         progress(f"excitation: refined to cond(W) {10 ** result.fun:.1f}")
     best = shaped(result.x)
     return best, float(condition_number(best))
+
+
+def save_excitation(path: str, traj: FourierExcitation, condition: float, **extra: object) -> None:
+    """The excitation file; ``extra`` keys (e.g. what the run was played on) are kept beside it."""
+    Path(path).write_text(yaml.safe_dump({"a": traj.a.tolist(), "b": traj.b.tolist(), "omega": float(traj.omega),
+                                          "q_init": traj.q_init.tolist(), "condition_number": float(condition),
+                                          **extra}))
+
+
+def load_excitation(path: str) -> FourierExcitation:
+    data = yaml.safe_load(Path(path).read_text())
+    return FourierExcitation(np.array(data["a"]), np.array(data["b"]), float(data["omega"]),
+                             np.array(data["q_init"]))

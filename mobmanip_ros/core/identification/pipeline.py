@@ -4,9 +4,20 @@ Positions are differentiated with a zero-phase Savitzky-Golay filter (velocity, 
 torques get the same smoothing. How a recorded torque lines up with the positions depends on the drive
 and the transport (the one applied from that sample on, or the one that just acted), so the shift is
 estimated: the torques are moved by fractions of a sample in [-1, 1] and the shift with the smallest
-training residual is kept (W does not depend on it, so this costs a few solves). The first
-``train_fraction`` of the samples is fitted (OLS, then WLS),
-the rest is held out for Eq. 39's NMSE. When the drives report currents whose Eq. 38 is not trusted,
+training residual is kept (W does not depend on it, so this costs a few solves).
+
+A run of several periods of a known excitation (Eq. 34, periodic) is cut into whole periods, as in
+Swevers et al. (IEEE Trans. Robot. Autom. 13, 1997): the first ``count - held_out`` are averaged sample by
+sample (the noise falls with their number, the motion does not) and fitted; the last ``held_out`` are
+averaged alike and predicted for Eq. 39's NMSE. A held-out period covers the same states as the training ones,
+so the NMSE measures the model and the noise, not an extrapolation to states the fit never saw (holding
+out the tail of a single period did that: its NMSE said more about where it was cut than about the
+model). Without an excitation, the first ``train_fraction`` of the samples is fitted and the rest held out.
+
+Beyond the base parameters each joint gets a constant torque: Eq. 38's offset B_id, whose error shows
+in the measured effort as a constant the dynamics cannot produce (on the shoulder pan, which carries no
+gravity, it is a third of the signal). It is reported, and left out of the model: it is in the
+measurement, not in the arm. When the drives report currents whose Eq. 38 is not trusted,
 ``calibrate_currents`` first finds K_id and B_id from a second run with a known payload. Refuses, with
 the reason, data too short or too poorly excited to trust (cond(W) above ``max_condition``).
 """
@@ -35,27 +46,51 @@ from mobmanip_ros.core.identification.estimation import (
     nmse,
     smooth,
     stacked_regressor,
+    variance_inflation,
 )
+from mobmanip_ros.core.identification.excitation import FourierExcitation
 
 MIN_SAMPLES = 200
+MAX_TRACKING_RMS = 0.05
+"""rad: a period the arm followed worse than this is not averaged with the others."""
+MAX_GAP = 3.0
+"""Sample steps: a longer gap in a period's recording (the recording or the run stalled) drops the period."""
 
 
 class IdentificationError(ValueError):
     """The data cannot give trustworthy parameters; the message says why."""
 
 
+Motion = tuple[NDArray, NDArray, NDArray]
+"""q, q_dot, q_dd, one row per sample."""
+
+
 @dataclass(frozen=True)
 class IdentificationResult:
     base: BaseParameters
-    ols: Estimate
+    ols: Estimate                              # parameters: the base parameters, then one offset per joint
     wls: Estimate
     nmse_train: NDArray[np.float64]
     nmse_test: NDArray[np.float64]
     full: NDArray[np.float64]                  # 66 inertial + 6 viscous + 6 Coulomb
     time_test: NDArray[np.float64]
+    motion_test: Motion                        # q, q_dot, q_dd of the held-out rows
     measured_test: NDArray[np.float64]         # smoothed torques, held-out part
     predicted_test: NDArray[np.float64]
     torque_shift: float                        # samples the torques were moved to line up with the positions
+    condition_number: float                    # cond(W) of the base regressor (Eq. 37), the offsets left out
+    periods: tuple[int, int]                   # whole periods (averaged and fitted, held out); (0, 0): time split
+    dropped_periods: int
+    offset_identified: NDArray[np.bool_]       # joints whose Eq. 38 offset the data could tell from the dynamics
+
+    @property
+    def offsets(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Eq. 38's offset error per joint as the efforts show it (N m), and its standard deviation (NaN: not
+        identified, taken as 0)."""
+        value, std = np.zeros(self.offset_identified.size), np.full(self.offset_identified.size, np.nan)
+        value[self.offset_identified] = self.wls.parameters[self.base.rank:]
+        std[self.offset_identified] = self.wls.std[self.base.rank:]
+        return value, std
 
     def arm(self, nominal: ArmDynamics) -> ArmDynamics:
         n = nominal.n
@@ -63,61 +98,163 @@ class IdentificationResult:
 
 
 @dataclass(frozen=True)
-class _Prepared:
-    """One run, differentiated, with its training and held-out rows and its base regressor."""
+class _Split:
+    """The fitted and the held-out rows of one run; ``torques`` cuts and smooths a torque signal the same way."""
 
-    time: NDArray[np.float64]
-    dt: float
-    q: NDArray[np.float64]
-    qd: NDArray[np.float64]
-    qdd: NDArray[np.float64]
-    train: slice
-    test: slice
-    w_train: NDArray[np.float64]
+    train: Motion
+    test: Motion
+    time_test: NDArray[np.float64]
+    torques: Callable[[NDArray], tuple[NDArray, NDArray]]
+    dt: float                                  # s between the rows
+    periods: tuple[int, int]
+    dropped: int = 0                           # periods left out (a gap in the recording, or off the excitation)
 
 
-def _prepare(time: NDArray, position: NDArray, signal: NDArray, nominal: ArmDynamics, base: BaseParameters,
-             train_fraction: float, max_condition: float, window: float) -> _Prepared:
-    n = nominal.n
+def _check_shapes(time: NDArray, position: NDArray, signal: NDArray, n: int) -> None:
     if position.ndim != 2 or position.shape[1] != n or signal.shape != position.shape:
         raise IdentificationError(f"need positions and torques of {n} joints per sample, got {position.shape} "
                                   f"and {signal.shape}")
     if len(time) < MIN_SAMPLES:
         raise IdentificationError(f"only {len(time)} samples; identification needs at least {MIN_SAMPLES}")
+    if np.any(np.diff(time) <= 0):
+        raise IdentificationError("sample times must increase")
+
+
+def _uniform_step(time: NDArray, position: NDArray, signal: NDArray, n: int) -> float:
+    _check_shapes(time, position, signal, n)
     steps = np.diff(time)
     dt = float(np.median(steps))
     if dt <= 0 or np.max(np.abs(steps - dt)) > 0.5 * dt:
         raise IdentificationError(f"samples are not uniform in time (median step {dt:.4f} s, worst "
                                   f"{np.max(np.abs(steps - dt)):.4f} s off); resample first")
+    return dt
+
+
+def _resample(time: NDArray, signal: NDArray, grid: NDArray) -> NDArray:
+    return np.column_stack([np.interp(grid, time, signal[:, j]) for j in range(signal.shape[1])])
+
+
+def _time_split(time: NDArray, position: NDArray, dt: float, train_fraction: float, window: float) -> _Split:
+    """The first ``train_fraction`` of the samples fitted, the rest held out (edges of the filter dropped)."""
     q, qd, qdd = differentiate(position, dt, window)
     edge = int(np.ceil(window / dt)) + 1
-    split = int(train_fraction * len(time))
-    train, test = slice(edge, split), slice(split, len(time) - edge)
-    w_train = base.reduce(stacked_regressor(nominal, q[train], qd[train], qdd[train]))
-    condition = float(np.linalg.cond(w_train))
-    if condition > max_condition:
-        raise IdentificationError(f"cond(W) = {condition:.3g} > {max_condition:.3g}: the excitation leaves "
-                                  "parameters unobservable; use an optimised excitation")
-    return _Prepared(time, dt, q, qd, qdd, train, test, w_train)
+    train, test = slice(edge, int(train_fraction * len(time))), slice(int(train_fraction * len(time)), len(time) - edge)
+
+    def torques(signal: NDArray) -> tuple[NDArray, NDArray]:
+        smoothed = smooth(signal, dt, window)
+        return smoothed[train], smoothed[test]
+    return _Split((q[train], qd[train], qdd[train]), (q[test], qd[test], qdd[test]), time[test], torques, dt, (0, 0))
+
+
+def locate_excitation(time: NDArray, position: NDArray, excitation: FourierExcitation) -> float:
+    """The time at which the excitation's first period starts in a run: the earliest start that lines Eq. 34's
+    q(t) up with the measured positions over a period about as well as the best one (the periods repeat)."""
+    period, dt = excitation.period, float(np.median(np.diff(time)))
+    phase = np.arange(0.0, period, dt)
+    reference = excitation.sample(phase)[0]
+
+    def cost(starts: NDArray) -> NDArray:
+        grid = (starts[:, None] + phase[None, :]).ravel()
+        moved = _resample(time, position, grid).reshape(starts.size, phase.size, -1)
+        return np.mean((moved - reference) ** 2, axis=(1, 2))
+
+    coarse = np.arange(time[0], time[-1] - period + dt / 2, 4 * dt)
+    if not coarse.size:
+        raise IdentificationError(f"the run has no whole period of the {period:.1f} s excitation")
+    c = cost(coarse)
+    first = coarse[int(np.flatnonzero(c <= 2.0 * c.min() + 1e-6)[0])]
+    fine = np.arange(max(time[0], first - 4 * dt), min(first + 4 * dt, time[-1] - period) + dt / 4, dt / 4)
+    return float(fine[int(np.argmin(cost(fine)))])
+
+
+def _period_split(time: NDArray, position: NDArray, excitation: FourierExcitation, held_out: int,
+                  window: float) -> _Split:
+    """Whole periods: the first ones averaged and fitted, the last ``held_out`` averaged and predicted.
+
+    A period is dropped when the recording has a gap in it (more than ``MAX_GAP`` samples: the run stalled)
+    or the arm was more than ``MAX_TRACKING_RMS`` off the excitation (averaging assumes the same motion)."""
+    dt = float(np.median(np.diff(time)))
+    start, period = locate_excitation(time, position, excitation), excitation.period
+    rows = int(round(period / dt))
+    step = period / rows
+    phase = np.arange(rows) * step
+    reference = excitation.sample(phase)[0]
+    kept, dropped = [], []
+    for k in range(int(np.floor((time[-1] - start) / period + 1e-9))):
+        inside = time[(time >= start + k * period - dt) & (time <= start + (k + 1) * period + dt)]
+        off = float(np.sqrt(np.mean((_resample(time, position, start + k * period + phase) - reference) ** 2)))
+        gap = float(np.max(np.diff(inside))) / dt if inside.size > 1 else np.inf
+        (kept if gap <= MAX_GAP and off <= MAX_TRACKING_RMS else dropped).append(k)
+    if len(kept) < held_out + 1:
+        raise IdentificationError(
+            f"{len(kept)} usable whole period(s) of the {period:.1f} s excitation ({len(dropped)} dropped: a gap "
+            f"in the recording or the arm more than {MAX_TRACKING_RMS} rad off it), need at least {held_out + 1} "
+            f"({held_out} held out): play more (excite --periods), on a less loaded machine")
+    fitted = len(kept) - held_out
+
+    def cut(signal: NDArray) -> NDArray:
+        return np.stack([_resample(time, signal, start + k * period + phase) for k in kept])
+
+    q = cut(position)
+    train = differentiate(q[:fitted].mean(axis=0), step, window, periodic=True)
+    test = differentiate(q[fitted:].mean(axis=0), step, window, periodic=True)
+
+    def torques(signal: NDArray) -> tuple[NDArray, NDArray]:
+        c = cut(signal)
+        return (smooth(c[:fitted].mean(axis=0), step, window, periodic=True),
+                smooth(c[fitted:].mean(axis=0), step, window, periodic=True))
+    return _Split(train, test, start + kept[fitted] * period + phase, torques, step, (fitted, held_out), len(dropped))
+
+
+MAX_OFFSET_INFLATION = 10.0
+"""An offset whose variance inflation exceeds this (the usual rule of thumb) is too collinear with the dynamics to
+tell apart from them (a shoulder's constant competes with its gravity), and is left at drives.yaml's Eq. 38."""
+
+
+def _offset_regressor(nominal: ArmDynamics, base: BaseParameters, motion: Motion, offsets: NDArray
+                      ) -> NDArray[np.float64]:
+    """W_min of Eq. 32 for ``motion``, with a column of ones for the torque offset of each joint in ``offsets``."""
+    w = base.reduce(stacked_regressor(nominal, *motion))
+    return np.hstack([w, np.tile(np.eye(nominal.n)[:, offsets], (w.shape[0] // nominal.n, 1))])
 
 
 def identify(time: NDArray, position: NDArray, torque: NDArray, nominal: ArmDynamics,
-             train_fraction: float = 0.7, max_condition: float = 1e4, window: float = 0.25) -> IdentificationResult:
-    """Identify the arm's base parameters from uniformly sampled (time, position, torque)."""
+             excitation: FourierExcitation | None = None, held_out: int = 1, train_fraction: float = 0.7,
+             max_condition: float = 1e4, window: float = 0.25) -> IdentificationResult:
+    """Identify the arm's base parameters from (time, position, torque): whole periods of ``excitation`` when
+    given (``held_out`` of them held out; the samples need not be uniform), else a split at ``train_fraction``
+    of uniform samples."""
     time, position, torque = (np.asarray(x, float) for x in (time, position, torque))
     n = nominal.n
     base = base_parameters(nominal)
-    run = _prepare(time, position, torque, nominal, base, train_fraction, max_condition, window)
-    train, test = run.train, run.test
-    w_train = run.w_train
-    tau, shift = _best_shift(time, torque, run.dt, window, lambda s: _fit_residual(w_train, s[train], n))
-    ols = least_squares(w_train, tau[train], n, weighted=False)
-    wls = least_squares(w_train, tau[train], n, weighted=True)
-    w_test = base.reduce(stacked_regressor(nominal, run.q[test], run.qd[test], run.qdd[test]))
-    predicted = (w_test @ wls.parameters).reshape(-1, n)
-    full = consistent_full_parameters(base, wls.parameters, full_parameters(nominal))
-    return IdentificationResult(base, ols, wls, nmse(tau[train], (w_train @ wls.parameters).reshape(-1, n)),
-                                nmse(tau[test], predicted), full, time[test], tau[test], predicted, shift)
+    if excitation is None:
+        dt = _uniform_step(time, position, torque, n)
+        split = _time_split(time, position, dt, train_fraction, window)
+    else:
+        _check_shapes(time, position, torque, n)
+        dt = float(np.median(np.diff(time)))
+        split = _period_split(time, position, excitation, held_out, window)
+    offsets = np.ones(n, bool)
+    w_train = _offset_regressor(nominal, base, split.train, offsets)
+    condition = float(np.linalg.cond(w_train[:, :base.rank]))
+    if condition > max_condition:
+        raise IdentificationError(f"cond(W) = {condition:.3g} > {max_condition:.3g}: the excitation leaves "
+                                  "parameters unobservable; use an optimised excitation")
+    shifts = [(_shifted(time, torque, dt, s), float(s)) for s in SHIFTS]
+    moved, shift = min(shifts, key=lambda c: _fit_residual(w_train, split.torques(c[0])[0], n))
+    tau_train, tau_test = split.torques(moved)
+    first = least_squares(w_train, tau_train, n, weighted=True)
+    inflation = variance_inflation(w_train, np.tile(1.0 / first.residual_std, tau_train.shape[0]))
+    offsets = inflation[base.rank:] <= MAX_OFFSET_INFLATION
+    w_train = _offset_regressor(nominal, base, split.train, offsets)
+    correlated = max(1, int(round(window / split.dt)))
+    ols = least_squares(w_train, tau_train, n, weighted=False, correlated_samples=correlated)
+    wls = least_squares(w_train, tau_train, n, weighted=True, correlated_samples=correlated)
+    predicted = (_offset_regressor(nominal, base, split.test, offsets) @ wls.parameters).reshape(-1, n)
+    full = consistent_full_parameters(base, wls.parameters[:base.rank], full_parameters(nominal))
+    return IdentificationResult(base, ols, wls, nmse(tau_train, (w_train @ wls.parameters).reshape(-1, n)),
+                                nmse(tau_test, predicted), full, split.time_test, split.test, tau_test, predicted,
+                                shift, condition, split.periods, split.dropped, offsets)
 
 
 def calibrate_currents(without: tuple[NDArray, NDArray, NDArray], with_payload: tuple[NDArray, NDArray, NDArray],
@@ -135,18 +272,24 @@ def calibrate_currents(without: tuple[NDArray, NDArray, NDArray], with_payload: 
     for label, (time, position, current) in (("without payload", without), ("with payload", with_payload)):
         time, position, current = (np.asarray(x, float) for x in (time, position, current))
         try:
-            runs.append(_prepare(time, position, current, nominal, base, train_fraction, max_condition, window))
+            dt = _uniform_step(time, position, current, nominal.n)
+            split = _time_split(time, position, dt, train_fraction, window)
+            w = base.reduce(stacked_regressor(nominal, *split.train))
+            if np.linalg.cond(w) > max_condition:
+                raise IdentificationError(f"cond(W) = {np.linalg.cond(w):.3g} > {max_condition:.3g}: the excitation "
+                                          "leaves parameters unobservable; use an optimised excitation")
         except IdentificationError as exc:
             raise IdentificationError(f"run {label}: {exc}") from exc
+        runs.append((time, dt, split, w))
         currents.append(current)
-    a, b = runs
-    payload = (stacked_regressor(nominal, b.q[b.train], b.qd[b.train], b.qdd[b.train]) @ delta).reshape(-1, nominal.n)
+    (_, dt_a, split_a, w_a), (_, _, split_b, w_b) = runs
+    payload = (stacked_regressor(nominal, *split_b.train) @ delta).reshape(-1, nominal.n)
 
     def solve(shift: float) -> DriveCalibration:
-        moved = [_shifted(run.time, c, run.dt, window, shift)[run.train] for run, c in zip(runs, currents,
-                                                                                           strict=True)]
-        return calibrate_drives(a.w_train, moved[0], b.w_train, moved[1], payload,
-                                correlated_samples=max(1, int(round(window / a.dt))))
+        moved = [split.torques(_shifted(time, c, dt, shift))[0] for (time, dt, split, _), c in zip(runs, currents,
+                                                                                                  strict=True)]
+        return calibrate_drives(w_a, moved[0], w_b, moved[1], payload,
+                                correlated_samples=max(1, int(round(window / dt_a))))
 
     fits = [solve(s) for s in SHIFTS]
     best = min(fits, key=lambda f: float(np.sum(f.residual_std ** 2)))
@@ -160,17 +303,10 @@ SHIFTS = np.linspace(-1.0, 1.0, 9)
 """Fractions of a sample the torques are moved by when lining them up with the positions."""
 
 
-def _shifted(time: NDArray, signal: NDArray, dt: float, window: float, shift: float) -> NDArray:
-    moved = np.column_stack([np.interp(time + shift * dt, time, signal[:, j]) for j in range(signal.shape[1])])
-    return smooth(moved, dt, window)
+def _shifted(time: NDArray, signal: NDArray, dt: float, shift: float) -> NDArray:
+    """``signal`` moved by ``shift`` samples (positive: later samples to earlier times)."""
+    return _resample(time, signal, time + shift * dt)
 
 
 def _fit_residual(w: NDArray, tau: NDArray, n: int) -> float:
     return float(np.sum((w @ least_squares(w, tau, n, weighted=False).parameters - tau.reshape(-1)) ** 2))
-
-
-def _best_shift(time: NDArray, signal: NDArray, dt: float, window: float,
-                residual: Callable[[NDArray], float]) -> tuple[NDArray, float]:
-    """The smoothed signal shifted by the fraction of a sample with the smallest ``residual``, and that shift."""
-    candidates = [(_shifted(time, signal, dt, window, s), float(s)) for s in SHIFTS]
-    return min(candidates, key=lambda c: residual(c[0]))
