@@ -10,14 +10,17 @@ import yaml
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.dynamics import ArmDynamics
-from mobmanip_ros.core.identification.estimation import base_parameters, full_parameters, stacked_regressor
-from mobmanip_ros.core.identification.excitation import optimise_excitation
+from mobmanip_ros.core.identification.design import PERIODS, design_excitation
+from mobmanip_ros.core.identification.estimation import base_parameters, full_parameters
+from mobmanip_ros.core.identification.excitation import save_excitation
 from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.robot_model import FLANGE_FRAME
+from mobmanip_ros.experiments.identification import fake_efforts, fake_parameters, record_excitation
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.recording.bag_writer import BagWriter
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros.graph import params_from_file
 from mobmanip_ros.sim.closed_loop import HOME, OfflineLoop, fake_hardware_plant, make_controller
 from mobmanip_ros.tools import excite, identify
 
@@ -30,34 +33,30 @@ JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_j
 
 @pytest.fixture(scope="module")
 def excitation(robot_config, arm_dynamics):
-    base = base_parameters(arm_dynamics)
-    grid = np.linspace(0, 10, 60)
-    traj, _ = optimise_excitation(lambda tr: np.linalg.cond(base.reduce(stacked_regressor(arm_dynamics,
-                                                                                           *tr.sample(grid)))),
-                                  6, HOME, excite.RANGE, 0.5 * robot_config.arm.velocity_limit, excite.ACCELERATION,
-                                  candidates=20)
+    traj, _ = design_excitation(arm_dynamics, base_parameters(arm_dynamics), HOME, robot_config.arm.velocity_limit,
+                                candidates=20)
     return traj
 
 
-def record_offline_excitation(folder, robot_config, traj, plant=None, effort=None) -> None:
-    """The excitation tracked smoothly (PID) on the fake hardware's plant, written as a /joint_states bag.
+def record_offline_excitation(folder, robot_config, traj, plant=None, effort=None, periods=PERIODS,
+                              with_excitation_file=True) -> None:
+    """The excitation tracked smoothly (PID) on the fake hardware's plant, written as ``excite`` writes it: a
+    /joint_states bag in ``folder / "bag"`` and the excitation file beside it.
 
     The same plant, excitation, controller law and reported current as ``excite`` runs over ROS, stepped
-    deterministically (the real-time run's accuracy depends on the machine's load: see the issue notes).
-    ``effort`` maps the applied torques to what the drives report (default: exactly them).
+    deterministically at the one-process sim's 100 Hz (the real-time run's accuracy depends on the machine's
+    load). ``effort`` maps the applied torques to what the drives report (default: exactly them). Without the
+    excitation file identify splits the run in time.
     """
-    controller, _ = make_controller("pid", robot_config)
-    loop = OfflineLoop(robot_config, controller, plant or fake_hardware_plant(), rate=100.0, delay=0.003)
-
-    def reference(t):
-        q, qd, qdd = (x[0] for x in traj.sample(min(t, traj.period)))
-        return ActuatorReference(np.concatenate([np.zeros(4), q]), np.concatenate([np.zeros(4), qd]),
-                                 np.concatenate([np.zeros(4), qdd]))
-
-    times, positions, torques = loop.track(reference, traj.period)
+    plant = plant or fake_hardware_plant()
+    times, positions, torques = record_excitation(robot_config, traj, periods, plant, rate=100.0, delay=0.003,
+                                                  physics_step=0.005)
     if effort is not None:
         torques = effort(torques)
-    writer = BagWriter(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    if with_excitation_file:
+        save_excitation(str(folder / "excitation.yaml"), traj, 0.0, fake_hardware=fake_parameters(plant))
+    writer = BagWriter(folder / "bag")
     writer.add_topic("/joint_states", "sensor_msgs/msg/JointState")
     for t, q, tau in zip(times, positions, torques, strict=True):
         msg = JointState(name=list(JOINTS), position=list(q), velocity=[0.0] * 6, effort=list(tau))
@@ -70,15 +69,15 @@ def record_offline_excitation(folder, robot_config, traj, plant=None, effort=Non
 @pytest.fixture(scope="module")
 def identified(tmp_path_factory, robot_config, excitation):
     out = tmp_path_factory.mktemp("excitation")
-    record_offline_excitation(out / "bag", robot_config, excitation)
+    record_offline_excitation(out, robot_config, excitation)
     assert identify.main([str(out / "bag"), "-o", str(out / "params.yaml")]) == 0
     return out
 
 
 def test_excite_records_a_bag_identify_accepts(tmp_path) -> None:
     # The real-time path: optimise, play on the fake hardware over ROS and CAN, record, identify.
-    assert excite.main(["-o", str(tmp_path), "--candidates", "10"]) == 0
-    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "params.yaml")]) == 0
+    assert excite.main(["-o", str(tmp_path), "--candidates", "10", "--periods", "3"]) == 0
+    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "params.yaml"), "--held-out", "1"]) == 0
     assert yaml.safe_load((tmp_path / "params.yaml").read_text())["condition_number"] < 1e4
 
 
@@ -139,12 +138,15 @@ def test_eq38_calibrated_from_a_known_payload(tmp_path, robot_config, robot_mode
         return configured * current
 
     mass, com = 2.0, np.array([0.08, 0.0, 0.05])
-    record_offline_excitation(tmp_path / "bag", robot_config, excitation, effort=reported)
-    record_offline_excitation(tmp_path / "payload", robot_config, excitation, effort=reported,
+    record_offline_excitation(tmp_path, robot_config, excitation, effort=reported, periods=1,
+                              with_excitation_file=False)
+    record_offline_excitation(tmp_path / "payload", robot_config, excitation, effort=reported, periods=1,
+                              with_excitation_file=False,
                               plant=dataclasses.replace(fake_hardware_plant(), calibration_mass=mass,
                                                         calibration_com=com))
     assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "p.yaml"), "--payload-bag",
-                          str(tmp_path / "payload"), "--payload-mass", str(mass), "--payload-com", *map(str, com)]) == 0
+                          str(tmp_path / "payload" / "bag"), "--payload-mass", str(mass), "--payload-com",
+                          *map(str, com)]) == 0
     calibrated = load_drive_layout(tmp_path / "p_drives.yaml", robot_config.actuator_names).on_bus("arm")
     k = np.array([d.torque_constant for d in calibrated])
     b = np.array([d.torque_offset for d in calibrated])
@@ -168,6 +170,32 @@ def test_eq38_calibrated_from_a_known_payload(tmp_path, robot_config, robot_mode
           np.median(calibrated_error[significant]), "raw", np.median(raw_error[significant]))
     assert np.median(calibrated_error[significant]) < np.median(raw_error[significant])
     assert "Eq. 38 current calibration" in (tmp_path / "p.md").read_text()
+
+
+def test_the_fake_drives_efforts_are_predicted_within_5_percent_on_every_joint(tmp_path, robot_config, robot_model,
+                                                                             arm_dynamics, excitation) -> None:
+    # The README's path offline: the efforts as the fake's drives report them (Eq. 38 a few % off, offsets),
+    # six periods, the last two held out. The report's true values are the fake's own parameters.
+    record_offline_excitation(tmp_path, robot_config, excitation, effort=lambda tau: fake_efforts(robot_config, tau))
+    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "params.yaml")]) == 0
+    data = yaml.safe_load((tmp_path / "params.yaml").read_text())
+    assert data["periods_fitted_held_out"] == [4, 2]
+    assert max(data["nmse_held_out"]) < 0.05, data["nmse_held_out"]
+    # The shoulder pan's Eq. 38 offset (no gravity to hide it): the fake's B_id error through its K_id.
+    _, per_node = params_from_file(str(config_file("fake_hardware.yaml")))
+    scale, error = (np.array(per_node["fake_hardware"][k][4:]) for k in ("torque_constant_scale",
+                                                                         "torque_offset_error"))
+    assert data["effort_offset"][0] == pytest.approx(-error[0] / scale[0], abs=3 * data["effort_offset_std"][0])
+    # Table 1's layout: link rows, its seven columns; each cell "estimate ± std [true]", the true values those
+    # of the fake's arm built as a pinocchio body (``true_base``), not by the report's own code.
+    report = (tmp_path / "params.md").read_text()
+    assert "| link | I_xx | I_xy | I_xz | I_yz | I_zz | mc_x | mc_y |" in report
+    base, truth = true_base(robot_model, arm_dynamics)
+    names = base.names(robot_config.arm.joint_names)
+    row2 = next(line for line in report.splitlines() if line.startswith("| 2 | "))
+    mc_x_2 = row2.split("|")[7]
+    assert float(mc_x_2.split("[")[1].rstrip("] ")) == pytest.approx(truth[names.index("mc_x_2")], abs=1e-4)
+    assert "lumped" in report and "cannot be compared with these one for one" in report
 
 
 def test_identified_feedforward_tracks_better_than_nominal(identified, robot_config, arm_dynamics) -> None:

@@ -10,11 +10,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import yaml
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.core.identification.excitation import FourierExcitation
+from mobmanip_ros.core.identification.excitation import load_excitation
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.ros import conversions, topics
 from mobmanip_ros.ros.parameters import ParameterSpec, config_path, declare
@@ -27,17 +26,6 @@ SPECS = [
     ParameterSpec("periods", 1, "periods of the excitation to play", 1, 100),
     ParameterSpec("start_delay", 1.0, "s at rest at q_init before the excitation starts", 0.0, 60.0),
 ]
-
-
-def save_excitation(path: str, traj: FourierExcitation, condition: float) -> None:
-    yaml.safe_dump({"a": traj.a.tolist(), "b": traj.b.tolist(), "omega": float(traj.omega),
-                    "q_init": traj.q_init.tolist(), "condition_number": float(condition)}, open(path, "w"))
-
-
-def load_excitation(path: str) -> FourierExcitation:
-    data = yaml.safe_load(open(path))
-    return FourierExcitation(np.array(data["a"]), np.array(data["b"]), float(data["omega"]),
-                             np.array(data["q_init"]))
 
 
 class ExcitationPlayer(Node):

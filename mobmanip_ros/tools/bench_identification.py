@@ -16,6 +16,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from mobmanip_ros.core.dynamics import ArmDynamics
+from mobmanip_ros.core.identification.design import ACCELERATION, RANGE
 from mobmanip_ros.core.identification.estimation import base_parameters, stacked_regressor
 from mobmanip_ros.core.identification.excitation import FourierExcitation, optimise_excitation, scaled_to_limits
 from mobmanip_ros.core.identification.pipeline import identify
@@ -24,7 +25,6 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.recording.bag_writer import BagWriter
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.closed_loop import HOME
-from mobmanip_ros.tools.excite import ACCELERATION, RANGE
 
 STACK_MESSAGES_PER_SECOND = 6 * 250
 """Six topics at the 250 Hz control rate (docs/architecture.md)."""

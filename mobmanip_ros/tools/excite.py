@@ -1,7 +1,8 @@
 """``ros2 run mobmanip_ros excite -o run``: optimise an excitation (Eq. 33-37) and record it on the fake hardware.
 
-Writes ``<out>/excitation.yaml`` and the bag ``<out>/bag`` (/joint_states, /effort_command), from a
-run of fake_hardware, arm_joint_state, wheel_odometry, the hybrid controller in PID mode (smooth
+Writes ``<out>/excitation.yaml`` (with the fake's true payload, friction and Eq. 38 errors, for identify's
+report) and the bag ``<out>/bag`` (/joint_states, /effort_command) of ``--periods`` periods, from a run of
+fake_hardware, arm_joint_state, wheel_odometry, the hybrid controller in PID mode (smooth
 torques: sliding-mode chatter spoils identification) and excitation_player, in one process. Then:
 ``identify <out>/bag -o params.yaml``. For Eq. 38's current calibration, record a second run of the same
 excitation with a known mass at the flange (``--excitation <out>/excitation.yaml --calibration-mass 2``)
@@ -15,16 +16,16 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from mobmanip_ros.core.dynamics import ArmDynamics
-from mobmanip_ros.core.identification.estimation import BaseParameters, base_parameters, stacked_regressor
-from mobmanip_ros.core.identification.excitation import FourierExcitation, optimise_excitation
+from mobmanip_ros.core.identification.design import PERIODS, design_excitation, excitation_condition
+from mobmanip_ros.core.identification.estimation import base_parameters
+from mobmanip_ros.core.identification.excitation import load_excitation, save_excitation
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.bag_recorder import BagRecorder
-from mobmanip_ros.nodes.excitation_player import ExcitationPlayer, load_excitation, save_excitation
+from mobmanip_ros.nodes.excitation_player import ExcitationPlayer
+from mobmanip_ros.nodes.fake_hardware import SPECS as FAKE_SPECS
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
@@ -32,15 +33,18 @@ from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.sim.closed_loop import HOME
 
-RANGE = np.array([1.2, 0.6, 0.9, 1.2, 1.2, 1.5])
-"""rad each joint may move from its start (keeps the arm clear of the platform)."""
-ACCELERATION = np.full(6, 6.0)
-"""rad/s^2."""
+TRUTH = ("payload_mass", "payload_com", "calibration_mass", "calibration_com", "arm_viscous_friction",
+         "arm_coulomb_friction")
 
 
-def excitation_condition(arm: ArmDynamics, base: BaseParameters, traj: FourierExcitation, samples: int = 60) -> float:
-    """cond(W) of Eq. 37 for ``traj`` sampled over its first 10 s."""
-    return float(np.linalg.cond(base.reduce(stacked_regressor(arm, *traj.sample(np.linspace(0, 10, samples))))))
+def fake_truth_parameters(overrides: dict) -> dict:
+    """What the fake hardware runs with (its defaults, then ``overrides``) that identify compares against: the
+    payload, the calibration mass, the joint friction and the arm drives' Eq. 38 errors."""
+    values = {spec.name: spec.default for spec in FAKE_SPECS} | overrides
+    out = {key: values[key] for key in TRUTH}
+    for key in ("torque_constant_scale", "torque_offset_error"):
+        out[key] = list(values[key])[-6:]
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", default="excitation_run", help="output folder")
     parser.add_argument("--candidates", type=int, default=40, help="random excitation shapes tried")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--periods", type=int, default=PERIODS, help="periods of the excitation to play")
     parser.add_argument("--excitation", default=None, help="play this excitation file instead of optimising one")
     parser.add_argument("--calibration-mass", type=float, default=0.0,
                         help="known mass the fake hardware adds at the flange (kg), for identify --payload-bag")
@@ -63,26 +68,30 @@ def main(argv: list[str] | None = None) -> int:
         traj = load_excitation(args.excitation)
         cond = excitation_condition(arm, base, traj)
     else:
-        traj, cond = optimise_excitation(lambda tr: excitation_condition(arm, base, tr), 6, HOME, RANGE,
-                                         0.5 * robot.arm.velocity_limit, ACCELERATION, seed=args.seed,
-                                         candidates=args.candidates,
-                                         progress=lambda s: print(s, file=sys.stderr, flush=True))
-    save_excitation(str(out / "excitation.yaml"), traj, cond)
-    print(f"excite: cond(W) {cond:.1f}; playing {traj.period:.1f} s on the fake hardware", file=sys.stderr)
+        traj, cond = design_excitation(arm, base, HOME, robot.arm.velocity_limit, args.seed, args.candidates,
+                                       progress=lambda s: print(s, file=sys.stderr, flush=True))
     common, per_node = params_from_file(str(config_file("sim.yaml")))
     per_node.setdefault("hybrid_controller", {})["law"] = "pid"
-    per_node.setdefault("fake_hardware", {}).update(calibration_mass=args.calibration_mass,
-                                                    calibration_com=list(args.calibration_com))
-    per_node["excitation_player"] = {"excitation_file": str(out / "excitation.yaml")}
+    fake = per_node.setdefault("fake_hardware", {})
+    fake.update(calibration_mass=args.calibration_mass, calibration_com=list(args.calibration_com))
+    save_excitation(str(out / "excitation.yaml"), traj, cond, fake_hardware=fake_truth_parameters(fake))
+    length = args.periods * traj.period
+    print(f"excite: cond(W) {cond:.1f}; playing {args.periods} x {traj.period:.1f} s on the fake hardware",
+          file=sys.stderr)
+    per_node["excitation_player"] = {"excitation_file": str(out / "excitation.yaml"), "periods": args.periods}
     per_node["bag_recorder"] = {"output": str(out / "bag"), "topics": ["/joint_states", "/effort_command"],
                                 "discovery_period": 0.2}
     stack = [FakeHardware, WheelOdometry, ArmJointState, HybridControllerNode, BagRecorder, ExcitationPlayer]
     with RosGraph(stack, common, per_node) as g:
-        player = g.nodes["excitation_player"]
-        deadline = time.monotonic() + traj.period + 20.0
+        player, controller = g.nodes["excitation_player"], g.nodes["hybrid_controller"]
+        deadline = time.monotonic() + length + 20.0
         while not player.finished and time.monotonic() < deadline:
             time.sleep(0.5)
-            print(f"\rexcite: {max(player.elapsed(), 0.0):5.1f} / {traj.period:.1f} s", end="", file=sys.stderr)
+            if player.elapsed() > 0.0 and not controller.is_active:
+                print(f"\nexcite: the controller stopped at {player.elapsed():.1f} s ({controller.reason}): the "
+                      "recording does not follow the excitation; run again on a less loaded machine", file=sys.stderr)
+                return 1
+            print(f"\rexcite: {max(player.elapsed(), 0.0):5.1f} / {length:.1f} s", end="", file=sys.stderr)
         time.sleep(1.0)
     print(f"\nexcite: bag written to {out / 'bag'}", file=sys.stderr)
     return 0

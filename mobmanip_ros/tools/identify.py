@@ -1,11 +1,15 @@
 """``ros2 run mobmanip_ros identify <bag> -o params.yaml``: identify the arm's dynamic parameters (§4.1).
 
-Reads /joint_states (positions and efforts, the effort being the drives' current through Eq. 38),
-resamples it uniformly, differentiates it (Savitzky-Golay), builds the base regressor (Eq. 31-32,
-pinocchio, with friction), solves OLS and WLS on the first 70 % and checks the rest. Writes the
-parameter file the hybrid controller loads (``identified_parameters``), a Markdown report (the base
-parameters like the paper's Table 1, cond(W), NMSE per joint) and a PNG of measured vs predicted
-torque per joint (like Fig. 4).
+Reads /joint_states (positions and efforts, the effort being the drives' current through Eq. 38) and the
+excitation ``excite`` played (``--excitation``, default: ``excitation.yaml`` beside the bag). It cuts the run
+into whole periods, averages the first ones and fits them, and predicts the average of the last
+``--held-out`` (``core/identification/pipeline.py`` says why); without an excitation file it fits the first
+70 % of the run and checks the rest. Positions are differentiated (Savitzky-Golay), the base regressor
+(Eq. 31-32, pinocchio, with friction and Eq. 38 offsets) solved by OLS and WLS. Writes the parameter file
+the hybrid controller loads (``identified_parameters``), a Markdown report (the 36 rigid-body base
+parameters in Table 1's layout, then rotor inertias, friction and offsets, each with its standard
+deviation and, for a run on the fake hardware, the fake's true value; cond(W); NMSE per joint) and a PNG
+of measured vs predicted torque per joint (like Fig. 4).
 
 Eq. 38 calibration: the efforts in the bags are drive currents converted with drives.yaml's K_id and
 B_id. If those are not trusted, record a second run with a known mass at the flange and pass
@@ -24,6 +28,8 @@ import yaml
 
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.current_calibration import DriveCalibration
+from mobmanip_ros.core.identification.design import HELD_OUT
+from mobmanip_ros.core.identification.excitation import load_excitation
 from mobmanip_ros.core.identification.pipeline import (
     IdentificationError,
     IdentificationResult,
@@ -36,22 +42,7 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.hardware.drives import DriveLayout, load_drive_layout
 from mobmanip_ros.recording.bag_reader import BagContentError, read_joint_states, resample_uniform
 from mobmanip_ros.resources import config_file
-
-
-def report(result: IdentificationResult, joint_names: tuple[str, ...], bag: str) -> str:
-    names = result.base.names(joint_names)
-    lines = [f"# Identified base parameters from `{bag}`", "",
-             f"cond(W) = {result.wls.condition_number:.1f}, {result.base.rank} base parameters "
-             f"(of {result.base.n_full}), torque-to-position shift {result.torque_shift:+.2f} samples, "
-             "training residual std per joint (N m): "
-             + ", ".join(f"{s:.3f}" for s in result.wls.residual_std), "",
-             "| joint | NMSE train | NMSE held-out |", "|---|---|---|"]
-    lines += [f"| {j} | {a:.4f} | {b:.4f} |" for j, a, b in zip(joint_names, result.nmse_train, result.nmse_test,
-                                                               strict=True)]
-    lines += ["", "| base parameter | OLS | WLS |", "|---|---|---|"]
-    lines += [f"| {n} | {a:.5f} | {b:.5f} |" for n, a, b in zip(names, result.ols.parameters,
-                                                              result.wls.parameters, strict=True)]
-    return "\n".join(lines) + "\n"
+from mobmanip_ros.tools.identification_report import fake_truth, report, true_model_nmse
 
 
 def calibration_report(calibration: DriveCalibration, layout: DriveLayout, used: np.ndarray,
@@ -88,10 +79,16 @@ def plot(result: IdentificationResult, joint_names: tuple[str, ...], path: Path)
     plt.close(fig)
 
 
-def read_run(bag: str, topic: str, joints: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(time, positions, efforts) of a bag, resampled to a uniform grid."""
+def read_run(bag: str, topic: str, joints: tuple[str, ...], uniform: bool = True
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(time, positions, efforts) of a bag, resampled to a uniform grid, or as stamped (repeated stamps dropped):
+    the periods' own resampling then sees where the recording has gaps."""
     stamps, position, effort = read_joint_states(bag, topic, joints)
-    time, position, effort = resample_uniform(stamps, position, effort)
+    if uniform:
+        time, position, effort = resample_uniform(stamps, position, effort)
+    else:
+        keep = np.concatenate([[True], np.diff(stamps) > 0])
+        time, position, effort = stamps[keep], position[keep], effort[keep]
     print(f"identify: {bag}: {len(time)} samples at {1 / np.median(np.diff(time)):.0f} Hz over "
           f"{time[-1] - time[0]:.1f} s", file=sys.stderr)
     return time, position, effort
@@ -111,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--topic", default="/joint_states")
     parser.add_argument("--robot-config", default=None)
     parser.add_argument("--max-condition", type=float, default=1e4)
+    parser.add_argument("--excitation", default=None,
+                        help="the excitation file the run played (default: excitation.yaml beside the bag)")
+    parser.add_argument("--held-out", type=int, default=HELD_OUT, help="whole periods held out for the NMSE")
     parser.add_argument("--payload-bag", default=None, help="a run with a known payload: calibrate Eq. 38")
     parser.add_argument("--payload-mass", type=float, default=0.0, help="the known payload (kg)")
     parser.add_argument("--payload-com", type=float, nargs=3, default=[0.08, 0.0, 0.05],
@@ -123,14 +123,21 @@ def main(argv: list[str] | None = None) -> int:
     joints = robot.arm.joint_names
     nominal = ArmDynamics(RobotModel.from_config(robot).arm)
     layout = load_drive_layout(args.drives_config or config_file("drives.yaml"), robot.actuator_names)
+    excitation_file = Path(args.excitation) if args.excitation else Path(args.bag).parent / "excitation.yaml"
+    excitation, fake = None, None
+    if args.excitation or excitation_file.exists():
+        excitation = load_excitation(str(excitation_file))
+        fake = yaml.safe_load(excitation_file.read_text()).get("fake_hardware")
+        print(f"identify: whole periods of {excitation_file}", file=sys.stderr)
     calibrated = None
     try:
-        time, position, effort = read_run(args.bag, args.topic, joints)
+        time, position, effort = read_run(args.bag, args.topic, joints, uniform=excitation is None)
         if args.payload_bag:
-            calibrated = _calibrate(args, layout, joints, nominal, (time, position, effort))
+            calibrated = _calibrate(args, layout, joints, nominal, read_run(args.bag, args.topic, joints))
             effort = eq38(calibrated[0], joints, eq38(layout, joints, effort, inverse=True))
-        result = identify(time, position, effort, nominal, max_condition=args.max_condition)
-    except (BagContentError, IdentificationError) as exc:
+        result = identify(time, position, effort, nominal, excitation=excitation, held_out=args.held_out,
+                          max_condition=args.max_condition)
+    except (BagContentError, IdentificationError, OSError) as exc:
         print(f"identify: {exc}", file=sys.stderr)
         return 2
     out = Path(args.output)
@@ -141,11 +148,18 @@ def main(argv: list[str] | None = None) -> int:
             "payload_bag": str(args.payload_bag), "payload_mass": args.payload_mass, "used": calibrated[2].tolist(),
             **{key: getattr(c, key).tolist() for key in ("torque_constant", "torque_constant_std", "torque_offset",
                                                           "torque_offset_std")}}
+    offset, offset_std = result.offsets
     save_identified_arm(out, joints, result.full[:66], result.full[66:72], result.full[72:],
-                        source_bag=str(args.bag), condition_number=result.wls.condition_number,
-                        torque_shift_samples=result.torque_shift,
-                        nmse_held_out=[float(x) for x in result.nmse_test], **extra)
-    text = report(result, joints, args.bag)
+                        source_bag=str(args.bag), condition_number=result.condition_number,
+                        torque_shift_samples=result.torque_shift, periods_fitted_held_out=list(result.periods),
+                        nmse_held_out=[float(x) for x in result.nmse_test],
+                        effort_offset=[float(x) for x in offset],
+                        effort_offset_std=[None if np.isnan(x) else float(x) for x in offset_std], **extra)
+    truth = truth_nmse = None
+    if fake is not None and not calibrated:
+        truth = fake_truth(nominal, fake, layout, joints)
+        truth_nmse = true_model_nmse(result, nominal, truth)
+    text = report(result, joints, args.bag, truth, truth_nmse)
     written = [out, out.with_suffix(".md"), out.with_suffix(".png")]
     if calibrated:
         layout_new, calibration, used = calibrated
