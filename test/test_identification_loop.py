@@ -11,7 +11,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from mobmanip_ros.core.dynamics import ArmDynamics
-from mobmanip_ros.core.identification.design import PERIODS, design_excitation
+from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation
 from mobmanip_ros.core.identification.estimation import base_parameters, full_parameters
 from mobmanip_ros.core.identification.excitation import save_excitation
 from mobmanip_ros.core.identified_model import load_identified_arm
@@ -175,11 +175,11 @@ def test_eq38_calibrated_from_a_known_payload(tmp_path, robot_config, robot_mode
 def test_the_fake_drives_efforts_are_predicted_within_5_percent_on_every_joint(tmp_path, robot_config, robot_model,
                                                                              arm_dynamics, excitation) -> None:
     # The README's path offline: the efforts as the fake's drives report them (Eq. 38 a few % off, offsets),
-    # six periods, the last two held out. The report's true values are the fake's own parameters.
+    # eight periods, the last three held out. The report's true values are the fake's own parameters.
     record_offline_excitation(tmp_path, robot_config, excitation, effort=lambda tau: fake_efforts(robot_config, tau))
     assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "params.yaml")]) == 0
     data = yaml.safe_load((tmp_path / "params.yaml").read_text())
-    assert data["periods_fitted_held_out"] == [4, 2]
+    assert data["periods_fitted_held_out"] == [PERIODS - HELD_OUT, HELD_OUT]
     assert max(data["nmse_held_out"]) < 0.05, data["nmse_held_out"]
     # The shoulder pan's Eq. 38 offset (no gravity to hide it): the fake's B_id error through its K_id.
     _, per_node = params_from_file(str(config_file("fake_hardware.yaml")))

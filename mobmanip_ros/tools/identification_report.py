@@ -92,6 +92,14 @@ def report(result: IdentificationResult, joint_names: tuple[str, ...], bag: str,
         return "" if k is None else _cell(value[k], std[k], None if true_base is None else true_base[k])
 
     rigid = [nm for nm in names if _split_name(nm)[0] in PER_LINK]
+    gain_note = []
+    if truth is not None and np.max(np.abs(truth.effort_gain - 1.0)) > 1e-3:
+        gain_note = ["", "The efforts came through drives.yaml's Eq. 38 while the fake's drives sense torque with "
+                     "gains " + ", ".join(f"{g:.3f}" for g in truth.effort_gain) + " per joint: each joint's row "
+                     "of the dynamics is seen scaled by its gain, which no parameter set undoes, so estimates "
+                     "that several joints share are off by a few % more than their standard deviations "
+                     "(calibrate with --payload-bag)."]
+    lines += gain_note
     lines += ["", f"## Rigid-body base parameters ({len(rigid)}; the paper's Table 1 layout)", "",
               "Estimate ± one standard deviation" + (" [the fake's true value]" if truth else "") + "; I in kg m², "
               "mc in kg m, about each joint frame's origin, with the parameters they absorb (Eq. 32). Table 1's "

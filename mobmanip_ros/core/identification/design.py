@@ -18,12 +18,15 @@ RANGE = np.array([1.2, 0.6, 0.9, 1.2, 1.2, 1.5])
 """rad each joint may move from its start (keeps the arm clear of the platform)."""
 ACCELERATION = np.full(6, 6.0)
 """rad/s^2."""
-PERIODS = 6
-"""Periods played. ``identify`` averages and fits the first four and holds the average of the last two out:
-averaging four periods halves the noise on the fitted torques (the shoulder pan, with no gravity, has the
-least signal), and two held-out periods keep the held-out NMSE from being one period's noise. With the
-paper's 0.1 Hz fundamental that is a 60 s run."""
-HELD_OUT = 2
+PERIODS = 8
+"""Periods played. ``identify`` averages and fits the first five and holds the average of the last three out.
+Averaging n periods divides the noise variance on the torques by n while the motion repeats: the shoulder
+pan, with no gravity, has the least signal, and in the real-time one-process sim a single period's noise
+alone costs it an NMSE of 0.03-0.07 (what the fake's own model scores), depending on the machine's load.
+Three held-out periods keep the held-out NMSE from measuring one period's noise, five fitted ones halve the
+parameters' variance against two. With the paper's 0.1 Hz fundamental that is an 80 s run; a period whose
+recording stalled is dropped, so the margin also absorbs a busy machine."""
+HELD_OUT = 3
 """Whole periods held out for the NMSE."""
 
 

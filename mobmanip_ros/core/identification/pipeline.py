@@ -14,6 +14,10 @@ so the NMSE measures the model and the noise, not an extrapolation to states the
 out the tail of a single period did that: its NMSE said more about where it was cut than about the
 model). Without an excitation, the first ``train_fraction`` of the samples is fitted and the rest held out.
 
+Rows where a joint's velocity may change sign inside the smoothing window are left out of the fit
+(``estimation.away_from_reversals``): there the smoothed torque holds a smeared Coulomb step the
+regressor cannot reproduce. The NMSE is computed on every held-out row.
+
 Beyond the base parameters each joint gets a constant torque: Eq. 38's offset B_id, whose error shows
 in the measured effort as a constant the dynamics cannot produce (on the shoulder pan, which carries no
 gravity, it is a third of the signal). It is reported, and left out of the model: it is in the
@@ -38,6 +42,7 @@ from mobmanip_ros.core.identification.current_calibration import (
 from mobmanip_ros.core.identification.estimation import (
     BaseParameters,
     Estimate,
+    away_from_reversals,
     base_parameters,
     consistent_full_parameters,
     differentiate,
@@ -240,16 +245,18 @@ def identify(time: NDArray, position: NDArray, torque: NDArray, nominal: ArmDyna
     if condition > max_condition:
         raise IdentificationError(f"cond(W) = {condition:.3g} > {max_condition:.3g}: the excitation leaves "
                                   "parameters unobservable; use an optimised excitation")
+    keep = away_from_reversals(split.train[1], split.train[2], window)
     shifts = [(_shifted(time, torque, dt, s), float(s)) for s in SHIFTS]
-    moved, shift = min(shifts, key=lambda c: _fit_residual(w_train, split.torques(c[0])[0], n))
+    moved, shift = min(shifts, key=lambda c: _fit_residual(w_train, split.torques(c[0])[0], n, keep))
     tau_train, tau_test = split.torques(moved)
-    first = least_squares(w_train, tau_train, n, weighted=True)
-    inflation = variance_inflation(w_train, np.tile(1.0 / first.residual_std, tau_train.shape[0]))
+    first = least_squares(w_train, tau_train, n, weighted=True, keep=keep)
+    rows = keep.reshape(-1)
+    inflation = variance_inflation(w_train[rows], 1.0 / first.residual_std[np.tile(np.arange(n), len(tau_train))[rows]])
     offsets = inflation[base.rank:] <= MAX_OFFSET_INFLATION
     w_train = _offset_regressor(nominal, base, split.train, offsets)
     correlated = max(1, int(round(window / split.dt)))
-    ols = least_squares(w_train, tau_train, n, weighted=False, correlated_samples=correlated)
-    wls = least_squares(w_train, tau_train, n, weighted=True, correlated_samples=correlated)
+    ols = least_squares(w_train, tau_train, n, weighted=False, correlated_samples=correlated, keep=keep)
+    wls = least_squares(w_train, tau_train, n, weighted=True, correlated_samples=correlated, keep=keep)
     predicted = (_offset_regressor(nominal, base, split.test, offsets) @ wls.parameters).reshape(-1, n)
     full = consistent_full_parameters(base, wls.parameters[:base.rank], full_parameters(nominal))
     return IdentificationResult(base, ols, wls, nmse(tau_train, (w_train @ wls.parameters).reshape(-1, n)),
@@ -308,5 +315,7 @@ def _shifted(time: NDArray, signal: NDArray, dt: float, shift: float) -> NDArray
     return _resample(time, signal, time + shift * dt)
 
 
-def _fit_residual(w: NDArray, tau: NDArray, n: int) -> float:
-    return float(np.sum((w @ least_squares(w, tau, n, weighted=False).parameters - tau.reshape(-1)) ** 2))
+def _fit_residual(w: NDArray, tau: NDArray, n: int, keep: NDArray | None = None) -> float:
+    fit = least_squares(w, tau, n, weighted=False, keep=keep)
+    rows = slice(None) if keep is None else keep.reshape(-1)
+    return float(np.sum((w[rows] @ fit.parameters - tau.reshape(-1)[rows]) ** 2))
