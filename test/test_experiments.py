@@ -52,6 +52,11 @@ def test_every_experiment_writes_its_figures_tables_and_bags(short_run) -> None:
         assert (short_run / f"{name}.md").read_text().count("\n") >= 3
         assert rows(short_run / f"{name}.csv")
     assert "![comparison_path](comparison_path.png)" in (short_run / "summary.md").read_text()
+    # One command: the feed-forward was identified first (excite -> identify on the fake's plant).
+    assert "identified first" in (short_run / "summary.md").read_text()
+    assert "| link | I_xx |" in (short_run / "identification" / "identified_arm.md").read_text()
+    held_out = yaml.safe_load((short_run / "identification" / "identified_arm.yaml").read_text())["nmse_held_out"]
+    assert max(held_out) < 0.05, held_out
     # The bags open in a standard reader, with one /joint_states message per control period.
     with Reader(short_run / "comparison_pid_external_bag") as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
@@ -61,11 +66,12 @@ def test_every_experiment_writes_its_figures_tables_and_bags(short_run) -> None:
 
 
 def test_comparison_ranks_the_controllers_as_their_models_predict(short_run) -> None:
-    # The same plant, path, latency and noise: the model-based law tracks the arm's reference best, and
-    # plain PID, with no gravity model, sags the most in z.
+    # The same plant, path, latency and noise: the model-based law tracks the arm's reference best, on the
+    # model identified first better than on the nominal one, and plain PID, with no gravity model, sags the
+    # most in z.
     table = rows(short_run / "comparison.csv")
     joint = {k: float(v["rms_arm_joint_error_mrad"]) for k, v in table.items()}
-    assert joint["Hybrid"] < joint["SMC"] < joint["PID"], joint
+    assert joint["Hybrid"] < joint["Hybrid, nominal model"] < joint["SMC"] < joint["PID"], joint
     z = {k: float(v["max_z_mm"]) for k, v in table.items()}
     assert z["PID"] > 3 * max(z["Hybrid"], z["SMC"]), z
 
@@ -82,7 +88,7 @@ def test_slip_is_invisible_to_wheel_odometry_but_not_to_an_external_localisation
 
 def test_same_seed_same_numbers(tmp_path) -> None:
     for run in ("a", "b"):
-        run_tool(experiments, "feedforward", "-o", str(tmp_path / run), "--short", SHORT, "--quiet")
+        run_tool(experiments, "feedforward", "-o", str(tmp_path / run), "--short", SHORT, "--quiet", "--nominal")
     assert (tmp_path / "a" / "feedforward.csv").read_text() == (tmp_path / "b" / "feedforward.csv").read_text()
 
 
@@ -117,7 +123,7 @@ def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_pat
     save_identified_arm(tmp_path / "true.yaml", robot_config.arm.joint_names, full[:66], plant.arm_viscous_friction,
                         plant.arm_coulomb_friction)
     error = {}
-    for label, extra in (("nominal", []), ("identified", ["--identified", str(tmp_path / "true.yaml")])):
+    for label, extra in (("nominal", ["--nominal"]), ("identified", ["--identified", str(tmp_path / "true.yaml")])):
         run_tool(experiments, "feedforward", "-o", str(tmp_path / label), "--short", SHORT, "--quiet", *extra)
         error[label] = float(rows(tmp_path / label / "feedforward.csv")["Hybrid"]["rms_arm_joint_error_mrad"])
     assert error["identified"] < 0.8 * error["nominal"], error

@@ -47,7 +47,7 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
     """One case, start to end, seeded by ``case.seed`` (noise, slip)."""
     scenario = case.scenario
     arm = None
-    if identified and case.variant.mode == "hybrid":
+    if identified and case.variant.mode == "hybrid" and case.variant.model == "identified":
         arm = load_identified_arm(identified, ArmDynamics(RobotModel.from_config(robot).arm), robot.arm.joint_names)
     controller, _ = make_controller(case.settings, robot, identified_arm=arm)
     rng = np.random.default_rng(case.seed)

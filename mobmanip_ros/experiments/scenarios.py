@@ -15,7 +15,8 @@ by the same factor.
 * ``feedforward``: the TCP draws a vertical circle (0.10 m radius) while the platform creeps forward: the
   feed-forward and the sliding-mode torques side by side (Fig. 12-13).
 * ``comparison``: Hybrid, plain SMC and PID on a stadium path with tight turns (0.5 m radius at 0.2 m/s:
-  the large-curvature part, Fig. 14-15), same plant, limits, noise and latency.
+  the large-curvature part, Fig. 14-15), same plant, limits, noise and latency; with an identified model
+  (the default, ``experiments/identification.py``) the hybrid law runs on it and again on the nominal one.
 
 The stadium turns enter and leave through 0.5 m clothoids: with a curvature step the yaw rate would
 have to jump, which no platform with finite wheel acceleration does, and the planner's lag in the
@@ -54,6 +55,8 @@ class Variant:
     mode: str
     localisation: str = "external"
     estimate_traction: bool = False     # tell the planner the wheels' traction (external localisation only)
+    model: str = "identified"           # the hybrid law's feed-forward: the identified arm (when there is one) or
+                                        # the nominal one
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,8 @@ class VerticalCircleRun:
 
 
 HYBRID, SMC, PID = Variant("Hybrid", "hybrid"), Variant("SMC", "smc"), Variant("PID", "pid")
+HYBRID_NOMINAL = Variant("Hybrid, nominal model", "hybrid", model="nominal")
+"""The hybrid law on the nominal model, beside the identified one (run only when there is an identified model)."""
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("slip", "Slip rejection: ratio 0.8 on all wheels over 50-100 s and 200-250 s", 300.0,
@@ -138,7 +143,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("feedforward", "Feed-forward and sliding-mode torque (vertical TCP circle)", 30.0,
              VerticalCircleRun(0.10, 10.0, 0.03), (HYBRID,), figures=("path", "error", "feedforward", "arm")),
     Scenario("comparison", "Hybrid vs SMC vs PID on a path with tight turns", 60.0,
-             StadiumRun(2.0, 0.5, 0.2), (HYBRID, SMC, PID)),
+             StadiumRun(2.0, 0.5, 0.2), (HYBRID, HYBRID_NOMINAL, SMC, PID)),
 )}
 
 
@@ -154,7 +159,8 @@ class Case:
 
     @property
     def slug(self) -> str:
-        return f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}_{self.variant.localisation}"
+        nominal = "_nominal" if self.variant.model == "nominal" else ""
+        return f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}{nominal}_{self.variant.localisation}"
 
 
 def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
@@ -163,14 +169,18 @@ def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
     return tuple(w * scale for w in scenario.slip_windows)
 
 
-def cases(names: list[str], short: float | None, seed: int, settings: dict[str, ControllerSettings]) -> list[Case]:
-    """The runs of the named experiments; ``short`` = the fraction of full length (None: full)."""
+def cases(names: list[str], short: float | None, seed: int, settings: dict[str, ControllerSettings],
+          identified: bool = False) -> list[Case]:
+    """The runs of the named experiments; ``short`` = the fraction of full length (None: full). Without an
+    ``identified`` model every hybrid run is on the nominal one, and the nominal comparison rows are left out."""
     out = []
     for name in names:
         scenario = SCENARIOS[name]
         duration = scenario.duration * (short or 1.0)
         duration = math.ceil(duration * CONTROL_RATE) / CONTROL_RATE
         for variant in scenario.variants:
+            if variant.model == "nominal" and not identified:
+                continue
             chosen = settings.get(variant.mode, ControllerSettings(variant.mode))
             out.append(Case(scenario, variant, duration, seed, chosen))
     return out

@@ -8,6 +8,12 @@ cores. Each writes PNG figures and a table (CSV and Markdown) into OUT, and OUT/
 them; ``--bag`` also writes every run as an MCAP bag. Runs are seeded: the same seed gives the same
 numbers. ``--short 0.1`` runs every experiment at a tenth of its length (CI). ``--controller-params``
 takes the files ``tune`` writes.
+
+The hybrid law's feed-forward is identified first, as the paper does (§4.1 before §5): an excitation is
+played on the fake hardware's plant and identified (``experiments/identification.py``, about 30 s; the
+model and its report go to OUT/identification/), and the comparison keeps a row of the hybrid law on the
+nominal model. ``--identified FILE`` uses a file ``identify`` wrote instead; ``--nominal`` skips the
+identification and runs the hybrid law on the nominal model.
 """
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ from pathlib import Path
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.experiments import plots, switching
+from mobmanip_ros.experiments.identification import identify_offline
 from mobmanip_ros.experiments.report import write_table
 from mobmanip_ros.experiments.runner import CaseResult, run_cases
 from mobmanip_ros.experiments.scenarios import SCENARIOS, Scenario, cases
@@ -60,6 +67,10 @@ def figures(scenario: Scenario, results: list[CaseResult], joint_names: tuple[st
     return written
 
 
+def _progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("names", nargs="*", default=list(SCENARIOS),
@@ -70,7 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     parser.add_argument("--bag", action="store_true", help="also write every run as an MCAP bag")
     parser.add_argument("--controller-params", nargs="*", default=[], help="tuned hybrid_controller files")
-    parser.add_argument("--identified", default=None, help="identified-arm file for the hybrid feed-forward")
+    feedforward = parser.add_mutually_exclusive_group()
+    feedforward.add_argument("--identified", default=None,
+                             help="identified-arm file for the hybrid feed-forward (default: identify one first)")
+    feedforward.add_argument("--nominal", action="store_true", help="the hybrid feed-forward on the nominal model")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     unknown = [n for n in args.names if n not in SCENARIOS and n != SWITCHING]
@@ -94,13 +108,23 @@ def main(argv: list[str] | None = None) -> int:
         table = switching.experiment(robot, out)
         print(f"\n§3 task switching\n{table}")
         summary_head = ["## §3 task switching, both formulations", "", table, "![switching](switching.png)", ""]
-    todo = cases(args.names, args.short, args.seed, settings)
+    identified, model_line = args.identified, "The hybrid law's feed-forward: the nominal model."
+    if args.identified:
+        model_line = f"The hybrid law's feed-forward: `{args.identified}`."
+    elif args.names and not args.nominal:
+        path, result = identify_offline(robot, out / "identification", progress=None if args.quiet else _progress)
+        identified = str(path)
+        model_line = (f"The hybrid law's feed-forward: identified first (`identification/{path.name}`, report "
+                      f"`identification/{path.with_suffix('.md').name}`), held-out NMSE per joint "
+                      + ", ".join(f"{x:.4f}" for x in result.nmse_test) + ".")
+        print(f"experiments: {model_line}", file=sys.stderr)
+    todo = cases(args.names, args.short, args.seed, settings, identified=identified is not None)
     start = time.perf_counter()
-    results = run_cases(todo, robot, args.identified, args.jobs, show_progress=not args.quiet)
+    results = run_cases(todo, robot, identified, args.jobs, show_progress=not args.quiet)
     wall = time.perf_counter() - start
     summary = [f"# §5 experiments (seed {args.seed}{', short ' + str(args.short) if args.short else ''})", "",
-               f"{len(results)} runs, {sum(r.case.duration for r in results):.0f} s simulated in {wall:.0f} s.", "",
-               *summary_head]
+               f"{len(results)} runs, {sum(r.case.duration for r in results):.0f} s simulated in {wall:.0f} s. "
+               + model_line, "", *summary_head]
     for name in args.names:
         scenario = SCENARIOS[name]
         mine = [r for r in results if r.case.scenario.name == name]
