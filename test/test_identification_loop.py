@@ -38,15 +38,13 @@ def excitation(robot_config, arm_dynamics):
     return traj
 
 
-def record_offline_excitation(folder, robot_config, traj, plant=None, effort=None, periods=PERIODS,
-                              with_excitation_file=True) -> None:
+def record_offline_excitation(folder, robot_config, traj, plant=None, effort=None, periods=PERIODS) -> None:
     """The excitation tracked smoothly (PID) on the fake hardware's plant, written as ``excite`` writes it: a
     /joint_states bag in ``folder / "bag"`` and the excitation file beside it.
 
     The same plant, excitation, controller law and reported current as ``excite`` runs over ROS, stepped
     deterministically at the one-process sim's 100 Hz (the real-time run's accuracy depends on the machine's
-    load). ``effort`` maps the applied torques to what the drives report (default: exactly them). Without the
-    excitation file identify splits the run in time.
+    load). ``effort`` maps the applied torques to what the drives report (default: exactly them).
     """
     plant = plant or fake_hardware_plant()
     times, positions, torques = record_excitation(robot_config, traj, periods, plant, rate=100.0, delay=0.003,
@@ -54,8 +52,7 @@ def record_offline_excitation(folder, robot_config, traj, plant=None, effort=Non
     if effort is not None:
         torques = effort(torques)
     folder.mkdir(parents=True, exist_ok=True)
-    if with_excitation_file:
-        save_excitation(str(folder / "excitation.yaml"), traj, 0.0, fake_hardware=fake_parameters(plant))
+    save_excitation(str(folder / "excitation.yaml"), traj, 0.0, fake_hardware=fake_parameters(plant))
     writer = BagWriter(folder / "bag")
     writer.add_topic("/joint_states", "sensor_msgs/msg/JointState")
     for t, q, tau in zip(times, positions, torques, strict=True):
@@ -138,15 +135,13 @@ def test_eq38_calibrated_from_a_known_payload(tmp_path, robot_config, robot_mode
         return configured * current
 
     mass, com = 2.0, np.array([0.08, 0.0, 0.05])
-    record_offline_excitation(tmp_path, robot_config, excitation, effort=reported, periods=1,
-                              with_excitation_file=False)
+    record_offline_excitation(tmp_path, robot_config, excitation, effort=reported, periods=1)
     record_offline_excitation(tmp_path / "payload", robot_config, excitation, effort=reported, periods=1,
-                              with_excitation_file=False,
                               plant=dataclasses.replace(fake_hardware_plant(), calibration_mass=mass,
                                                         calibration_com=com))
     assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "p.yaml"), "--payload-bag",
                           str(tmp_path / "payload" / "bag"), "--payload-mass", str(mass), "--payload-com",
-                          *map(str, com)]) == 0
+                          *map(str, com), "--time-split"]) == 0
     calibrated = load_drive_layout(tmp_path / "p_drives.yaml", robot_config.actuator_names).on_bus("arm")
     k = np.array([d.torque_constant for d in calibrated])
     b = np.array([d.torque_offset for d in calibrated])
@@ -160,7 +155,7 @@ def test_eq38_calibrated_from_a_known_payload(tmp_path, robot_config, robot_mode
     # With the calibration the gravity terms come back; without it, the same bag gives them scaled by the
     # K_id errors, and the base parameters overall are further off.
     assert_gravity_terms_recovered(tmp_path / "p.yaml", robot_model, arm_dynamics)
-    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "raw.yaml")]) == 0
+    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "raw.yaml"), "--time-split"]) == 0
     with pytest.raises(AssertionError):
         assert_gravity_terms_recovered(tmp_path / "raw.yaml", robot_model, arm_dynamics)
     _, calibrated_error, truth = relative_errors(tmp_path / "p.yaml", robot_model, arm_dynamics)

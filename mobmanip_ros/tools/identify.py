@@ -111,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--excitation", default=None,
                         help="the excitation file the run played (default: excitation.yaml beside the bag)")
     parser.add_argument("--held-out", type=int, default=HELD_OUT, help="whole periods held out for the NMSE")
+    parser.add_argument("--time-split", action="store_true",
+                        help="fit the first 70 %% of the run and hold the rest out, ignoring the excitation file "
+                             "(a run of one period)")
     parser.add_argument("--payload-bag", default=None, help="a run with a known payload: calibrate Eq. 38")
     parser.add_argument("--payload-mass", type=float, default=0.0, help="the known payload (kg)")
     parser.add_argument("--payload-com", type=float, nargs=3, default=[0.08, 0.0, 0.05],
@@ -125,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     layout = load_drive_layout(args.drives_config or config_file("drives.yaml"), robot.actuator_names)
     excitation_file = Path(args.excitation) if args.excitation else Path(args.bag).parent / "excitation.yaml"
     excitation, fake = None, None
-    if args.excitation or excitation_file.exists():
+    if not args.time_split and (args.excitation or excitation_file.exists()):
         excitation = load_excitation(str(excitation_file))
         fake = yaml.safe_load(excitation_file.read_text()).get("fake_hardware")
         print(f"identify: whole periods of {excitation_file}", file=sys.stderr)

@@ -194,7 +194,8 @@ def _period_split(time: NDArray, position: NDArray, excitation: FourierExcitatio
         raise IdentificationError(
             f"{len(kept)} usable whole period(s) of the {period:.1f} s excitation ({len(dropped)} dropped: a gap "
             f"in the recording or the arm more than {MAX_TRACKING_RMS} rad off it), need at least {held_out + 1} "
-            f"({held_out} held out): play more (excite --periods), on a less loaded machine")
+            f"({held_out} held out): play more (excite --periods), on a less loaded machine, or split one "
+            "period in time (identify --time-split)")
     fitted = len(kept) - held_out
 
     def cut(signal: NDArray) -> NDArray:
