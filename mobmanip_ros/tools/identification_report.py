@@ -114,7 +114,7 @@ def report(result: IdentificationResult, joint_names: tuple[str, ...], bag: str,
     lines += ["", "## Rotor inertias, friction and Eq. 38 offsets", "",
               "Ia in kg m², Fv in N m s/rad, Fc in N m; the offset is the constant the efforts are off by (N m: not "
               "part of the model). A blank rotor inertia is lumped into the link columns (Ia_1 into I_zz_1); an "
-              "offset too collinear with the dynamics to tell apart (variance inflation above 10) is left at 0.", "",
+              "offset too collinear with the dynamics to tell apart (variance inflation above 100) is left at 0.", "",
               "| joint | Ia | Fv | Fc | Eq. 38 offset |", "|---|---|---|---|---|"]
     for j, jname in enumerate(joint_names, start=1):
         cells = [cell(f"{kind}_{j}") for kind in ("Ia", "Fv", "Fc")]

@@ -212,9 +212,11 @@ def _period_split(time: NDArray, position: NDArray, excitation: FourierExcitatio
     return _Split(train, test, start + kept[fitted] * period + phase, torques, step, (fitted, held_out), len(dropped))
 
 
-MAX_OFFSET_INFLATION = 10.0
-"""An offset whose variance inflation exceeds this (the usual rule of thumb) is too collinear with the dynamics to
-tell apart from them (a shoulder's constant competes with its gravity), and is left at drives.yaml's Eq. 38."""
+MAX_OFFSET_INFLATION = 100.0
+"""An offset whose variance inflation exceeds this (severe collinearity) is too collinear with the dynamics to tell
+apart from them (a shoulder's constant competes with its gravity: 200-7000 here), and is left at drives.yaml's
+Eq. 38. (At 10, the textbook's milder bound, wrist 2's 0.14 N m offset was left out and pushed its rotor inertia
+to five times the truth.)"""
 
 
 def _offset_regressor(nominal: ArmDynamics, base: BaseParameters, motion: Motion, offsets: NDArray
