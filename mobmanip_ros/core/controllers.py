@@ -4,7 +4,8 @@
   along the reference, arm H(q) q_dd_d + C(q, q_dot) q_dot_d + G(q) (+ friction
   when the model has it) and wheels Eq. 10, from the nominal model or an
   identified one; a_smc is the sliding-mode acceleration of ``sliding_mode``;
-  M is the nominal block-diagonal inertia of Eq. 11 (always positive definite).
+  M is the nominal block-diagonal inertia of Eq. 11 (always positive definite), or, as an extension
+  (``core.coupled_inertia``), the whole body's coupled actuator-space inertia.
 * ``smc``: the same sliding-mode law with no model: tau = M0 a_smc with M0 the
   constant diagonal of the inertia at the start pose (no feed-forward, no gravity).
 * ``pid``: tau = K_p e + K_i int(e) + K_d e_dot, independent per actuator
@@ -21,9 +22,10 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
 from mobmanip_ros.core.errors import finite_vector
-from mobmanip_ros.core.sliding_mode import SlidingModeGains, sliding_mode_acceleration
+from mobmanip_ros.core.sliding_mode import SlidingModeGains, SurfaceIntegral, sliding_mode_acceleration
 
 N = 10
 MODES = ("hybrid", "smc", "pid")
@@ -43,6 +45,13 @@ class ActuatorReference:
     velocity: NDArray[np.float64]
     acceleration: NDArray[np.float64]
 
+    def shifted(self, tau: float | NDArray[np.float64]) -> ActuatorReference:
+        """The reference ``tau`` s later (earlier if negative; one value, or one per actuator), at constant
+        acceleration: a reference stamped for another instant than the measurement it is compared with, brought
+        to the measurement's."""
+        return ActuatorReference(self.position + self.velocity * tau + 0.5 * self.acceleration * tau * tau,
+                                 self.velocity + self.acceleration * tau, self.acceleration)
+
 
 @dataclass(frozen=True)
 class ControlOutput:
@@ -58,6 +67,13 @@ class Controller(Protocol):
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput: ...
 
     def reset(self) -> None: ...
+
+
+def _sliding_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64], gains: SlidingModeGains,
+                          integral: SurfaceIntegral, dt: float) -> NDArray[np.float64]:
+    """Eq. 44's commanded acceleration, less the surface integral's when ``gains`` turn it on."""
+    a_smc, s = sliding_mode_acceleration(e, e_dot, gains)
+    return a_smc - integral.acceleration(s, gains, dt) if gains.integral_gain > 0 else a_smc
 
 
 def _errors(state: ActuatorState, reference: ActuatorReference
@@ -83,6 +99,8 @@ class HybridController:
     dynamics: CombinedDynamics
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     identified_arm: ArmDynamics | None = None
+    coupled_inertia: CoupledInertia | None = None     # the feedback's inertia; None: Eq. 11's
+    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         q, v, v_d, e, e_dot = _errors(state, reference)
@@ -92,9 +110,11 @@ class HybridController:
         q_arm, arm, model = q[4:], self.feedforward_arm, self.dynamics
         inertia = model.mass_matrix_unchecked(q_arm, arm)
         feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
-        a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
-        # The law's inertia is the nominal one; with the nominal feed-forward it is the same matrix.
-        nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
+        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, dt)
+        if self.coupled_inertia is not None:
+            nominal = self.coupled_inertia.matrix_unchecked(q_arm)
+        else:     # Eq. 11's nominal inertia; with the nominal feed-forward it is the same matrix
+            nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
         return ControlOutput(feedforward, nominal @ a_smc)
 
     @property
@@ -103,7 +123,8 @@ class HybridController:
         return self.identified_arm or self.dynamics.arm
 
     def reset(self) -> None:
-        """Stateless."""
+        """The surface integral back to 0 (a new activation starts from the law alone)."""
+        self.integral.reset()
 
 
 @dataclass
@@ -112,14 +133,16 @@ class SlidingModeController:
 
     inertia_diagonal: NDArray[np.float64]
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
+    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
-        a_smc, _ = sliding_mode_acceleration(e, e_dot, self.gains)
-        return ControlOutput(np.zeros(N), self.inertia_diagonal * a_smc)
+        return ControlOutput(np.zeros(N), self.inertia_diagonal * _sliding_acceleration(e, e_dot, self.gains,
+                                                                                        self.integral, dt))
 
     def reset(self) -> None:
-        """Stateless."""
+        """The surface integral back to 0."""
+        self.integral.reset()
 
 
 @dataclass

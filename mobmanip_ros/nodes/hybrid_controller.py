@@ -11,7 +11,9 @@ clipped to the actuators' limits and sent as CAN Simple torque commands;
 
 Modes, and what the motors get in each (every change starts from the measured state):
 
-* ``active``: the law tracks the reference, passed through ``core.reference_limiter`` (a step or a
+* ``active``: the law tracks the reference, brought from the instant it is for (its stamp plus its point's
+  time_from_start) to the arm sample's at its own velocity and acceleration (a planner step that comes a
+  period late is no error jump), then passed through ``core.reference_limiter`` (a step or a
   rate beyond the actuators' velocity and the configured acceleration limits is slewed, and the excess
   reported), started at the measured state on every arming.
 * ``hold`` (state fresh, reference missing or stamped longer than ``max_reference_age`` ago, ``safe_mode: hold``;
@@ -57,7 +59,15 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.core.controller_settings import LAW, SMC_POSTURE, ControllerSettings, build_controller, retune
+from mobmanip_ros.core.controller_settings import (
+    FEEDBACK_INERTIA,
+    FEEDBACK_INERTIAS,
+    LAW,
+    SMC_POSTURE,
+    ControllerSettings,
+    build_controller,
+    retune,
+)
 from mobmanip_ros.core.controllers import (
     MODES,
     ActuatorReference,
@@ -94,6 +104,8 @@ G = DEFAULT.sliding
 TWO_PI = 2.0 * np.pi
 SPECS = CAN_SPECS + [
     ParameterSpec(LAW, "hybrid", f"control law, one of {MODES}"),
+    ParameterSpec(FEEDBACK_INERTIA, DEFAULT.feedback_inertia, f"the hybrid law's feedback inertia, one of "
+                  f"{FEEDBACK_INERTIAS}: Eq. 11's block-diagonal, or the whole body's (core/coupled_inertia.py)"),
     ParameterSpec("identified_parameters", "", "identified-arm YAML for the feed-forward; empty: nominal model"),
     ParameterSpec("smc.alpha", G.alpha, "Eq. 43 alpha", 1e-6, 1e4, tunable=True),
     ParameterSpec("smc.beta", G.beta, "Eq. 43 beta", 1e-6, 1e4, tunable=True),
@@ -106,6 +118,10 @@ SPECS = CAN_SPECS + [
                   tunable=True),
     ParameterSpec("smc.epsilon", G.epsilon, "error below which sig(e)^rho turns linear (rad)", 1e-9, 1.0,
                   tunable=True),
+    ParameterSpec("smc.integral_gain", G.integral_gain, "k_I of the surface's conditional integral (1/s^2; an "
+                  "extension beyond the paper, core/sliding_mode.py; 0: off)", 0.0, 1e5, tunable=True),
+    ParameterSpec("smc.integral_limit", G.integral_limit, "clamp of the surface integral's acceleration (rad/s^2)",
+                  0.0, 1e4, tunable=True),
     ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture),
                   "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
     ParameterSpec("pid.kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10, tunable=True),
@@ -204,7 +220,8 @@ class HybridControllerNode(ManagedNode):
         self._stop_deceleration = np.concatenate([np.full(4, p["wheel_stop_deceleration"]),
                                                   np.full(6, p["joint_stop_deceleration"])])
         self._hold_kp, self._hold_kd = np.array(p["hold.kp"]), np.array(p["hold.kd"])
-        self._reference: tuple[ActuatorReference, float, float] | None = None   # (reference, stamp, arrival)
+        # (reference, stamp, arrival, the instant it is for: stamp + time_from_start)
+        self._reference: tuple[ActuatorReference, float, float, float] | None = None
         self._codec = CanSimpleCodec()
         self._drives = layout.drives
         self._channels = {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]}
@@ -358,7 +375,7 @@ class HybridControllerNode(ManagedNode):
                       if p["identified_parameters"] and p[LAW] == "hybrid" else None)
         if identified is not None:
             self.get_logger().info(f"feed-forward from identified parameters {p['identified_parameters']}")
-        return build_controller(settings, combined, identified)
+        return build_controller(settings, combined, robot, identified)
 
     def _retune(self, changes: dict) -> None:
         """New gains from ``ros2 param set``, checked as a whole, applied between two control cycles (the
@@ -391,11 +408,12 @@ class HybridControllerNode(ManagedNode):
             ahead = stamp - self._ros_now()
             if ahead > self.params["max_reference_age"]:
                 raise ValueError(f"stamped {ahead:.3f} s in the future: the planner's clock and this one disagree")
+            lead = conversions.seconds_from_duration(point.time_from_start)    # the shift is bounded in the law
         except (ValueError, TypeError) as exc:
             self.get_logger().warning(f"reference ignored: {exc}", throttle_duration_sec=1.0)
             return
         with self._lock:
-            self._reference = (ActuatorReference(*arrays), stamp, time.monotonic())
+            self._reference = (ActuatorReference(*arrays), stamp, time.monotonic(), stamp + lead)
 
     def _ros_now(self) -> float:
         """s on the node's clock, the one the planner stamps its references with (ROS time under use_sim_time)."""
@@ -530,7 +548,8 @@ class HybridControllerNode(ManagedNode):
                 if previous not in ARMED_MODES or not self._armed[bus]:
                     self._arm(bus)
             if mode == ACTIVE:
-                self.controller.reset()
+                if previous not in ARMED_MODES:     # the law's integral holds the payload through a hold
+                    self.controller.reset()
                 self.limiter.reset(position, velocity)
                 self._stop = None
             else:
@@ -703,7 +722,7 @@ class HybridControllerNode(ManagedNode):
         position, velocity = actuators
         try:
             if self.mode == ACTIVE:
-                wanted = self._reference[0]
+                wanted = self._reference[0].shifted(self._reference_lag())
                 limited = self.limiter.step(wanted.position, wanted.velocity, wanted.acceleration, elapsed)
                 if limited.limited:
                     self._limited_periods += 1
@@ -721,6 +740,16 @@ class HybridControllerNode(ManagedNode):
         self._send_torques(torque)
         self._sent_torque = torque
         return torque
+
+    def _reference_lag(self) -> np.ndarray:
+        """Per actuator, s from the instant the reference is for to its bus's sample (each on its own clock, so
+        taken as their ages now): the planner's reference is a period ahead of the sample it stepped on, the law
+        usually meets it with the arm sample after, and the wheels' sample may be a period older or not; a late
+        planner step or a wheel sample that came first must not show up as a jump of the error."""
+        reference_age, now = self._ros_now() - self._reference[3], time.time()
+        bound = self.params["max_reference_age"]     # a point further than this from its sample: as if that far
+        lag = [min(max(reference_age - (now - self._samples[bus].stamp), -bound), bound) for bus in ("wheels", "arm")]
+        return np.repeat(lag, (4, 6))
 
     def _refuse(self, reason: str) -> np.ndarray:
         """The law cannot be trusted with this input: zero torque now, brake from the next period (one transition

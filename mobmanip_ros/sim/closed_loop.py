@@ -23,7 +23,7 @@ from mobmanip_ros.core.controllers import (
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
-from mobmanip_ros.core.kinematics import WholeBodyKinematics
+from mobmanip_ros.core.kinematics import N_WHEELS, WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.odometry import integrate_wheel_increments, wrap_angle
 from mobmanip_ros.core.robot_config import RobotConfig
@@ -35,6 +35,12 @@ from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 
 HOME = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
 """The arm posture the fake hardware starts in (config/fake_hardware.yaml)."""
+
+COMPUTE_PARTS = ("trajectory", "inputs", "planner", "law", "logging", "plant")
+"""Where a control period's time goes (``LoopLog.compute_time``): sampling the trajectory and tracking it
+(``follow`` only), the measured state and traction estimate, the planner step, the control law with its
+saturation, logging, and integrating the plant until the next period."""
+
 
 @dataclass
 class LoopLog:
@@ -57,7 +63,7 @@ class LoopLog:
     base_desired: list[np.ndarray] = field(default_factory=list)
     slip: list[np.ndarray] = field(default_factory=list)                # slip ratio applied, per wheel
     traction: list[float] = field(default_factory=list)                 # what the planner was told (1: none)
-    compute_time: list[tuple[float, float]] = field(default_factory=list)   # s: planner step, control law
+    compute_time: list[tuple[float, ...]] = field(default_factory=list)     # s per period, one per COMPUTE_PARTS
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in vars(self).items()}
@@ -72,7 +78,7 @@ def make_controller(mode: str | ControllerSettings, robot: RobotConfig, gains: S
     combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(p.wheel_radius, p.half_wheelbase,
                                                                           p.half_track)), arm)
     settings = mode if isinstance(mode, ControllerSettings) else ControllerSettings(mode, gains or SlidingModeGains())
-    return build_controller(settings, combined, identified_arm), combined
+    return build_controller(settings, combined, robot, identified_arm), combined
 
 
 class OfflineLoop:
@@ -150,14 +156,17 @@ class OfflineLoop:
         """The traction estimate after this period's motion (1 without an estimator)."""
         if self.traction is None:
             return 1.0
-        c, s = np.cos(self._last_base[2]), np.sin(self._last_base[2])
-        dx, dy = base[:2] - self._last_base[:2]
-        moved = np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(base[2] - self._last_base[2])]) / self.dt
+        (x0, y0, yaw0), (x, y, yaw) = self._last_base.tolist(), base.tolist()
+        c, s = np.cos(yaw0), np.sin(yaw0)
+        dx, dy, dt = x - x0, y - y0, self.dt
+        moved = [(c * dx + s * dy) / dt, (-s * dx + c * dy) / dt, wrap_angle(yaw - yaw0) / dt]
         self._last_base = base.copy()
         return self.traction.update(moved, self.kinematics.mecanum.body_twist(wheel_rates), self.dt)
 
-    def control_step(self, log: LoopLog) -> None:
-        """One control period: plan, control from the measured state, send with ``delay``, integrate."""
+    def control_step(self, log: LoopLog, started: float | None = None) -> None:
+        """One control period: plan, control from the measured state, send with ``delay``, integrate.
+        ``started``: the ``time.perf_counter()`` at which this period's work began, if before this call."""
+        entered = time.perf_counter()
         s = self.plant.state
         base = self._base_estimate()
         state = self._measured()
@@ -168,11 +177,12 @@ class OfflineLoop:
         reference = ActuatorReference(self.planner.position, self.planner.velocity, self.planner.acceleration)
         out = self.controller.compute(state, reference, self.dt)
         torque, _ = saturate(out.torque, self.effort_limits)
-        log.compute_time.append((t1 - t0, time.perf_counter() - t1))
+        t2 = time.perf_counter()
         self._pending.append((self.time + self.delay, torque))
         log.time.append(self.time)
-        log.tcp_true.append(self.plant.tcp_pose().translation)
-        log.tcp_reference.append(self.planner.tcp_pose().translation)
+        log.tcp_true.append(self.plant.tcp_position())
+        log.tcp_reference.append(self.kinematics.tcp_pose_unchecked(self.planner.base_pose,
+                                                                    self.planner.position[N_WHEELS:]).translation)
         log.base_true.append(s.base_pose.copy())
         log.torque.append(torque)
         log.feedforward.append(out.feedforward)
@@ -185,7 +195,10 @@ class OfflineLoop:
         log.base_estimate.append(base.copy())
         log.slip.append(self.last_slip)
         log.traction.append(traction)
+        t3 = time.perf_counter()
         self._advance_plant(self.time + self.dt)
+        log.compute_time.append((0.0 if started is None else entered - started, t0 - entered, t1 - t0, t2 - t1,
+                                 t3 - t2, time.perf_counter() - t3))
 
     def track(self, reference: Callable[[float], ActuatorReference], duration: float
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -217,7 +230,6 @@ class OfflineLoop:
                 reached_for = reached_for + self.dt if log.state[-1] == "reached" else 0.0
         return log
 
-
     def follow(self, trajectory: WholeBodyTrajectory, duration: float | None = None, log: LoopLog | None = None,
                progress: Callable[[float], None] | None = None) -> LoopLog:
         """Track ``trajectory`` (time measured from now) for ``duration`` s (default: the trajectory's);
@@ -227,11 +239,12 @@ class OfflineLoop:
         end = start + (trajectory.duration if duration is None else duration)
         next_report = start + 1.0
         while self.time < end - 1e-9:
+            started = time.perf_counter()
             sample = trajectory.sample(self.time - start)
             self.planner.track(sample)
             log.tcp_desired.append(sample.tcp_position)
             log.base_desired.append(sample.base_pose)
-            self.control_step(log)
+            self.control_step(log, started)
             if progress is not None and self.time >= next_report:
                 progress(self.time - start)
                 next_report += 1.0
