@@ -78,6 +78,15 @@ def test_excite_records_a_bag_identify_accepts(tmp_path) -> None:
     assert yaml.safe_load((tmp_path / "params.yaml").read_text())["condition_number"] < 1e4
 
 
+def test_a_controller_fault_keeps_the_whole_periods_before_it(tmp_path, capsys) -> None:
+    # A stall on a busy machine can fault the controller mid-run: the bag is still usable if it holds
+    # enough whole periods before the fault for identify (HELD_OUT + 1), and excite says which.
+    assert excite._stopped(63.2, 10.0, "position jumped", tmp_path) == 0
+    assert "holds 6 whole periods" in capsys.readouterr().err
+    assert excite._stopped(HELD_OUT * 10.0 + 5.0, 10.0, "position jumped", tmp_path) == 1
+    assert "run again" in capsys.readouterr().err
+
+
 def true_base(robot_model, arm_dynamics):
     """The fake arm's base parameters, built independently: the payload appended as a pinocchio body."""
     model = robot_model.arm.copy()

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from mobmanip_ros.core.dynamics import ArmDynamics
-from mobmanip_ros.core.identification.design import PERIODS, design_excitation, excitation_condition
+from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation, excitation_condition
 from mobmanip_ros.core.identification.estimation import base_parameters
 from mobmanip_ros.core.identification.excitation import load_excitation, save_excitation
 from mobmanip_ros.core.robot_config import load_robot_config
@@ -45,6 +45,19 @@ def fake_truth_parameters(overrides: dict) -> dict:
     for key in ("torque_constant_scale", "torque_offset_error"):
         out[key] = list(values[key])[-6:]
     return out
+
+
+def _stopped(elapsed: float, period: float, reason: str, out: Path) -> int:
+    """Report a controller that stopped mid-run; 0 if the bag still holds enough whole periods for identify."""
+    whole = int(elapsed // period)
+    print(f"\nexcite: the controller stopped at {elapsed:.1f} s ({reason})", file=sys.stderr)
+    if whole >= HELD_OUT + 1:
+        print(f"excite: the bag ({out / 'bag'}) holds {whole} whole periods before it; identify uses those",
+              file=sys.stderr)
+        return 0
+    print(f"excite: only {whole} whole period(s) before it, identify needs {HELD_OUT + 1}: run again on a less "
+          "loaded machine", file=sys.stderr)
+    return 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,9 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         while not player.finished and time.monotonic() < deadline:
             time.sleep(0.5)
             if player.elapsed() > 0.0 and not controller.is_active:
-                print(f"\nexcite: the controller stopped at {player.elapsed():.1f} s ({controller.reason}): the "
-                      "recording does not follow the excitation; run again on a less loaded machine", file=sys.stderr)
-                return 1
+                return _stopped(player.elapsed(), traj.period, controller.reason, out)
             print(f"\rexcite: {max(player.elapsed(), 0.0):5.1f} / {length:.1f} s", end="", file=sys.stderr)
         time.sleep(1.0)
     print(f"\nexcite: bag written to {out / 'bag'}", file=sys.stderr)
