@@ -51,6 +51,7 @@ class ReferenceFeed:
     def __init__(self, g: RosGraph, names: tuple[str, ...], profile: Profile, rate: float = 100.0) -> None:
         self._g, self._names, self._profile, self._period = g, names, profile, 1.0 / rate
         self.stamp_offset = 0.0     # s added to each message's stamp (a clock that is behind or ahead)
+        self.lead = 0.0             # s: each point is profile(t + lead), sent with time_from_start = lead
         self._publisher = g.probe.create_publisher(JointTrajectory, "/whole_body/reference", 10)
         self._playing = threading.Event()
         self._stop = threading.Event()
@@ -74,10 +75,10 @@ class ReferenceFeed:
     def _run(self) -> None:
         while not self._stop.wait(self._period):
             if self._playing.is_set():
-                position, velocity, acceleration = self._profile(time.monotonic() - self._t0)
+                position, velocity, acceleration = self._profile(time.monotonic() - self._t0 + self.lead)
                 stamp = (self._g.probe.get_clock().now() + Duration(nanoseconds=int(1e9 * self.stamp_offset))).to_msg()
                 self._publisher.publish(conversions.trajectory_point_reference(
-                    stamp, self._names, position, velocity, acceleration))
+                    stamp, self._names, position, velocity, acceleration, self.lead))
 
 
 class BusDriver:

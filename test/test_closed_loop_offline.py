@@ -55,8 +55,8 @@ def hold_error(robot_config, settings: ControllerSettings, rate: float, delay: f
 
 
 def shipped(name: str) -> ControllerSettings:
-    """The hybrid controller's law and sliding-mode gains as the package's config ``name`` gives them, on top of
-    the core defaults (the one-process composition starts from those, not from hybrid_controller.yaml)."""
+    """The hybrid controller's feedback inertia and sliding-mode gains as the package's config ``name`` gives them
+    (each file sets every one that differs from the paper's; the rest are the core's defaults)."""
     section = yaml.safe_load(config_file(name).read_text())["/**/hybrid_controller"]["ros__parameters"]
     return ControllerSettings.from_parameters({"feedback_inertia": section["feedback_inertia"],
                                                **{f"smc.{key}": value for key, value in section["smc"].items()}})

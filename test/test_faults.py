@@ -624,3 +624,71 @@ def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
             assert worst < 2e-3, worst
         finally:
             feed.close()
+
+
+def test_each_reference_is_tracked_at_the_instant_its_time_from_start_names() -> None:
+    """A planner's point is for a period past its stamp (time_from_start): tracked at that instant, a profile sent
+    40 ms ahead with time_from_start 0.04 moves the joint as the same profile sent for now does; read as if for
+    now, the joint would run 40 ms ahead (8 mrad at this speed). Beyond max_reference_age it is refused."""
+    def run(lead: float) -> float:
+        with controller_graph() as g:
+            fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+            start = start_position(fake)
+            feed = armed_graph(g, controller, fake)
+            try:
+                delta = np.zeros(10)
+                delta[5] = 0.3
+                profile = smooth_move(start, delta, 1.5)
+                feed.lead = lead
+                feed.play(profile)
+                t0, worst = time.monotonic(), 0.0
+                while time.monotonic() - t0 < 1.2:
+                    t = time.monotonic() - t0
+                    if t > 0.3:
+                        worst = max(worst, abs(fake.plant.state.q[1] - profile(t)[0][5]))
+                    time.sleep(0.01)
+                assert controller.mode == "active", controller.reason
+            finally:
+                feed.close()
+        return worst
+    on_time, ahead = run(0.0), run(0.04)
+    assert ahead < 1.5 * on_time + 1e-3, (ahead, on_time)
+
+
+def test_a_reference_for_an_instant_beyond_max_reference_age_is_refused_and_the_arm_holds() -> None:
+    with controller_graph() as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        start = start_position(fake)
+        feed = armed_graph(g, controller, fake)
+        try:
+            delta = np.zeros(10)
+            delta[4] = 0.5
+            feed.lead = 1000.0            # "reach it in 1000 s" of a multi-point trajectory: not this topic's meaning
+            feed.play(smooth_move(start, delta, 2.0))
+            g.wait_for(lambda: controller.mode == "hold", 1.0, "hold on references it refuses")
+            time.sleep(0.5)
+            assert controller.mode == "hold"
+            assert abs(fake.plant.state.q[0] - start[4]) < 5e-3      # the refused motion did not happen
+        finally:
+            feed.close()
+
+
+def test_arming_through_a_hold_starts_the_law_afresh() -> None:
+    """deactivate, then activate with no fresh reference: the node arms into hold. The law's integral from
+    before (here forced to its limit, as a collision could have wound it) must not come back with it."""
+    with controller_graph() as g:
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        feed = armed_graph(g, controller, fake)
+        try:
+            time.sleep(0.5)
+            feed.pause()
+            assert deactivate(g)
+            law = controller.controller
+            with controller._lock:                                # noqa: SLF001 - between two control cycles
+                law.integral.sigma[:] = 1e3                        # far past the limit: clamped on first use
+            assert activate(g)
+            g.wait_for(lambda: controller.mode == "hold", 2.0, "armed into hold")
+            with controller._lock:                                # noqa: SLF001
+                assert not law.integral.sigma.any(), law.integral.sigma
+        finally:
+            feed.close()

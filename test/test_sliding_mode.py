@@ -100,11 +100,11 @@ def hold_against(disturbance: float, gains: SlidingModeGains, dt: float = 0.004,
     """A double integrator pushed by a constant ``disturbance`` (rad/s^2, a payload the model lacks), held at
     e = 0 by the law with its surface integral (on when ``gains.integral_gain`` > 0): (final e, final s, the
     integral), integrated finely between the law's zero-order-hold samples."""
-    e, v, integral = np.array([0.0]), np.array([0.0]), SurfaceIntegral(1)
+    e, v, integral = np.array([0.0]), np.array([0.0]), SurfaceIntegral(np.array([100.0]))   # N m, unit inertia
     for _ in range(round(t_end / dt)):
         a, s = sliding_mode_acceleration(e, v, gains)
         if gains.integral_gain > 0:
-            a = a - integral.acceleration(s, gains, dt)
+            a = a - integral.acceleration(s, gains, dt, np.ones(1))
         for _ in range(10):
             v = v + (a + disturbance) * dt / 10
             e = e + v * dt / 10
@@ -126,24 +126,27 @@ def test_the_surface_integral_removes_the_standing_error_and_holds_the_disturban
     assert gains.integral_gain * integral.sigma[0] == pytest.approx(d, rel=1e-4)   # it carries the disturbance
 
 
-def test_the_surface_integral_is_clamped_and_frozen_outside_the_layer() -> None:
-    gains, integral = SlidingModeGains(boundary_layer=1.0, integral_gain=300.0, integral_limit=2.0), SurfaceIntegral(2)
-    held = integral.acceleration(np.array([0.5, 3.0]), gains, 0.004)        # |s| = 3 > Phi: the second is reaching
-    np.testing.assert_allclose(held, [300.0 * 0.5 * 0.004, 0.0])
-    for _ in range(1000):
-        held = integral.acceleration(np.array([0.5, -0.5]), gains, 0.004)
-    np.testing.assert_allclose(held, [2.0, -2.0])
+def test_the_surface_integral_is_frozen_outside_the_layer_and_holds_at_most_its_share_of_the_effort() -> None:
+    gains = SlidingModeGains(boundary_layer=1.0, integral_gain=300.0, integral_limit=0.25)
+    integral, inertia = SurfaceIntegral(np.array([8.0, 8.0, 150.0])), np.array([2.0, 0.5, 3.0])   # N m, kg m^2
+    held = integral.acceleration(np.array([0.5, 3.0, 0.5]), gains, 0.004, inertia)   # |s| = 3 > Phi: reaching
+    np.testing.assert_allclose(held, [300.0 * 0.5 * 0.004, 0.0, 300.0 * 0.5 * 0.004])
+    for _ in range(2000):
+        held = integral.acceleration(np.array([0.5, -0.5, 0.5]), gains, 0.004, inertia)
+    np.testing.assert_allclose(inertia * held, [2.0, -2.0, 37.5])          # a quarter of each effort limit
 
 
 def test_a_retune_keeps_what_the_integral_holds_and_refuses_to_drop_it() -> None:
-    old, integral = SlidingModeGains(integral_gain=300.0), SurfaceIntegral(1)
+    old, integral = SlidingModeGains(integral_gain=300.0), SurfaceIntegral(np.array([100.0]))
     for _ in range(100):
-        integral.acceleration(np.array([0.2]), old, 0.004)
+        integral.acceleration(np.array([0.2]), old, 0.004, np.ones(1))
     held = old.integral_gain * integral.sigma[0]
     integral.retune(old, SlidingModeGains(integral_gain=50.0))
     assert 50.0 * integral.sigma[0] == pytest.approx(held)
-    with pytest.raises(ValueError, match="would drop"):
-        integral.retune(SlidingModeGains(integral_gain=50.0), SlidingModeGains(integral_gain=0.0))
-    assert 50.0 * integral.sigma[0] == pytest.approx(held)                  # a refused retune changes nothing
+    for refused, reason in ((SlidingModeGains(integral_gain=0.0), "would drop"),
+                            (SlidingModeGains(integral_gain=50.0, integral_limit=0.1), "lower integral_limit")):
+        with pytest.raises(ValueError, match=reason):
+            integral.retune(SlidingModeGains(integral_gain=50.0), refused)
+        assert 50.0 * integral.sigma[0] == pytest.approx(held)              # a refused retune changes nothing
     integral.reset()
     integral.retune(SlidingModeGains(integral_gain=50.0), SlidingModeGains(integral_gain=0.0))

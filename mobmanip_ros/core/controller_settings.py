@@ -24,7 +24,7 @@ from mobmanip_ros.core.controllers import (
 from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
 from mobmanip_ros.core.robot_config import RobotConfig
-from mobmanip_ros.core.sliding_mode import SlidingModeGains
+from mobmanip_ros.core.sliding_mode import SlidingModeGains, SurfaceIntegral
 
 HOME_POSTURE = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
 """rad: the arm posture whose inertia diagonal scales plain SMC."""
@@ -93,11 +93,12 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics, r
     if settings.mode == "pid":
         g = settings.pid
         return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
+    integral = SurfaceIntegral(robot.effort_limits)
     if settings.mode == "smc":
         return SlidingModeController(np.diag(combined.mass_matrix(np.array(settings.smc_inertia_posture))),
-                                     settings.sliding)
+                                     settings.sliding, integral)
     coupled = CoupledInertia(robot) if settings.feedback_inertia == "coupled" else None
-    return HybridController(combined, settings.sliding, identified_arm, coupled)
+    return HybridController(combined, settings.sliding, identified_arm, coupled, integral)
 
 
 def retune(controller: Controller, settings: ControllerSettings) -> None:

@@ -66,14 +66,17 @@ class ControlOutput:
 class Controller(Protocol):
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput: ...
 
+    def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
     def reset(self) -> None: ...
 
 
 def _sliding_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64], gains: SlidingModeGains,
-                          integral: SurfaceIntegral, dt: float) -> NDArray[np.float64]:
+                          integral: SurfaceIntegral, dt: float, inertia_diagonal: NDArray[np.float64]
+                          ) -> NDArray[np.float64]:
     """Eq. 44's commanded acceleration, less the surface integral's when ``gains`` turn it on."""
     a_smc, s = sliding_mode_acceleration(e, e_dot, gains)
-    return a_smc - integral.acceleration(s, gains, dt) if gains.integral_gain > 0 else a_smc
+    return a_smc - integral.acceleration(s, gains, dt, inertia_diagonal) if gains.integral_gain > 0 else a_smc
 
 
 def _errors(state: ActuatorState, reference: ActuatorReference
@@ -100,7 +103,7 @@ class HybridController:
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     identified_arm: ArmDynamics | None = None
     coupled_inertia: CoupledInertia | None = None     # the feedback's inertia; None: Eq. 11's
-    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
+    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(np.zeros(N)))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         q, v, v_d, e, e_dot = _errors(state, reference)
@@ -110,12 +113,25 @@ class HybridController:
         q_arm, arm, model = q[4:], self.feedforward_arm, self.dynamics
         inertia = model.mass_matrix_unchecked(q_arm, arm)
         feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
-        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, dt)
-        if self.coupled_inertia is not None:
-            nominal = self.coupled_inertia.matrix_unchecked(q_arm)
-        else:     # Eq. 11's nominal inertia; with the nominal feed-forward it is the same matrix
-            nominal = inertia if arm is model.arm else model.mass_matrix_unchecked(q_arm)
+        nominal = self._feedback_inertia(q_arm, inertia)
+        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, dt, np.diag(nominal))
         return ControlOutput(feedforward, nominal @ a_smc)
+
+    def _feedback_inertia(self, q_arm: NDArray[np.float64], feedforward_inertia: NDArray[np.float64]
+                          ) -> NDArray[np.float64]:
+        """The inertia scaling the sliding-mode acceleration: the coupled one, or Eq. 11's nominal one (with the
+        nominal feed-forward, the feed-forward's own matrix)."""
+        if self.coupled_inertia is not None:
+            return self.coupled_inertia.matrix_unchecked(q_arm)
+        arm = self.feedforward_arm
+        return feedforward_inertia if arm is self.dynamics.arm else self.dynamics.mass_matrix_unchecked(q_arm)
+
+    def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The torque the surface integral holds now, at the actuator ``position`` (10), frozen: what a hold
+        keeps applying so that leaving the law drops nothing."""
+        q_arm = np.asarray(position, dtype=float)[4:]
+        nominal = self._feedback_inertia(q_arm, self.dynamics.mass_matrix_unchecked(q_arm))
+        return -(nominal @ (self.gains.integral_gain * self.integral.sigma))
 
     @property
     def feedforward_arm(self) -> ArmDynamics:
@@ -133,12 +149,16 @@ class SlidingModeController:
 
     inertia_diagonal: NDArray[np.float64]
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
-    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(N))
+    integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(np.zeros(N)))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
-        return ControlOutput(np.zeros(N), self.inertia_diagonal * _sliding_acceleration(e, e_dot, self.gains,
-                                                                                        self.integral, dt))
+        return ControlOutput(np.zeros(N), self.inertia_diagonal * _sliding_acceleration(
+            e, e_dot, self.gains, self.integral, dt, self.inertia_diagonal))
+
+    def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The torque the surface integral holds now (see ``HybridController.held_torque``)."""
+        return -self.inertia_diagonal * (self.gains.integral_gain * self.integral.sigma)
 
     def reset(self) -> None:
         """The surface integral back to 0."""
@@ -158,6 +178,10 @@ class PidController:
         bound = np.where(self.ki > 0, self.integral_limit / np.maximum(self.ki, 1e-12), 0.0)
         self._integral = np.minimum(np.maximum(self._integral - e * dt, -bound), bound)
         return ControlOutput(np.zeros(N), -self.kp * e + self.ki * self._integral - self.kd * e_dot)
+
+    def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The torque the integral holds now."""
+        return self.ki * self._integral
 
     def reset(self) -> None:
         self._integral = np.zeros(N)

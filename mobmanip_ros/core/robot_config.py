@@ -150,6 +150,12 @@ class RobotConfig:
     def actuator_names(self) -> tuple[str, ...]:
         return self.platform.wheel_names + self.arm.joint_names
 
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """N m per actuator, in ``actuator_names`` order."""
+        return np.concatenate([np.full(len(self.platform.wheel_names), self.platform.wheel_effort_limit),
+                               self.arm.effort_limit])
+
 
 def _placement(reader: _Reader) -> Placement:
     return Placement(xyz=reader.vector("xyz", 3), rpy=reader.vector("rpy", 3))

@@ -24,11 +24,13 @@ satisfy (K0/Phi + k_p) dt < 1 or the sampled loop chatters by itself;
 
 Extension beyond the paper (``integral_gain`` > 0; off in the §5 experiments, on in the robot's
 config/hybrid_controller.yaml): inside the boundary layer the law is linear in s, so a constant disturbance d
-the model lacks (a payload) is held only with s = d / (K0/Phi + k_p) != 0, i.e. a standing error e. A
-conditional integrator (Seshagiri & Khalil, Automatica 41(1), 2005) adds -k_I sigma with sigma = int s dt,
-integrated only while |s| < Phi (frozen while reaching, so it cannot wind up), clamped to
-|k_I sigma| <= ``integral_limit``. At rest it settles at k_I sigma = d with s = 0, hence e = 0; inside the
-layer s obeys s_dd + (K0/Phi + k_p) s_d + k_I s = 0, critically damped at k_I = (K0/Phi + k_p)^2 / 4.
+the model lacks (a payload) is held only with s = d / (K0/Phi + k_p) != 0, i.e. a standing error e. An
+integral of s adds -k_I sigma, sigma = int s dt, integrated only while |s| < Phi (frozen while reaching:
+the idea of Seshagiri & Khalil's conditional integrator, Automatica 41(1), 2005, in a simpler
+freeze-and-clamp form), and clamped so that the torque it holds on each actuator, M_jj k_I sigma_j, stays
+within ``integral_limit`` times that actuator's effort limit: pushing into an obstacle it can add no more.
+At rest it settles at k_I sigma = d with s = 0, hence e = 0; inside the layer s obeys
+s_dd + (K0/Phi + k_p) s_d + k_I s = 0, critically damped at k_I = (K0/Phi + k_p)^2 / 4.
 """
 from __future__ import annotations
 
@@ -52,15 +54,15 @@ class SlidingModeGains:
     boundary_layer: float = 0.5    # Phi, in the units of s (rad/s)
     epsilon: float = 1e-3          # rad, where phi turns linear
     integral_gain: float = 0.0     # k_I (1/s^2) of the conditional integral of s; 0: the paper's law
-    integral_limit: float = 50.0   # rad/s^2: the clamp of |k_I sigma| (the fake's payload needs <= 22)
+    integral_limit: float = 0.2    # share of each actuator's effort limit the integral may hold
 
     def __post_init__(self) -> None:
         if not (self.alpha > 0 and self.beta > 0 and self.gamma > 1 and 0 < self.rho < 1):
             raise ValueError(f"Eq. 43 needs alpha, beta > 0, gamma > 1, 0 < rho < 1, got {self}")
         if not (self.k0 >= 0 and self.kp >= 0 and self.kd >= 0 and self.boundary_layer > 0 and self.epsilon > 0):
             raise ValueError(f"K0, k_p, k_D must be >= 0 and Phi, epsilon > 0, got {self}")
-        if not (self.integral_gain >= 0 and self.integral_limit >= 0):
-            raise ValueError(f"k_I and its limit must be >= 0, got {self}")
+        if not (self.integral_gain >= 0 and 0 <= self.integral_limit <= 1):
+            raise ValueError(f"k_I must be >= 0 and its limit a share in [0, 1], got {self}")
 
 
 def minimum_boundary_layer(gains: SlidingModeGains, dt: float) -> float:
@@ -120,30 +122,35 @@ def sliding_mode_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64]
 
 
 class SurfaceIntegral:
-    """The conditional integral sigma of s (the module's extension), per actuator, with its bumpless retune."""
+    """The integral sigma of s (the module's extension), per actuator, with its bumpless retune.
 
-    def __init__(self, size: int) -> None:
-        self.sigma = np.zeros(size)
+    ``effort_limits`` (N m, per actuator) bound what it may hold; none given: it holds nothing."""
 
-    def acceleration(self, s: NDArray[np.float64], g: SlidingModeGains, dt: float) -> NDArray[np.float64]:
-        """Integrate s over ``dt`` where |s| < Phi, clamp, and return k_I sigma (to subtract from the law's
-        acceleration)."""
+    def __init__(self, effort_limits: NDArray[np.float64]) -> None:
+        self.effort_limits = np.asarray(effort_limits, dtype=float)
+        self.sigma = np.zeros(self.effort_limits.shape)
+
+    def acceleration(self, s: NDArray[np.float64], g: SlidingModeGains, dt: float,
+                     inertia_diagonal: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Integrate s over ``dt`` where |s| < Phi, clamp to the torque limit through ``inertia_diagonal`` (the
+        law's M_jj), and return k_I sigma (to subtract from the law's acceleration)."""
         sigma = self.sigma + np.where(np.abs(s) < g.boundary_layer, s * dt, 0.0)
-        bound = g.integral_limit / g.integral_gain
-        self.sigma = np.clip(sigma, -bound, bound)
+        bound = g.integral_limit * self.effort_limits / (g.integral_gain * inertia_diagonal)
+        self.sigma = np.minimum(np.maximum(sigma, -bound), bound)
         return g.integral_gain * self.sigma
 
     def reset(self) -> None:
         self.sigma = np.zeros_like(self.sigma)
 
     def retune(self, old: SlidingModeGains, new: SlidingModeGains) -> None:
-        """Rescale sigma so that k_I sigma (the acceleration it holds) is the same under ``new``, clamped to its
-        limit. ``ValueError`` for k_I = 0 while sigma holds an acceleration: that would drop it in one period."""
-        held = np.clip(old.integral_gain * self.sigma, -new.integral_limit, new.integral_limit)
-        if new.integral_gain <= 0:
-            if np.abs(held).max(initial=0.0) > 1e-9:
-                raise ValueError(f"integral_gain 0 would drop the {np.abs(held).max():.3g} rad/s^2 the surface "
-                                 "integral holds at once")
-            self.reset()
-            return
-        self.sigma = held / new.integral_gain
+        """Rescale sigma so that k_I sigma (the acceleration it holds) is the same under ``new``. ``ValueError``
+        for a change that would drop some of it in one period (k_I = 0 or a lower limit while it holds any)."""
+        held = old.integral_gain * self.sigma
+        holding = np.abs(held).max(initial=0.0) > 1e-9
+        if holding and new.integral_gain <= 0:
+            raise ValueError(f"integral_gain 0 would drop the {np.abs(held).max():.3g} rad/s^2 the surface "
+                             "integral holds at once")
+        if holding and new.integral_limit < old.integral_limit:
+            raise ValueError("a lower integral_limit could drop some of what the surface integral holds at once; "
+                             "lower it while the node is inactive")
+        self.sigma = held / new.integral_gain if new.integral_gain > 0 else np.zeros_like(self.sigma)

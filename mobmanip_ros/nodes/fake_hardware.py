@@ -114,7 +114,7 @@ class FakeHardware(ManagedNode):
         # What the drives' current sensors really obey (Eq. 38); the stack converts with drives.yaml's values.
         self._sensing = tuple(d.with_torque_sensing(k, b) for d, k, b in zip(
             layout.drives, p["torque_constant_scale"], p["torque_offset_error"], strict=True))
-        self._effort_limit = np.concatenate([np.full(4, robot.platform.wheel_effort_limit), robot.arm.effort_limit])
+        self._effort_limit = robot.effort_limits
         self.plant = MobileManipulatorPlant(
             robot, PlantParameters(payload_mass=p["payload_mass"], payload_com=np.array(p["payload_com"]),
                                    calibration_mass=p["calibration_mass"],

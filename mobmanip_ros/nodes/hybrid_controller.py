@@ -12,15 +12,17 @@ clipped to the actuators' limits and sent as CAN Simple torque commands;
 Modes, and what the motors get in each (every change starts from the measured state):
 
 * ``active``: the law tracks the reference, brought from the instant it is for (its stamp plus its point's
-  time_from_start) to the arm sample's at its own velocity and acceleration (a planner step that comes a
-  period late is no error jump), then passed through ``core.reference_limiter`` (a step or a
+  time_from_start, refused beyond ``max_reference_age``) to each bus's sample instant at its own velocity
+  and acceleration (a planner step that comes a period late is no error jump), then passed through
+  ``core.reference_limiter`` (a step or a
   rate beyond the actuators' velocity and the configured acceleration limits is slewed, and the excess
   reported), started at the measured state on every arming.
 * ``hold`` (state fresh, reference missing or stamped longer than ``max_reference_age`` ago, ``safe_mode: hold``;
   the subscription keeps only the newest reference and ages it by its header stamp, so a backlog
   delivered after a stall is stale, not fresh):
-  gravity plus a PD to a constant-deceleration stop from the state at entry (``core.stopping``), so the
-  arm and the wheels come to rest where their motion naturally ends, with no step in the command.
+  gravity plus a PD to a constant-deceleration stop from the state at entry (``core.stopping``), plus the
+  torque the law's integral held at entry (frozen), so the arm and the wheels come to rest where their
+  motion naturally ends, with no step in the command.
 * ``brake`` (state stale, the node not active, a refused input, or ``safe_mode: brake``): the arm drives go to
   IDLE at once (their brakes hold), the wheel drives switch to velocity control and are ramped to
   zero speed at ``wheel_stop_deceleration`` by their own velocity loop (which needs no host feedback),
@@ -49,6 +51,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
 import can
 import numpy as np
@@ -81,7 +84,7 @@ from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.reference_limiter import ReferenceLimiter
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
-from mobmanip_ros.core.sliding_mode import minimum_boundary_layer
+from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
 from mobmanip_ros.core.stopping import StoppingTrajectory
 from mobmanip_ros.hardware.bus import BusListener, listen, open_buses, send_frames
 from mobmanip_ros.hardware.bus_load import check_bus_load
@@ -99,7 +102,10 @@ from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare, on_tunable_change
 
-DEFAULT = ControllerSettings()
+DEFAULT = ControllerSettings(feedback_inertia="coupled",
+                             sliding=replace(SlidingModeGains(), boundary_layer=1.0, integral_gain=300.0))
+"""The node's defaults: the paper's §5 gains with the robot's extensions (docs/paper-mapping.md §4.2 item 10),
+so that a node started without config/hybrid_controller.yaml is not the combination that chatters at 3 ms."""
 G = DEFAULT.sliding
 TWO_PI = 2.0 * np.pi
 SPECS = CAN_SPECS + [
@@ -120,8 +126,8 @@ SPECS = CAN_SPECS + [
                   tunable=True),
     ParameterSpec("smc.integral_gain", G.integral_gain, "k_I of the surface's conditional integral (1/s^2; an "
                   "extension beyond the paper, core/sliding_mode.py; 0: off)", 0.0, 1e5, tunable=True),
-    ParameterSpec("smc.integral_limit", G.integral_limit, "clamp of the surface integral's acceleration (rad/s^2)",
-                  0.0, 1e4, tunable=True),
+    ParameterSpec("smc.integral_limit", G.integral_limit, "share of each actuator's effort limit the surface "
+                  "integral may hold (0-1)", 0.0, 1.0, tunable=True),
     ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture),
                   "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
     ParameterSpec("pid.kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10, tunable=True),
@@ -211,7 +217,7 @@ class HybridControllerNode(ManagedNode):
         combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(pl.wheel_radius, pl.half_wheelbase,
                                                                               pl.half_track)), self.arm)
         self.controller = self._make_controller(robot, combined)
-        self.limits = np.concatenate([np.full(4, robot.platform.wheel_effort_limit), robot.arm.effort_limit])
+        self.limits = robot.effort_limits
         self.names = robot.actuator_names
         velocity_limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
         self.limiter = ReferenceLimiter(velocity_limits, np.concatenate([
@@ -387,6 +393,8 @@ class HybridControllerNode(ManagedNode):
                              f"{minimum_boundary_layer(settings.sliding, self.dt):.3f}, the least that does not "
                              f"chatter at {1 / self.dt:.0f} Hz with these gains")
         with self._lock:
+            if self.mode not in ARMED_MODES:
+                self.controller.reset()          # unarmed, the law holds nothing (the next arming resets it anyway)
             retune(self.controller, settings)
             self._hold_kp, self._hold_kd = np.array(p["hold.kp"]), np.array(p["hold.kd"])
 
@@ -408,7 +416,10 @@ class HybridControllerNode(ManagedNode):
             ahead = stamp - self._ros_now()
             if ahead > self.params["max_reference_age"]:
                 raise ValueError(f"stamped {ahead:.3f} s in the future: the planner's clock and this one disagree")
-            lead = conversions.seconds_from_duration(point.time_from_start)    # the shift is bounded in the law
+            lead = conversions.seconds_from_duration(point.time_from_start)
+            if abs(lead) > self.params["max_reference_age"]:
+                raise ValueError(f"time_from_start {lead:.3f} s: a point for an instant further than "
+                                 f"max_reference_age ({self.params['max_reference_age']} s) from its stamp")
         except (ValueError, TypeError) as exc:
             self.get_logger().warning(f"reference ignored: {exc}", throttle_duration_sec=1.0)
             return
@@ -544,12 +555,12 @@ class HybridControllerNode(ManagedNode):
         position, velocity = self._last_state
         if mode in ARMED_MODES:
             self._law_sample_stamp = float("nan")        # the new mode's first cycle runs the law
+            if previous not in ARMED_MODES:     # a new arming starts the law afresh; between hold and active
+                self.controller.reset()         # its integral keeps holding the payload
             for bus in self._buses:
                 if previous not in ARMED_MODES or not self._armed[bus]:
                     self._arm(bus)
             if mode == ACTIVE:
-                if previous not in ARMED_MODES:     # the law's integral holds the payload through a hold
-                    self.controller.reset()
                 self.limiter.reset(position, velocity)
                 self._stop = None
             else:
@@ -620,11 +631,12 @@ class HybridControllerNode(ManagedNode):
             self._drive_faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self._last_send_error}"
 
     def _hold_torque(self, position: np.ndarray, velocity: np.ndarray, now: float) -> np.ndarray:
-        """Gravity plus a PD to the hold's stop, which starts at the state the hold began in."""
+        """Gravity plus a PD to the hold's stop, which starts at the state the hold began in, plus what the law's
+        integral held when the hold began (frozen), so that leaving the law drops none of the payload."""
         target = self._stop.sample(now - self._stop_started)
         torque = self._hold_kp * (target.position - position) + self._hold_kd * (target.velocity - velocity)
         torque[4:] += self.arm.gravity(position[4:])
-        return torque
+        return torque + self.controller.held_torque(position)
 
     def _watchdog(self) -> None:
         """No feedback-driven cycle for 1.5 control periods: run one, which finds the state stale and acts on it.
@@ -747,7 +759,7 @@ class HybridControllerNode(ManagedNode):
         usually meets it with the arm sample after, and the wheels' sample may be a period older or not; a late
         planner step or a wheel sample that came first must not show up as a jump of the error."""
         reference_age, now = self._ros_now() - self._reference[3], time.time()
-        bound = self.params["max_reference_age"]     # a point further than this from its sample: as if that far
+        bound = self.params["max_reference_age"]     # (a stale sample would be further: the state check brakes)
         lag = [min(max(reference_age - (now - self._samples[bus].stamp), -bound), bound) for bus in ("wheels", "arm")]
         return np.repeat(lag, (4, 6))
 

@@ -107,7 +107,7 @@ class OfflineLoop:
                                         robot.arm.position_limit)
         self.plant = MobileManipulatorPlant(robot, plant_params, np.zeros(3), HOME, max_step=physics_step)
         self.controller = controller
-        self.effort_limits = np.concatenate([np.full(4, p.wheel_effort_limit), robot.arm.effort_limit])
+        self.effort_limits = robot.effort_limits
         self.dt, self.delay, self.physics_step = 1.0 / rate, delay, physics_step
         self.slip = slip or (lambda t: np.zeros(4))
         self.planner.reset(np.zeros(4), HOME, np.zeros(3))
