@@ -228,6 +228,7 @@ class HybridControllerNode(ManagedNode):
         self._hold_kp, self._hold_kd = np.array(p["hold.kp"]), np.array(p["hold.kd"])
         # (reference, stamp, arrival, the instant it is for: stamp + time_from_start)
         self._reference: tuple[ActuatorReference, float, float, float] | None = None
+        self._state_stamps = np.zeros(10)      # s (wall): each actuator's sample in the state the cycle uses
         self._codec = CanSimpleCodec()
         self._drives = layout.drives
         self._channels = {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]}
@@ -606,9 +607,10 @@ class HybridControllerNode(ManagedNode):
 
     def _measured(self, now: float) -> tuple[np.ndarray, np.ndarray] | None:
         """(positions, velocities) of the 10 actuators if both buses' samples are fresh, else None."""
-        wheels, arm = self._samples["wheels"], self._samples["arm"]
+        wheels, arm = self._samples["wheels"], self._samples["arm"]     # read once: the receive threads renew them
         if wheels is None or arm is None or now - min(wheels.stamp, arm.stamp) > self.params["max_state_age"]:
             return None
+        self._state_stamps = np.repeat([wheels.stamp, arm.stamp], (4, 6))
         return np.concatenate([wheels.position, arm.position]), np.concatenate([wheels.velocity, arm.velocity])
 
     def _receive_failed(self, exc: Exception) -> None:
@@ -760,8 +762,7 @@ class HybridControllerNode(ManagedNode):
         planner step or a wheel sample that came first must not show up as a jump of the error."""
         reference_age, now = self._ros_now() - self._reference[3], time.time()
         bound = self.params["max_reference_age"]     # (a stale sample would be further: the state check brakes)
-        lag = [min(max(reference_age - (now - self._samples[bus].stamp), -bound), bound) for bus in ("wheels", "arm")]
-        return np.repeat(lag, (4, 6))
+        return np.clip(reference_age - (now - self._state_stamps), -bound, bound)   # the samples of the state used
 
     def _refuse(self, reason: str) -> np.ndarray:
         """The law cannot be trusted with this input: zero torque now, brake from the next period (one transition
