@@ -626,21 +626,28 @@ def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
             feed.close()
 
 
+def led_move(g, actuator: int, distance: float, duration: float, lead: float):
+    """Armed on a still reference, then ``actuator`` moved ``distance`` along a cosine in ``duration`` s by a feed
+    that sends each point ``lead`` s ahead: (fake, controller, start, feed, profile)."""
+    fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+    start = start_position(fake)
+    feed = armed_graph(g, controller, fake)
+    delta = np.zeros(10)
+    delta[actuator] = distance
+    profile = smooth_move(start, delta, duration)
+    feed.lead = lead
+    feed.play(profile)
+    return fake, controller, start, feed, profile
+
+
 def test_each_reference_is_tracked_at_the_instant_its_time_from_start_names() -> None:
     """A planner's point is for a period past its stamp (time_from_start): tracked at that instant, a profile sent
     40 ms ahead with time_from_start 0.04 moves the joint as the same profile sent for now does; read as if for
     now, the joint would run 40 ms ahead (8 mrad at this speed). Beyond max_reference_age it is refused."""
     def run(lead: float) -> float:
         with controller_graph() as g:
-            fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-            start = start_position(fake)
-            feed = armed_graph(g, controller, fake)
+            fake, controller, _, feed, profile = led_move(g, 5, 0.3, 1.5, lead)
             try:
-                delta = np.zeros(10)
-                delta[5] = 0.3
-                profile = smooth_move(start, delta, 1.5)
-                feed.lead = lead
-                feed.play(profile)
                 t0, worst = time.monotonic(), 0.0
                 while time.monotonic() - t0 < 1.2:
                     t = time.monotonic() - t0
@@ -657,14 +664,9 @@ def test_each_reference_is_tracked_at_the_instant_its_time_from_start_names() ->
 
 def test_a_reference_for_an_instant_beyond_max_reference_age_is_refused_and_the_arm_holds() -> None:
     with controller_graph() as g:
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        start = start_position(fake)
-        feed = armed_graph(g, controller, fake)
+        # "Reach it in 1000 s", as in a multi-point trajectory: not what this topic's points mean.
+        fake, controller, start, feed, _ = led_move(g, 4, 0.5, 2.0, 1000.0)
         try:
-            delta = np.zeros(10)
-            delta[4] = 0.5
-            feed.lead = 1000.0            # "reach it in 1000 s" of a multi-point trajectory: not this topic's meaning
-            feed.play(smooth_move(start, delta, 2.0))
             g.wait_for(lambda: controller.mode == "hold", 1.0, "hold on references it refuses")
             time.sleep(0.5)
             assert controller.mode == "hold"
