@@ -675,10 +675,12 @@ def test_a_reference_for_an_instant_beyond_max_reference_age_is_refused_and_the_
             feed.close()
 
 
-def test_arming_through_a_hold_starts_the_law_afresh() -> None:
+def test_arming_through_a_hold_starts_the_law_afresh(arm_dynamics) -> None:
     """deactivate, then activate with no fresh reference: the node arms into hold. The law's integral from
-    before (here forced to its limit, as a collision could have wound it) must not come back with it."""
+    before (here forced past its limit, as a collision could have wound it) must not come back with it: the
+    torques the drives get are what holding the arm needs (with it back: a 122 N m step on shoulder_lift)."""
     with controller_graph() as g:
+        record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
         feed = armed_graph(g, controller, fake)
         try:
@@ -688,9 +690,12 @@ def test_arming_through_a_hold_starts_the_law_afresh() -> None:
             law = controller.controller
             with controller._lock:                                # noqa: SLF001 - between two control cycles
                 law.integral.sigma[:] = 1e3                        # far past the limit: clamped on first use
+            t = time.monotonic()
             assert activate(g)
             g.wait_for(lambda: controller.mode == "hold", 2.0, "armed into hold")
             with controller._lock:                                # noqa: SLF001
                 assert not law.integral.sigma.any(), law.integral.sigma
+            time.sleep(0.4)
+            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "armed into hold")
         finally:
             feed.close()
