@@ -402,6 +402,22 @@ def drive_status(g, joint: str):
     return None
 
 
+@contextlib.contextmanager
+def armed_controller(recorded: bool = True):
+    """The fake and the controller composed (``record``ed when asked), tracking a still reference at the start
+    position: yields (graph, fake, controller, feed, start position) and closes the feed after."""
+    with controller_graph() as g:
+        if recorded:
+            record(g)
+        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
+        start = start_position(fake)
+        feed = armed_graph(g, controller, fake)
+        try:
+            yield g, fake, controller, feed, start
+        finally:
+            feed.close()
+
+
 def armed_graph(g, controller, fake) -> ReferenceFeed:
     feed = ReferenceFeed(g, controller.names, still(start_position(fake)))
     feed.play()
@@ -532,27 +548,21 @@ def test_a_loop_that_misses_its_rate_is_reported() -> None:
 def test_an_encoder_that_jumps_latches_a_fault_instead_of_being_tracked() -> None:
     """The elbow's drive reports +0.5 rad from one frame on (an encoder offset): before, the tracker adopted it
     after five frames and the law drove the real elbow 0.5 rad at 150 N m."""
-    with controller_graph() as g:
-        record(g)
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        feed = armed_graph(g, controller, fake)
-        try:
-            time.sleep(0.3)
-            q0 = fake.plant.state.q.copy()
-            offsets = np.zeros(10)
-            offsets[6] = 0.5
-            t0 = time.monotonic()
-            fake.encoder_offsets = offsets
-            g.wait_for(lambda: controller.mode == "fault", 1.0, "fault on the jump")
-            assert "elbow_joint" in controller.reason and "re-baselined" in controller.reason
-            time.sleep(0.5)
-            moved = np.abs(fake.plant.state.q - q0).max()
-            efforts = efforts_between(g, t0, time.monotonic())
-            print(f"encoder jump: arm moved {moved * 1e3:.1f} mrad, elbow torque at most "
-                  f"{np.abs(efforts[:, 6]).max():.1f} N m")
-            assert moved < 0.01 and np.abs(efforts[:, 6]).max() < 0.5 * controller.limits[6]
-        finally:
-            feed.close()
+    with armed_controller() as (g, fake, controller, feed, _):
+        time.sleep(0.3)
+        q0 = fake.plant.state.q.copy()
+        offsets = np.zeros(10)
+        offsets[6] = 0.5
+        t0 = time.monotonic()
+        fake.encoder_offsets = offsets
+        g.wait_for(lambda: controller.mode == "fault", 1.0, "fault on the jump")
+        assert "elbow_joint" in controller.reason and "re-baselined" in controller.reason
+        time.sleep(0.5)
+        moved = np.abs(fake.plant.state.q - q0).max()
+        efforts = efforts_between(g, t0, time.monotonic())
+        print(f"encoder jump: arm moved {moved * 1e3:.1f} mrad, elbow torque at most "
+              f"{np.abs(efforts[:, 6]).max():.1f} N m")
+        assert moved < 0.01 and np.abs(efforts[:, 6]).max() < 0.5 * controller.limits[6]
 
 
 def test_a_drive_without_heartbeats_is_stale_in_diagnostics() -> None:
@@ -601,29 +611,23 @@ def test_a_sparse_reference_is_tracked_as_smoothly_as_one_at_the_control_rate() 
 def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
     """active -> hold (reference stale) -> active: the surface integral that carries the payload the model lacks
     is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on wrist_1 in this sim)."""
-    with controller_graph() as g:
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        start = start_position(fake)
-        feed = armed_graph(g, controller, fake)
-        try:
-            time.sleep(2.0)
-            law = controller.controller
-            with controller._lock:                                # noqa: SLF001 - between two control cycles
-                held = law.gains.integral_gain * law.integral.sigma
-            assert np.abs(held).max() > 0.5, held
-            feed.pause()
-            g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
-            feed.play(still(start))
-            g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
-            worst = 0.0
-            for _ in range(40):                                   # 0.4 s of tracking again
-                worst = max(worst, float(np.abs(fake.plant.state.q - start[4:]).max()))
-                time.sleep(0.01)
-            with controller._lock:                                # noqa: SLF001
-                np.testing.assert_allclose(law.gains.integral_gain * law.integral.sigma, held, rtol=0.2, atol=0.2)
-            assert worst < 2e-3, worst
-        finally:
-            feed.close()
+    with armed_controller(recorded=False) as (g, fake, controller, feed, start):
+        time.sleep(2.0)
+        law = controller.controller
+        with controller._lock:                                # noqa: SLF001 - between two control cycles
+            held = law.gains.integral_gain * law.integral.sigma
+        assert np.abs(held).max() > 0.5, held
+        feed.pause()
+        g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
+        feed.play(still(start))
+        g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
+        worst = 0.0
+        for _ in range(40):                                   # 0.4 s of tracking again
+            worst = max(worst, float(np.abs(fake.plant.state.q - start[4:]).max()))
+            time.sleep(0.01)
+        with controller._lock:                                # noqa: SLF001
+            np.testing.assert_allclose(law.gains.integral_gain * law.integral.sigma, held, rtol=0.2, atol=0.2)
+        assert worst < 2e-3, worst
 
 
 def led_move(g, actuator: int, distance: float, duration: float, lead: float):
@@ -679,23 +683,17 @@ def test_arming_through_a_hold_starts_the_law_afresh(arm_dynamics) -> None:
     """deactivate, then activate with no fresh reference: the node arms into hold. The law's integral from
     before (here forced past its limit, as a collision could have wound it) must not come back with it: the
     torques the drives get are what holding the arm needs (with it back: a 122 N m step on shoulder_lift)."""
-    with controller_graph() as g:
-        record(g)
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        feed = armed_graph(g, controller, fake)
-        try:
-            time.sleep(0.5)
-            feed.pause()
-            assert deactivate(g)
-            law = controller.controller
-            with controller._lock:                                # noqa: SLF001 - between two control cycles
-                law.integral.sigma[:] = 1e3                        # far past the limit: clamped on first use
-            t = time.monotonic()
-            assert activate(g)
-            g.wait_for(lambda: controller.mode == "hold", 2.0, "armed into hold")
-            with controller._lock:                                # noqa: SLF001
-                assert not law.integral.sigma.any(), law.integral.sigma
-            time.sleep(0.4)
-            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "armed into hold")
-        finally:
-            feed.close()
+    with armed_controller() as (g, fake, controller, feed, _):
+        time.sleep(0.5)
+        feed.pause()
+        assert deactivate(g)
+        law = controller.controller
+        with controller._lock:                                # noqa: SLF001 - between two control cycles
+            law.integral.sigma[:] = 1e3                        # far past the limit: clamped on first use
+        t = time.monotonic()
+        assert activate(g)
+        g.wait_for(lambda: controller.mode == "hold", 2.0, "armed into hold")
+        with controller._lock:                                # noqa: SLF001
+            assert not law.integral.sigma.any(), law.integral.sigma
+        time.sleep(0.4)
+        assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "armed into hold")
