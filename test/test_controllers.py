@@ -220,3 +220,44 @@ def test_a_shifted_reference_is_the_constant_acceleration_motion_at_the_other_in
     per_actuator = at(0.004).shifted(np.repeat([0.004, -0.004], (4, 6)))       # wheels and arm each to its own
     np.testing.assert_allclose(per_actuator.position[:4], at(0.008).position[:4], atol=1e-12)
     np.testing.assert_allclose(per_actuator.position[4:], at(0.0).position[4:], atol=1e-12)
+
+
+def test_the_filtered_law_lags_a_rate_step_and_resume_restarts_it_keeping_the_integral(combined, robot_config) -> None:
+    """A step in the measured rate reaches the filtered law only partly, as the first-order lag's first sample
+    (1 - exp(-dt/tau)) of it, against the unfiltered law; after ``resume`` (a hold) the law acts on the measured
+    rate at once, as an unfiltered law holding the same integral does."""
+    dt, tau = 0.004, 0.02
+
+    def pair(integral_gain: float) -> tuple:
+        sliding = replace(SlidingModeGains(), integral_gain=integral_gain, error_rate_filter=tau)
+        return tuple(build_controller(ControllerSettings(sliding=replace(sliding, error_rate_filter=f)), combined,
+                                      robot_config) for f in (tau, 0.0))
+
+    q = np.concatenate([np.zeros(4), Q0])
+    reference = ActuatorReference(q, np.zeros(10), np.zeros(10))
+    still = ActuatorState(q + 1e-4, np.zeros(10))       # inside the layer and |e| < epsilon: the law is linear in
+    rate = np.zeros(10)                                 # the rate, so its change is proportional to the rate's
+    rate[5] = 0.01
+    moving = ActuatorState(q + 1e-4, rate)
+    filtered, plain = pair(0.0)
+    for law in (filtered, plain):
+        for _ in range(20):
+            before = law.compute(still, reference, dt).feedback
+    change_plain = plain.compute(moving, reference, dt).feedback - before
+    change_filtered = filtered.compute(moving, reference, dt).feedback - before
+    assert np.abs(change_plain).max() > 1e-3
+    np.testing.assert_allclose(change_filtered, (1 - np.exp(-dt / tau)) * change_plain, rtol=1e-9, atol=1e-12)
+
+    filtered, plain = pair(300.0)
+    for law in (filtered, plain):
+        for _ in range(50):
+            law.compute(still, reference, dt)            # the integral builds up on a standing error
+    np.testing.assert_allclose(filtered.integral.sigma, plain.integral.sigma, rtol=1e-12)
+    assert np.abs(filtered.integral.sigma).max() > 0
+    for _ in range(5):
+        filtered.compute(ActuatorState(q + 1e-4, -rate), reference, dt)    # its filter now remembers a rate ...
+    filtered.integral.sigma = plain.integral.sigma.copy()
+    filtered.resume()                                                      # ... that a hold made stale
+    np.testing.assert_allclose(filtered.compute(moving, reference, dt).feedback,
+                               plain.compute(moving, reference, dt).feedback, rtol=1e-12)
+    np.testing.assert_allclose(filtered.integral.sigma, plain.integral.sigma, rtol=1e-12)

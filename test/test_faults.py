@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from dataclasses import replace
 
 import can
 import numpy as np
@@ -610,7 +611,9 @@ def test_a_sparse_reference_is_tracked_as_smoothly_as_one_at_the_control_rate() 
 
 def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
     """active -> hold (reference stale) -> active: the surface integral that carries the payload the model lacks
-    is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on wrist_1 in this sim)."""
+    is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on wrist_1 in this sim), and
+    the error-rate filter restarts from the measured rate, not from the one it had before the hold (here made 3
+    rad/s on every joint: kept, it moved the arm 44 mrad)."""
     with armed_controller(recorded=False) as (g, fake, controller, feed, start):
         time.sleep(2.0)
         law = controller.controller
@@ -619,6 +622,9 @@ def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
         assert np.abs(held).max() > 0.5, held
         feed.pause()
         g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
+        with controller._lock:                                # noqa: SLF001
+            law.gains = replace(law.gains, error_rate_filter=0.02)
+            law.rate_filter.rate = np.full(10, 3.0)
         feed.play(still(start))
         g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
         worst = 0.0

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from mobmanip_ros.core.sliding_mode import (
+    ErrorRateFilter,
     SlidingModeGains,
     SurfaceIntegral,
     minimum_boundary_layer,
@@ -150,3 +151,34 @@ def test_a_retune_keeps_what_the_integral_holds_and_refuses_to_drop_it() -> None
         assert 50.0 * integral.sigma[0] == pytest.approx(held)              # a refused retune changes nothing
     integral.reset()
     integral.retune(SlidingModeGains(integral_gain=50.0), SlidingModeGains(integral_gain=0.0))
+
+
+def test_the_rate_filter_is_a_first_order_lag_from_its_first_sample() -> None:
+    """Against the continuous first-order step response u (1 - exp(-t / tau)), which the exact discretisation
+    meets at every sample, and the stationary variance of white noise through it, a / (2 - a) with
+    a = 1 - exp(-dt / tau) (the AR(1) process y_k = (1 - a) y_(k-1) + a x_k)."""
+    tau, dt = 0.01, 0.004
+    f = ErrorRateFilter()
+    assert f(np.zeros(2), tau, dt).tolist() == [0.0, 0.0]        # the first sample passes: nothing to lag behind
+    out = [f(np.array([1.0, -2.0]), tau, dt).copy() for _ in range(10)]
+    t = dt * np.arange(1, 11)
+    np.testing.assert_allclose(np.array(out), np.outer(1 - np.exp(-t / tau), [1.0, -2.0]), rtol=1e-12)
+    noise = np.random.default_rng(3).normal(0.0, 1.0, (20000, 1))
+    f.restart()
+    filtered = np.array([f(x, tau, dt)[0] for x in noise])
+    a = 1 - np.exp(-dt / tau)
+    assert np.var(filtered[100:]) == pytest.approx(a / (2 - a), rel=0.05)
+
+
+def test_the_rate_filter_off_follows_its_input_so_turning_it_on_is_bumpless() -> None:
+    f = ErrorRateFilter()
+    for x in (0.3, 0.5, 0.7):
+        assert f(np.array([x]), 0.0, 0.004)[0] == x
+    assert f(np.array([0.7]), 0.02, 0.004)[0] == pytest.approx(0.7)     # switched on at a steady rate: no step
+    f.restart()
+    assert f(np.array([-4.0]), 0.02, 0.004)[0] == -4.0                    # restarted: the measurement again
+
+
+def test_a_negative_filter_time_constant_is_refused() -> None:
+    with pytest.raises(ValueError, match="filter"):
+        SlidingModeGains(error_rate_filter=-0.01)

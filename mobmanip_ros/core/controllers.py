@@ -25,7 +25,12 @@ from numpy.typing import NDArray
 from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
 from mobmanip_ros.core.errors import finite_vector
-from mobmanip_ros.core.sliding_mode import SlidingModeGains, SurfaceIntegral, sliding_mode_acceleration
+from mobmanip_ros.core.sliding_mode import (
+    ErrorRateFilter,
+    SlidingModeGains,
+    SurfaceIntegral,
+    sliding_mode_acceleration,
+)
 
 N = 10
 MODES = ("hybrid", "smc", "pid")
@@ -70,12 +75,15 @@ class Controller(Protocol):
 
     def reset(self) -> None: ...
 
+    def resume(self) -> None: ...
+
 
 def _sliding_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64], gains: SlidingModeGains,
-                          integral: SurfaceIntegral, dt: float, inertia_diagonal: NDArray[np.float64]
-                          ) -> NDArray[np.float64]:
-    """Eq. 44's commanded acceleration, less the surface integral's when ``gains`` turn it on."""
-    a_smc, s = sliding_mode_acceleration(e, e_dot, gains)
+                          integral: SurfaceIntegral, rate_filter: ErrorRateFilter, dt: float,
+                          inertia_diagonal: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Eq. 44's commanded acceleration on the (filtered, if ``gains`` say so) error rate, less the surface
+    integral's when ``gains`` turn it on."""
+    a_smc, s = sliding_mode_acceleration(e, rate_filter(e_dot, gains.error_rate_filter, dt), gains)
     return a_smc - integral.acceleration(s, gains, dt, inertia_diagonal) if gains.integral_gain > 0 else a_smc
 
 
@@ -104,6 +112,7 @@ class HybridController:
     identified_arm: ArmDynamics | None = None
     coupled_inertia: CoupledInertia | None = None     # the feedback's inertia; None: Eq. 11's
     integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(np.zeros(N)))
+    rate_filter: ErrorRateFilter = field(default_factory=ErrorRateFilter)
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         q, v, v_d, e, e_dot = _errors(state, reference)
@@ -114,7 +123,7 @@ class HybridController:
         inertia = model.mass_matrix_unchecked(q_arm, arm)
         feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
         nominal = self._feedback_inertia(q_arm, inertia)
-        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, dt, np.diag(nominal))
+        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, self.rate_filter, dt, np.diag(nominal))
         return ControlOutput(feedforward, nominal @ a_smc)
 
     def _feedback_inertia(self, q_arm: NDArray[np.float64], feedforward_inertia: NDArray[np.float64]
@@ -139,8 +148,15 @@ class HybridController:
         return self.identified_arm or self.dynamics.arm
 
     def reset(self) -> None:
-        """The surface integral back to 0 (a new activation starts from the law alone)."""
+        """The surface integral back to 0 and the rate filter restarted (a new activation starts from the law
+        alone)."""
         self.integral.reset()
+        self.rate_filter.restart()
+
+    def resume(self) -> None:
+        """The law runs again after periods it did not (a hold): the rate filter restarts from the measurement,
+        the integral keeps what it holds."""
+        self.rate_filter.restart()
 
 
 @dataclass
@@ -150,19 +166,25 @@ class SlidingModeController:
     inertia_diagonal: NDArray[np.float64]
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(np.zeros(N)))
+    rate_filter: ErrorRateFilter = field(default_factory=ErrorRateFilter)
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
         return ControlOutput(np.zeros(N), self.inertia_diagonal * _sliding_acceleration(
-            e, e_dot, self.gains, self.integral, dt, self.inertia_diagonal))
+            e, e_dot, self.gains, self.integral, self.rate_filter, dt, self.inertia_diagonal))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the surface integral holds now (see ``HybridController.held_torque``)."""
         return -self.inertia_diagonal * (self.gains.integral_gain * self.integral.sigma)
 
     def reset(self) -> None:
-        """The surface integral back to 0."""
+        """The surface integral back to 0 and the rate filter restarted."""
         self.integral.reset()
+        self.rate_filter.restart()
+
+    def resume(self) -> None:
+        """See ``HybridController.resume``."""
+        self.rate_filter.restart()
 
 
 @dataclass
@@ -185,6 +207,9 @@ class PidController:
 
     def reset(self) -> None:
         self._integral = np.zeros(N)
+
+    def resume(self) -> None:
+        """Nothing of the PID follows the measurement between periods: its integral keeps what it holds."""
 
     def retune(self, kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
                integral_limit: NDArray[np.float64]) -> None:

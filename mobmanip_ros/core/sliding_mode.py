@@ -31,6 +31,14 @@ freeze-and-clamp form), and clamped so that the torque it holds on each actuator
 within ``integral_limit`` times that actuator's effort limit: pushing into an obstacle it can add no more.
 At rest it settles at k_I sigma = d with s = 0, hence e = 0; inside the layer s obeys
 s_dd + (K0/Phi + k_p) s_d + k_I s = 0, critically damped at k_I = (K0/Phi + k_p)^2 / 4.
+
+Extension beyond the paper (``error_rate_filter`` > 0; off in the paper's law): near e = 0 the law's gain on
+e_dot is large (beta epsilon^(rho-1) + K0/Phi + k_p, 200 1/s with the §5 gains), so the noise of a measured
+velocity (the hub speeds') comes out as torque noise, and through the platform it shakes the arm too. The law can
+use a first-order low-pass of e_dot instead, time constant tau (s), discretised exactly:
+e_dot_f += (1 - exp(-dt/tau)) (e_dot - e_dot_f). White noise of period dt loses a factor of about
+sqrt(dt / (2 tau)) of its amplitude; the price is a lag of tau in the surface's rate. Eq. 42 leaves the
+measurement of x_2 open; the filtered rate is one.
 """
 from __future__ import annotations
 
@@ -55,6 +63,7 @@ class SlidingModeGains:
     epsilon: float = 1e-3          # rad, where phi turns linear
     integral_gain: float = 0.0     # k_I (1/s^2) of the conditional integral of s; 0: the paper's law
     integral_limit: float = 0.2    # share of each actuator's effort limit the integral may hold
+    error_rate_filter: float = 0.0  # s, time constant of the low-pass on e_dot; 0: the paper's law (none)
 
     def __post_init__(self) -> None:
         if not (self.alpha > 0 and self.beta > 0 and self.gamma > 1 and 0 < self.rho < 1):
@@ -63,6 +72,8 @@ class SlidingModeGains:
             raise ValueError(f"K0, k_p, k_D must be >= 0 and Phi, epsilon > 0, got {self}")
         if not (self.integral_gain >= 0 and 0 <= self.integral_limit <= 1):
             raise ValueError(f"k_I must be >= 0 and its limit a share in [0, 1], got {self}")
+        if not self.error_rate_filter >= 0:
+            raise ValueError(f"the error rate's filter time constant must be >= 0 s, got {self}")
 
 
 def minimum_boundary_layer(gains: SlidingModeGains, dt: float) -> float:
@@ -154,3 +165,23 @@ class SurfaceIntegral:
             raise ValueError("a lower integral_limit could drop some of what the surface integral holds at once; "
                              "lower it while the node is inactive")
         self.sigma = held / new.integral_gain if new.integral_gain > 0 else np.zeros_like(self.sigma)
+
+
+class ErrorRateFilter:
+    """The low-pass on e_dot (the module's second extension), per actuator. Its first sample after ``restart``
+    passes unfiltered, so the law never starts from a rate it did not measure."""
+
+    def __init__(self) -> None:
+        self.rate: NDArray[np.float64] | None = None
+
+    def __call__(self, e_dot: NDArray[np.float64], time_constant: float, dt: float) -> NDArray[np.float64]:
+        """The filtered e_dot after one more period ``dt``; with ``time_constant`` 0, ``e_dot`` itself (and the
+        filter follows it, so that turning the filter on later is bumpless)."""
+        if self.rate is None or time_constant <= 0:
+            self.rate = np.array(e_dot, dtype=float)
+        else:
+            self.rate = self.rate + (1.0 - np.exp(-dt / time_constant)) * (e_dot - self.rate)
+        return self.rate
+
+    def restart(self) -> None:
+        self.rate = None

@@ -128,6 +128,9 @@ SPECS = CAN_SPECS + [
                   "extension beyond the paper, core/sliding_mode.py; 0: off)", 0.0, 1e5, tunable=True),
     ParameterSpec("smc.integral_limit", G.integral_limit, "share of each actuator's effort limit the surface "
                   "integral may hold (0-1)", 0.0, 1.0, tunable=True),
+    ParameterSpec("smc.error_rate_filter", G.error_rate_filter, "time constant of the low-pass on the error rate "
+                  "the sliding-mode law uses (s; an extension, core/sliding_mode.py; 0: off)", 0.0, 0.1,
+                  tunable=True),
     ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture),
                   "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
     ParameterSpec("pid.kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10, tunable=True),
@@ -558,6 +561,8 @@ class HybridControllerNode(ManagedNode):
             self._law_sample_stamp = float("nan")        # the new mode's first cycle runs the law
             if previous not in ARMED_MODES:     # a new arming starts the law afresh; between hold and active
                 self.controller.reset()         # its integral keeps holding the payload
+            else:
+                self.controller.resume()        # and its rate filter restarts from the measured rate
             for bus in self._buses:
                 if previous not in ARMED_MODES or not self._armed[bus]:
                     self._arm(bus)
