@@ -111,6 +111,26 @@ def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None
     start, best = (float(x) for x in report.split("Training J: defaults ")[1].split(".\n")[0].split(", tuned "))
     assert best <= start                        # the defaults are a particle: never worse on training
     assert (tmp_path / "tune_smc.png").stat().st_size > 10_000
+    candidates = np.genfromtxt(tmp_path / "tune_smc.csv", delimiter=",", names=True)
+    assert candidates.dtype.names == tune.CANDIDATE_COLUMNS and len(candidates) == 3 * 2    # particles x (1 + 1)
+    assert candidates["J"].min() == pytest.approx(best, rel=1e-3)       # the report's 4 digits
+    assert "| RMS TCP (mm) | chattering (N m/s) |" in report
+
+
+def test_the_trade_off_front_is_every_candidate_no_other_beats_in_both(rng) -> None:
+    """Against the definition, pair by pair: a row is on the front iff no row has both less RMS error and less
+    chattering (ties broken towards the first; diverged candidates, J inf, are on no front)."""
+    candidates = tune.Candidates()
+    table = np.column_stack([rng.integers(0, 5, 200), rng.random(200), rng.random(200), rng.random(200),
+                             rng.random(200)])
+    table[::17, 1] = np.inf
+    candidates.rows = [tuple(r) for r in table]
+    front = candidates.pareto_front()
+    alive = table[np.isfinite(table[:, 1])]
+    dominated = [any((o[2] <= r[2] and o[3] <= r[3]) and (o[2] < r[2] or o[3] < r[3]) for o in alive) for r in alive]
+    expected = alive[~np.array(dominated)]
+    np.testing.assert_array_equal(front, expected[np.argsort(expected[:, 2])])
+    assert np.all(np.diff(front[:, 3]) < 0)                 # along the front, less chattering costs more error
 
 
 def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_path, arm_dynamics,

@@ -88,40 +88,68 @@ def _init_worker(progress) -> None:
     _PROGRESS = progress
 
 
-def _run_indexed(args: tuple[int, Case, RobotConfig, str | None, bool]) -> CaseResult | None:
-    index, case, robot, identified, tolerate = args
+def _run_indexed(args: tuple[int, Case, RobotConfig, str | None, bool, bool]) -> CaseResult | None:
+    index, case, robot, identified, tolerate, keep_log = args
 
     def progress(done: float) -> None:
         _PROGRESS[index] = done
     try:
-        return simulate(case, robot, identified, progress)
+        result = simulate(case, robot, identified, progress)
     except (ValueError, ArithmeticError, RuntimeError):
         if tolerate:       # a candidate gain set that drives the plant to a non-finite state
             return None
         raise
+    if not keep_log:       # the metrics are computed: sending the log back would cost more than the run's end
+        result.log = {}
+    return result
+
+
+class Workers:
+    """A pool of worker processes, kept across calls of ``run_cases`` (a PSO's generations), each reporting its
+    progress in one of ``slots`` shared values (at most that many cases per call)."""
+
+    def __init__(self, slots: int, jobs: int | None = None) -> None:
+        self.jobs = max(1, min(jobs or os.cpu_count() or 1, slots))
+        # Workers come from a fork server, a fresh single-threaded process with this module preloaded: forking
+        # the caller itself would copy whatever threads it runs (rclpy executors, DDS), which is unsafe.
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload([__name__])
+        self.progress = context.Array("d", slots, lock=False)
+        self.pool = ProcessPoolExecutor(self.jobs, mp_context=context, initializer=_init_worker,
+                                        initargs=(self.progress,))
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.pool.shutdown(cancel_futures=True)
 
 
 def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None = None, jobs: int | None = None,
-              show_progress: bool = True, failures_as_none: bool = False) -> list[CaseResult | None]:
-    """Every case, ``jobs`` at a time (default: one per core), in the order given; with ``failures_as_none``
-    a run that fails numerically gives None instead of raising."""
+              show_progress: bool = True, failures_as_none: bool = False, workers: Workers | None = None,
+              keep_logs: bool = True) -> list[CaseResult | None]:
+    """Every case, ``jobs`` at a time (default: one per core) on ``workers`` (default: a pool for this call), in
+    the order given; with ``failures_as_none`` a run that fails numerically gives None instead of raising;
+    without ``keep_logs`` the results carry their metrics but an empty log."""
+    if workers is None:
+        with Workers(len(cases), jobs) as own:
+            return run_cases(cases, robot, identified, jobs, show_progress, failures_as_none, own, keep_logs)
     from tqdm import tqdm
 
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(cases)))
-    # Workers come from a fork server, a fresh single-threaded process with this module preloaded: forking
-    # the caller itself would copy whatever threads it runs (rclpy executors, DDS), which is unsafe.
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
-    progress = context.Array("d", len(cases), lock=False)
+    if len(cases) > len(workers.progress):
+        raise ValueError(f"{len(cases)} cases for a pool of {len(workers.progress)} progress slots")
+    progress = workers.progress
+    for i in range(len(cases)):
+        progress[i] = 0.0
     total = sum(c.duration for c in cases)
-    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_init_worker, initargs=(progress,)) as pool:
-        futures = [pool.submit(_run_indexed, (i, c, robot, identified, failures_as_none))
-                   for i, c in enumerate(cases)]
-        with tqdm(total=round(total), unit="sim s", disable=not show_progress, desc="experiments") as bar:
+    futures = [workers.pool.submit(_run_indexed, (i, c, robot, identified, failures_as_none, keep_logs))
+               for i, c in enumerate(cases)]
+    if show_progress:
+        with tqdm(total=round(total), unit="sim s", desc="experiments") as bar:
             while not all(f.done() for f in futures):
                 time.sleep(0.5)
-                done = sum(c.duration if f.done() else progress[i]
-                           for i, (c, f) in enumerate(zip(cases, futures, strict=True)))
+                done = sum(c.duration if f.done() else progress[i] for i, (c, f) in enumerate(zip(cases, futures,
+                                                                                                 strict=True)))
                 bar.update(round(done) - bar.n)
             bar.update(round(total) - bar.n)
-        return [f.result() for f in futures]
+    return [f.result() for f in futures]

@@ -1,13 +1,17 @@
 """What ``tune`` optimises: the search space per control law and the paper's objective (tracking error and
 energy), evaluated on the offline loop over a set of trajectories.
 
-Objective per trajectory: J = RMS TCP error (mm) + ``energy_weight`` x mean mechanical power (W), averaged
-over the set; a run that diverges (TCP error over ``DIVERGED`` m, or a non-finite state) scores
-``PENALTY``. Search spaces:
+Objective per trajectory (this project's choice: the paper names only "energy consumption and tracking
+error"): J = RMS TCP error (mm) + ``energy`` x mean mechanical power (W) + ``chattering`` x the chattering
+index (the arm torque's total variation per second, N m/s, ``experiments/metrics.py``), averaged over the set;
+a run that diverges (TCP error over ``DIVERGED`` m, or a non-finite state) scores ``PENALTY``. Search spaces:
 
-* hybrid and smc: the sliding surface's alpha, beta, gamma, rho (Eq. 43) and the reaching law's K0 and
-  k_p; the boundary layer is raised to the sampling bound ``minimum_boundary_layer`` when a candidate
-  needs it (otherwise the sampled law chatters by construction);
+* hybrid and smc: the sliding surface's alpha, beta, gamma, rho (Eq. 43), the reaching law's K0 and k_p
+  (Eq. 44), and what shapes its chattering: the boundary layer Phi, the epsilon-region where phi turns
+  linear (its stiffness there is beta epsilon^(rho-1)), the error-rate filter and the surface integral's
+  gain (``core/sliding_mode.py``'s extensions; both 0 in the start point, the paper's law); the boundary
+  layer is raised to the sampling bound ``minimum_boundary_layer`` when a candidate needs it (otherwise the
+  sampled law chatters by construction);
 * pid: one factor each on the default K_p, K_i and K_d of every actuator (the baseline's fair tuning:
   the same objective, budget and trajectories as the sliding-mode laws).
 
@@ -24,7 +28,7 @@ from numpy.typing import NDArray
 from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
-from mobmanip_ros.experiments.runner import run_cases
+from mobmanip_ros.experiments.runner import Workers, run_cases
 from mobmanip_ros.experiments.scenarios import (
     CONTROL_RATE,
     Case,
@@ -45,8 +49,10 @@ class SearchSpace:
     upper: tuple[float, ...]
 
 
-SLIDING_SPACE = SearchSpace(("alpha", "beta", "gamma", "rho", "k0", "kp"),
-                            (2.0, 2.0, 1.1, 0.55, 0.0, 5.0), (60.0, 60.0, 2.5, 0.95, 80.0, 80.0))
+SLIDING_SPACE = SearchSpace(("alpha", "beta", "gamma", "rho", "k0", "kp", "boundary_layer", "epsilon",
+                             "error_rate_filter", "integral_gain"),
+                            (2.0, 2.0, 1.1, 0.55, 0.0, 5.0, 0.2, 1e-4, 0.0, 0.0),
+                            (60.0, 60.0, 2.5, 0.95, 80.0, 80.0, 10.0, 0.05, 0.05, 1000.0))
 PID_SPACE = SearchSpace(("kp_scale", "ki_scale", "kd_scale"), (0.2, 0.2, 0.2), (20.0, 20.0, 20.0))
 SPACES = {"hybrid": SLIDING_SPACE, "smc": SLIDING_SPACE, "pid": PID_SPACE}
 
@@ -85,16 +91,17 @@ def trajectory_set(seed: int, count: int, duration: float) -> list[Scenario]:
 
 @dataclass(frozen=True)
 class Weights:
-    energy: float = 0.05    # mm of RMS TCP error one watt of mean mechanical power is worth
+    energy: float = 0.05        # mm of RMS TCP error one watt of mean mechanical power is worth
+    chattering: float = 0.005   # mm of RMS TCP error one N m/s of the chattering index is worth
 
 
 def score(metrics: dict[str, float], duration: float, weights: Weights) -> float:
     """J of one run (module docstring)."""
-    rms, energy = metrics["rms_tcp_mm"], metrics["energy_J"]
-    if not (np.isfinite(rms) and np.isfinite(energy)) or metrics["max_x_mm"] > 1e3 * DIVERGED \
-            or metrics["max_y_mm"] > 1e3 * DIVERGED or metrics["max_z_mm"] > 1e3 * DIVERGED:
+    rms, energy, chattering = metrics["rms_tcp_mm"], metrics["energy_J"], metrics["chattering_Nm_per_s"]
+    if not (np.isfinite(rms) and np.isfinite(energy) and np.isfinite(chattering)) \
+            or max(metrics["max_x_mm"], metrics["max_y_mm"], metrics["max_z_mm"]) > 1e3 * DIVERGED:
         return PENALTY
-    return rms + weights.energy * energy / duration
+    return rms + weights.energy * energy / duration + weights.chattering * chattering
 
 
 @dataclass
@@ -105,12 +112,13 @@ class Evaluation:
 
 
 def evaluate(mode: str, points: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
-             seed: int, jobs: int | None = None, base: ControllerSettings | None = None) -> Evaluation:
-    """J of every point over ``trajectories``, the runs spread over ``jobs`` worker processes."""
+             seed: int, workers: Workers | None = None, base: ControllerSettings | None = None) -> Evaluation:
+    """J of every point over ``trajectories``, the runs spread over ``workers`` (default: a pool for this
+    call)."""
     points = np.atleast_2d(points)
     variant = Variant(mode, mode)
     cases = [Case(t, variant, t.duration, seed, settings_at(mode, x, base)) for x in points for t in trajectories]
-    results = run_cases(cases, robot, jobs=jobs, show_progress=False, failures_as_none=True)
+    results = run_cases(cases, robot, show_progress=False, failures_as_none=True, workers=workers, keep_logs=False)
     m = len(trajectories)
     metrics = [[r.metrics if r is not None else {} for r in results[i * m:(i + 1) * m]] for i in range(len(points))]
     scores = np.array([[score(run, t.duration, weights) if run else PENALTY for run, t in zip(row, trajectories,
