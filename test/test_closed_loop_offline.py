@@ -94,3 +94,28 @@ def test_the_shipped_gains_need_the_coupled_inertia_at_their_latency(robot_confi
     # Measured (the torque's total variation summed over the actuators): 48 against 36 000 N m/s at 250 Hz, 25
     # against 6 200 at 100 Hz.
     assert variation["coupled"] < 100.0 < 10 * 100.0 < variation["eq11"], variation
+
+
+def test_the_error_rate_filter_takes_the_hub_speed_noise_out_of_the_arm_torque(robot_config) -> None:
+    """The §5 experiments' 0.05 rad/s noise on the measured hub speeds reaches the arm's torque through the
+    wheels' stiff loop and the platform; the same law without the noise is the reference for what the path
+    itself needs. With a 10 ms filter on the error rate, the noise's share of the variation (over the noise-free
+    run's) halves, and the TCP still tracks within 0.4 mm RMS. (The filtered noise's increments are smaller by
+    a / sqrt(2 - a) = 0.26, a = 1 - exp(-dt / tau), than white noise's; the closed loop and the platform between
+    the wheels and the arm pass on less of that gain.)"""
+    from mobmanip_ros.experiments.runner import simulate
+    from mobmanip_ros.experiments.scenarios import SCENARIOS, Case, Variant
+
+    scenario = SCENARIOS["comparison"]
+    gains = replace(SlidingModeGains(), boundary_layer=5.0, epsilon=0.02)
+    index = {}
+    for label, noise, tau in (("noise-free", 0.0, 0.0), ("noisy", scenario.hub_speed_noise, 0.0),
+                              ("filtered", scenario.hub_speed_noise, 0.01)):
+        settings = ControllerSettings("hybrid", replace(gains, error_rate_filter=tau))
+        run = simulate(Case(replace(scenario, hub_speed_noise=noise), Variant("hybrid", "hybrid"), 8.0, 1, settings),
+                       robot_config)
+        index[label] = run.metrics["chattering_Nm_per_s"]
+        assert run.metrics["rms_tcp_mm"] < 0.4, (label, run.metrics["rms_tcp_mm"])
+    # Measured: 3.0 (noise-free), 119 (noisy), 61 (filtered) N m/s.
+    assert index["noisy"] > 10 * index["noise-free"], index
+    assert index["filtered"] - index["noise-free"] < 0.6 * (index["noisy"] - index["noise-free"]), index
