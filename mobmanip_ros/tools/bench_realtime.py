@@ -16,7 +16,12 @@ case:
   under the normal scheduler beside five FIFO processes it would measure its own wait for a core;
 - CPU (% of one core over the measured window) and RSS per process;
 - the hold: the largest arm joint error (measured vs reference) over the hold's last second;
-- the goal: the true TCP's distance from it after it settled (or the timeout).
+- the goal: the true TCP's distance from it after it settled (or the timeout), and the arm's chattering index
+  while it moved there (total variation of the arm efforts in /joint_states per second, N m/s, as
+  ``experiments/metrics.py`` defines it).
+
+``--params FILE`` gives every process one more parameters file (a ``tune`` output, to re-check tuned gains on
+the stack); ``--velocity-noise`` the fake drives' velocity noise (the §5 experiments use 0.05 rad/s).
 
     python -m mobmanip_ros.tools.bench_realtime [--cases processes:100 processes:250 one-process:100 ...]
 """
@@ -30,6 +35,7 @@ import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -39,6 +45,8 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from mobmanip_ros.core.kinematics import N_ARM
+from mobmanip_ros.experiments.metrics import chattering_index
 from mobmanip_ros.hardware.bus import open_bus
 from mobmanip_ros.hardware.protocol import MessageId, split_arbitration_id
 from mobmanip_ros.nodes.sim import STACK
@@ -75,6 +83,7 @@ class CaseResult:
     rss_mb: dict[str, float] = field(default_factory=dict)
     hold_error_mrad: float = float("nan")
     goal_error_mm: float = float("nan")
+    chattering: float = float("nan")            # N m/s, arm efforts while moving to the goal
     reached: bool = False
     note: str = ""
 
@@ -135,13 +144,23 @@ def stamp_latencies_ms(messages) -> np.ndarray:
     return np.array([1e3 * (t - conversions.seconds_from_stamp(m.header.stamp)) for t, m in messages])
 
 
-def start(stack: ExitStack, mode: str, rate: float) -> tuple[RosGraph, dict[str, int], str, str]:
+@dataclass(frozen=True)
+class Extras:
+    """What a case adds to the stack's own parameters."""
+
+    params_files: tuple[str, ...] = ()
+    velocity_noise: float = 0.0         # rad/s, the fake drives' velocity_noise_std
+
+
+def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[RosGraph, dict[str, int], str, str]:
     """(probe graph, pid per process, CAN interface, arm channel) of a started case."""
     softened = rate < PAPER_RATE
+    fake = {"velocity_noise_std": extras.velocity_noise}
     if mode == "one-process":
         common, per_node = params_from_file(str(config_file("sim.yaml")), {"control_rate": rate})
         if not softened:
             per_node["hybrid_controller"] = {"control_rate": rate}
+        per_node["fake_hardware"] = {**per_node.get("fake_hardware", {}), **fake}
         g = stack.enter_context(RosGraph(list(STACK), common, per_node))
         return g, {"one process": os.getpid()}, "virtual", g.channels["arm_bus_channel"]
     g = stack.enter_context(RosGraph([], domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0"))))
@@ -150,7 +169,8 @@ def start(stack: ExitStack, mode: str, rate: float) -> tuple[RosGraph, dict[str,
     overrides = {"can_interface": "unix", "control_rate": rate, **channels}
     if mode == "processes-normal":
         overrides["realtime_priority"] = 0
-    commands = stack_commands(overrides=overrides, stack_params=files)
+    commands = stack_commands(extras.params_files, overrides=overrides, per_node={"fake_hardware": fake},
+                              stack_params=files)
     logs = stack.enter_context(tempfile.TemporaryDirectory(prefix="bench_realtime_"))
     processes = stack.enter_context(NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)},
                                                   logs))
@@ -158,10 +178,11 @@ def start(stack: ExitStack, mode: str, rate: float) -> tuple[RosGraph, dict[str,
     return g, processes.pids(), "unix", channels["arm_bus_channel"]
 
 
-def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offset: np.ndarray) -> CaseResult:
+def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offset: np.ndarray,
+             extras: Extras = Extras()) -> CaseResult:
     result = CaseResult(f"{mode} {rate:.0f} Hz")
     with ExitStack() as stack:
-        g, pids, interface, arm_channel = start(stack, mode, rate)
+        g, pids, interface, arm_channel = start(stack, mode, rate, extras)
         for topic, kind in (("/diagnostics", DiagnosticArray), ("/whole_body/status", DiagnosticArray),
                             (TRUTH_TCP, PoseStamped), ("/whole_body/reference", JointTrajectory)):
             g.probe.record(topic, kind)
@@ -200,9 +221,11 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offs
         goal = tcp.translation + goal_offset
         publisher = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
         time.sleep(0.3)
+        moved_at = time.time()
         publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
                                                    pin.SE3(tcp.rotation, goal)))
         result.reached = wait_reached(g, goal_timeout)
+        result.chattering = arm_chattering(g, moved_at)
         result.goal_error_mm = 1e3 * float(np.linalg.norm(
             conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose).translation - goal))
         return finish(result, g, bus, pids, cpu0, t0, wall0)
@@ -231,6 +254,16 @@ def hold_error(g: RosGraph, wall_since: float) -> float:
     errors = [[abs(q - reference[name]) for name, q in zip(m.name, m.position, strict=True)]
               for t, m in g.probe.messages_wall["/joint_states"] if t >= wall_since]
     return 1e3 * float(np.max(np.median(errors, axis=0))) if errors else float("nan")
+
+
+def arm_chattering(g: RosGraph, wall_since: float) -> float:
+    """N m/s: the total variation of the arm's efforts in /joint_states since ``wall_since``, per second."""
+    arm = [(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.effort) for t, m in
+           g.probe.messages_wall["/joint_states"] if t >= wall_since and len(m.name) == N_ARM]
+    if len(arm) < 2:
+        return float("nan")
+    stamps, efforts = np.array([a[0] for a in arm]), np.array([a[1] for a in arm])
+    return chattering_index(stamps, efforts)
 
 
 def wait_reached(g: RosGraph, timeout: float, settle: float = 1.0) -> bool:
@@ -275,12 +308,13 @@ def spread(values: np.ndarray) -> str:
 
 def print_results(results: list[CaseResult]) -> None:
     print(f"\n{'case':22s} {'rate Hz':>8s} {'late %':>7s} {'gap ms':>7s} {'drives %':>8s} {'fb->torque ms':>18s} "
-          f"{'->joint_states ms':>18s} {'->odom ms':>18s} {'hold mrad':>9s} {'goal mm':>8s}")
+          f"{'->joint_states ms':>18s} {'->odom ms':>18s} {'hold mrad':>9s} {'goal mm':>8s} {'chatter N m/s':>13s}")
     for r in results:
         late = 100.0 * r.late_cycles / max(r.cycles, 1)
         print(f"{r.case:22s} {r.achieved_rate:8.1f} {late:7.2f} {r.worst_gap_ms:7.1f} {r.drive_clock_late:8.2f} "
               f"{spread(r.feedback_to_torque_ms):>18s} {spread(r.to_joint_states_ms):>18s} {spread(r.to_odom_ms):>18s} "
-              f"{r.hold_error_mrad:9.2f} {r.goal_error_mm:8.2f}{'' if r.reached else ' (not reached)'}")
+              f"{r.hold_error_mrad:9.2f} {r.goal_error_mm:8.2f} {r.chattering:13.1f}"
+              f"{'' if r.reached else ' (not reached)'}")
         if r.note:
             print(f"{'':22s} {r.note}")
     print("\n(latencies: median / p99 / max)\nCPU, % of one core (RSS MB):")
@@ -299,14 +333,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--goal-timeout", type=float, default=25.0, help="s for the goal to be reached")
     parser.add_argument("--goal-offset", type=float, nargs=3, default=(0.3, 0.1, -0.05), metavar=("X", "Y", "Z"),
                         help="m from the start TCP to the goal, in odom (1.5 0 -0.1: issue 11's long goal)")
+    parser.add_argument("--params", nargs="*", default=[], metavar="FILE",
+                        help="more parameters files for every process (processes modes)")
+    parser.add_argument("--velocity-noise", type=float, default=0.0, help="the fake drives' velocity noise (rad/s)")
     args = parser.parse_args(argv)
+    extras = Extras(tuple(str(Path(f).resolve()) for f in args.params), args.velocity_noise)
     results = []
     for case in args.cases:
         mode, rate = case.split(":")
         if mode not in MODES:
             parser.error(f"unknown mode {mode!r} in {case!r}: one of {', '.join(MODES)}")
+        if mode == "one-process" and extras.params_files:
+            parser.error("--params is for the processes modes (one process composes config/sim.yaml)")
         print(f"bench_realtime: {mode} at {rate} Hz ...", flush=True)
-        results.append(run_case(mode, float(rate), args.hold, args.goal_timeout, np.array(args.goal_offset)))
+        results.append(run_case(mode, float(rate), args.hold, args.goal_timeout, np.array(args.goal_offset),
+                                extras))
     print_results(results)
 
 
