@@ -7,7 +7,7 @@
     arm_bus_channel: can1
     control_rate: 250.0                 # Hz, feedback frames per drive
     physics_step: 0.004                 # s, largest integration sub-step (one per 250 Hz period)
-    initial_arm_positions: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]   # rad
+    # initial_arm_positions: rad; left out: robot.yaml's arm.home_posture
     initial_base_pose: [0.0, 0.0, 0.0]  # x m, y m, yaw rad in odom
     slip_ratio: [0.8, 0.8, 0.8, 0.8]    # Eq. 14 ratio per wheel inside the slip windows
     slip_windows: []                    # [start, end, start, end, ...] s of sim time; paper: [50, 100, 200, 250]

@@ -41,6 +41,10 @@ arm:
                    6.283185307179586, 6.283185307179586, 6.283185307179586]  # [URD] +-
   velocity_limit: [3.14159, 3.14159, 3.14159, 3.14159, 3.14159, 3.14159]       # [URD] rad/s
   effort_limit: [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]                       # [URD] N*m
+  # The arm's home posture [ASM: elbow up, the flange pointing down in front of the platform]: where the
+  # fake hardware starts, what the planner's posture task draws the redundancy to, and where plain SMC's
+  # constant inertia is taken (each node's parameter may override it; empty there means this).
+  home_posture: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]                 # rad
   # Arm base (DH frame 0) in base_link: on the platform's top face, forward of
   # centre, rotated so that the arm's x axis points backwards as on a UR base
   # flange mounted with its cable to the rear [ASM].

@@ -22,7 +22,7 @@
     base_max_speed: 0.4          # m/s
     base_max_yaw_rate: 0.4       # rad/s
     posture_gain: 0.3
-    posture: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
+    # posture: the arm posture the redundancy is drawn to; left out: robot.yaml's arm.home_posture
     wheel_max_acceleration: 8.0  # rad/s^2
     joint_max_acceleration: 2.0  # rad/s^2
     velocity_scale: 0.5

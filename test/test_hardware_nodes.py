@@ -139,7 +139,7 @@ def test_joint_states_match_the_true_arm(robot_layout, robot_config, arm_dynamic
         nudge = np.array([0.0, 0.0, 0.0, 0.5, 0.0, -0.3])
 
         def gravity_and_nudge(t, sample):   # nominal gravity compensation keeps the motion gentle
-            q = fake.params["initial_arm_positions"] if sample is None else sample.position
+            q = robot_config.arm.home_posture if sample is None else sample.position
             return arm_dynamics.gravity(q) + nudge
 
         with BusDriver(g.channels["arm_bus_channel"], robot_layout.on_bus("arm"), gravity_and_nudge):
@@ -152,7 +152,7 @@ def test_joint_states_match_the_true_arm(robot_layout, robot_config, arm_dynamic
         # Powered with these torques the brakes are off and the arm sags; idle again, the brakes hold it.
         time.sleep(0.1)
         held = np.array(g.probe.latest("/joint_states").position)
-        assert np.abs(held - fake.params["initial_arm_positions"]).max() > 0.05
+        assert np.abs(held - robot_config.arm.home_posture).max() > 0.05
         time.sleep(0.3)
         np.testing.assert_allclose(g.probe.latest("/joint_states").position, held, atol=1e-6)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from harness import HOME
 
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.current_calibration import calibrate_drives, payload_parameter_change
@@ -20,7 +21,7 @@ from mobmanip_ros.core.identification.estimation import (
 from mobmanip_ros.core.identification.excitation import FourierExcitation, optimise_excitation, scaled_to_limits
 from mobmanip_ros.core.identification.pipeline import IdentificationError, identify, locate_excitation
 from mobmanip_ros.core.robot_model import FLANGE_FRAME
-from mobmanip_ros.sim.closed_loop import HOME, fake_hardware_plant
+from mobmanip_ros.sim.closed_loop import fake_hardware_plant
 
 JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
           "wrist_3_joint")

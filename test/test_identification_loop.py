@@ -7,6 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from harness import HOME
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
@@ -21,7 +22,7 @@ from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.recording.bag_writer import BagWriter
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import params_from_file
-from mobmanip_ros.sim.closed_loop import HOME, OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
 from mobmanip_ros.tools import excite, identify
 
 FAR_GOAL = np.array([2.29, 0.13, 0.74])

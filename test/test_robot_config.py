@@ -35,6 +35,8 @@ def test_table_2_values_load(robot_config) -> None:
     (("arm", "inertia_cylinder", "axis"), ["z", "x", "x", "z", "z", "w"], "arm.inertia_cylinder.axis"),
     (("platform", "wheel_names"), ["a", "a", "b", "c"], "platform.wheel_names: expected 4 distinct names"),
     (("gravity",), [0.0, 0.0, float("nan")], "gravity.2: expected a finite number"),
+    (("arm", "home_posture"), [0.0, -1.5708, 3.3, -1.5708, -1.5708, 0.0],
+     "arm.home_posture: beyond arm.position_limit"),
 ])
 def test_bad_values_are_refused_with_their_key(raw, path, value, expected) -> None:
     data = copy.deepcopy(raw)

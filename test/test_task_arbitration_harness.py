@@ -12,6 +12,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Quaternion
+from harness import HOME
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -19,7 +20,6 @@ from trajectory_msgs.msg import JointTrajectory
 from mobmanip_ros.nodes.task_arbitration import TaskArbitration
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph
-from mobmanip_ros.sim.closed_loop import HOME
 
 STATUS, REFERENCE = "/whole_body/status", "/whole_body/reference"
 LOCALIZATION = "/localization"

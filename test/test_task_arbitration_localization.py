@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from harness import HOME
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
 from mobmanip_ros.nodes.task_arbitration import TaskArbitration
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph
-from mobmanip_ros.sim.closed_loop import HOME
 
 SPEED, TRACTION = 0.2, 0.2     # m/s the wheels claim; fraction the platform really makes (slip 0.8)
 

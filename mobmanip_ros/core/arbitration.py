@@ -161,7 +161,7 @@ class PlannerParameters:
     base_max_speed: float = 0.4            # m/s
     base_max_yaw_rate: float = 0.4         # rad/s
     posture_gain: float = 0.3              # 1/s
-    posture: tuple[float, ...] = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)   # rad
+    posture: tuple[float, ...] = ()        # rad; empty: the robot's arm.home_posture (robot.yaml)
     wheel_max_acceleration: float = 8.0    # rad/s^2
     joint_max_acceleration: float = 2.0    # rad/s^2
     velocity_scale: float = 0.5            # fraction of the actuators' velocity limits the reference may use
@@ -221,7 +221,7 @@ class WholeBodyPlanner:
         self._shoulder_in_base = mount.act(np.array([0.0, 0.0, cfg.arm.dh_d[0]]))
         self._reach = float(abs(cfg.arm.dh_a[1]) + abs(cfg.arm.dh_a[2]) + cfg.arm.dh_d[4] + cfg.arm.dh_d[5])
         # Constant per planner: the posture task's target and Jacobian [0, I], J_c of Eq. 1.
-        self._posture = np.asarray(params.posture, dtype=float)
+        self._posture = finite_vector("posture", params.posture or cfg.arm.home_posture, N_ARM)
         self._posture_jacobian = np.hstack([np.zeros((N_ARM, N_WHEELS)), np.eye(N_ARM)])
         self._forward = kinematics.mecanum.forward_matrix
         self.goal: Goal | None = None

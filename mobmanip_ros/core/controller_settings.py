@@ -26,9 +26,6 @@ from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.sliding_mode import SlidingModeGains, SurfaceIntegral
 
-HOME_POSTURE = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
-"""rad: the arm posture whose inertia diagonal scales plain SMC."""
-
 
 @dataclass(frozen=True)
 class PidGains:
@@ -56,7 +53,7 @@ class ControllerSettings:
     mode: str = "hybrid"
     sliding: SlidingModeGains = field(default_factory=SlidingModeGains)
     pid: PidGains = field(default_factory=PidGains)
-    smc_inertia_posture: tuple[float, ...] = HOME_POSTURE
+    smc_inertia_posture: tuple[float, ...] = ()    # rad, where plain SMC's inertia is taken; (): robot's home
     feedback_inertia: str = "eq11"      # the hybrid law's: Eq. 11's block-diagonal, or the coupled (an extension)
 
     def __post_init__(self) -> None:
@@ -81,7 +78,8 @@ class ControllerSettings:
         out: dict[str, Any] = {LAW: self.mode}
         out.update({key: float(getattr(self.sliding, name)) for key, name in SLIDING_KEYS.items()})
         out.update({key: [float(x) for x in getattr(self.pid, name)] for key, name in PID_KEYS.items()})
-        out[SMC_POSTURE] = list(self.smc_inertia_posture)
+        if self.smc_inertia_posture:        # left out: the robot's home posture (an empty list has no ROS type)
+            out[SMC_POSTURE] = list(self.smc_inertia_posture)
         out[FEEDBACK_INERTIA] = self.feedback_inertia
         return out
 
@@ -95,7 +93,8 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics, r
         return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
     integral = SurfaceIntegral(robot.effort_limits)
     if settings.mode == "smc":
-        return SlidingModeController(np.diag(combined.mass_matrix(np.array(settings.smc_inertia_posture))),
+        posture = np.array(settings.smc_inertia_posture or robot.arm.home_posture, dtype=float)
+        return SlidingModeController(np.diag(combined.mass_matrix(posture)),
                                      settings.sliding, integral)
     coupled = CoupledInertia(robot) if settings.feedback_inertia == "coupled" else None
     return HybridController(combined, settings.sliding, identified_arm, coupled, integral)

@@ -103,6 +103,7 @@ class ArmConfig:
     position_limit: np.ndarray
     velocity_limit: np.ndarray
     effort_limit: np.ndarray
+    home_posture: np.ndarray            # rad, within position_limit
     mount: Placement
     tcp: Placement
 
@@ -183,9 +184,12 @@ def robot_config_from_dict(data: Mapping[str, Any]) -> RobotConfig:
         position_limit=arm.vector("position_limit", n, positive=True),
         velocity_limit=arm.vector("velocity_limit", n, positive=True),
         effort_limit=arm.vector("effort_limit", n, positive=True),
+        home_posture=arm.vector("home_posture", n),
         mount=_placement(arm.section("mount")),
         tcp=_placement(arm.section("tcp")),
     )
+    if np.any(np.abs(arm_cfg.home_posture) > arm_cfg.position_limit):
+        raise ConfigError(f"arm.home_posture: beyond arm.position_limit: {arm_cfg.home_posture.tolist()}")
     plat = root.section("platform")
     platform_cfg = PlatformConfig(
         mass=plat.number("mass", positive=True),

@@ -26,7 +26,7 @@ from mobmanip_ros.experiments.scenarios import CONTROL_RATE, LATENCY, PHYSICS_ST
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import params_from_file
-from mobmanip_ros.sim.closed_loop import HOME, OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
 from mobmanip_ros.sim.plant import PlantParameters
 from mobmanip_ros.tools.identification_report import fake_truth, report, true_model_nmse
 
@@ -86,7 +86,8 @@ def identify_offline(robot: RobotConfig, out: Path, periods: int = PERIODS, seed
     out.mkdir(parents=True, exist_ok=True)
     nominal = ArmDynamics(RobotModel.from_config(robot).arm)
     base = base_parameters(nominal)
-    traj, cond = design_excitation(nominal, base, HOME, robot.arm.velocity_limit, seed, candidates, progress)
+    traj, cond = design_excitation(nominal, base, robot.arm.home_posture, robot.arm.velocity_limit, seed, candidates,
+                                   progress)
     plant = fake_hardware_plant()
     save_excitation(str(out / "excitation.yaml"), traj, cond, fake_hardware=fake_parameters(plant))
     if progress:

@@ -68,7 +68,7 @@ def planner_for(robot: RobotConfig, formulation: str) -> WholeBodyPlanner:
     params = PlannerParameters(priority_formulation=formulation)
     limits = np.concatenate([np.full(N_WHEELS, pl.wheel_velocity_limit), robot.arm.velocity_limit])
     planner = WholeBodyPlanner(kinematics, params, limits, robot.arm.position_limit)
-    planner.reset(np.zeros(N_WHEELS), np.array(params.posture), np.zeros(3))
+    planner.reset(np.zeros(N_WHEELS), robot.arm.home_posture, np.zeros(3))
     return planner
 
 

@@ -49,8 +49,9 @@ from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 
 SPECS = CAN_SPECS + [
     ParameterSpec("physics_step", 0.004, "largest plant integration sub-step (s)", 1e-4, 0.01),
-    ParameterSpec("initial_arm_positions", [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
-                  "arm joint positions at start (rad)", -6.283185307179586, 6.283185307179586, length=6),
+    ParameterSpec("initial_arm_positions", [], "arm joint positions at start (rad); empty: robot.yaml's "
+                  "arm.home_posture", -6.283185307179586, 6.283185307179586, length=6, array_of=float,
+                  empty_allowed=True),
     ParameterSpec("initial_base_pose", [0.0, 0.0, 0.0], "platform pose at start (x m, y m, yaw rad)", -1e4, 1e4,
                   length=3),
     ParameterSpec("slip_ratio", [0.8, 0.8, 0.8, 0.8], "slip ratio per wheel inside the slip windows (Eq. 14)",
@@ -121,7 +122,8 @@ class FakeHardware(ManagedNode):
                                    calibration_com=np.array(p["calibration_com"]),
                                    arm_viscous_friction=np.array(p["arm_viscous_friction"]),
                                    arm_coulomb_friction=np.array(p["arm_coulomb_friction"])),
-            np.array(p["initial_base_pose"]), np.array(p["initial_arm_positions"]), max_step=p["physics_step"])
+            np.array(p["initial_base_pose"]), np.array(p["initial_arm_positions"] or robot.arm.home_posture),
+            max_step=p["physics_step"])
         self._rng = np.random.default_rng(p["seed"])
         self.slip = SlipSchedule(np.array(p["slip_ratio"]), p["slip_windows"], p["slip_noise_std"], self._rng)
         self._slip_now = np.zeros(4)

@@ -131,8 +131,9 @@ SPECS = CAN_SPECS + [
     ParameterSpec("smc.error_rate_filter", G.error_rate_filter, "time constant of the low-pass on the error rate "
                   "the sliding-mode law uses (s; an extension, core/sliding_mode.py; 0: off)", 0.0, 0.1,
                   tunable=True),
-    ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture),
-                  "arm posture whose inertia diagonal scales plain SMC (rad)", -TWO_PI, TWO_PI, length=6),
+    ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture), "arm posture whose inertia diagonal scales plain "
+                  "SMC (rad); empty: robot.yaml's arm.home_posture", -TWO_PI, TWO_PI, length=6, array_of=float,
+                  empty_allowed=True),
     ParameterSpec("pid.kp", list(DEFAULT.pid.kp), "PID K_p (N m/rad)", 0.0, 1e5, length=10, tunable=True),
     ParameterSpec("pid.ki", list(DEFAULT.pid.ki), "PID K_i (N m/(rad s))", 0.0, 1e5, length=10, tunable=True),
     ParameterSpec("pid.kd", list(DEFAULT.pid.kd), "PID K_d (N m s/rad)", 0.0, 1e5, length=10, tunable=True),

@@ -107,7 +107,8 @@ SPECS = [
     ParameterSpec("base_max_yaw_rate", P.base_max_yaw_rate, "platform yaw-rate limit (rad/s)", 0.0, 10.0),
     ParameterSpec("posture_gain", P.posture_gain, "arm posture task gain (1/s)", 0.0, 100.0),
     ParameterSpec("posture", list(P.posture), "arm posture the redundancy is drawn to (rad), each joint within "
-                  "its position limit of robot.yaml", -2 * math.pi, 2 * math.pi, length=6),
+                  "its position limit of robot.yaml; empty: robot.yaml's arm.home_posture", -2 * math.pi, 2 * math.pi,
+                  length=6, array_of=float, empty_allowed=True),
     ParameterSpec("wheel_max_acceleration", P.wheel_max_acceleration, "wheel reference acceleration limit (rad/s^2)",
                   0.0, 1000.0),
     ParameterSpec("joint_max_acceleration", P.joint_max_acceleration, "joint reference acceleration limit (rad/s^2)",
@@ -167,7 +168,8 @@ class TaskArbitration(Node):
         super().__init__(self.NODE_NAME, **kwargs)
         p = self.params = declare(self, SPECS)
         robot = load_robot_config(config_path(p["robot_config"], "robot.yaml"))
-        check_posture(p["posture"], robot.arm.position_limit)
+        posture = list(p["posture"]) or robot.arm.home_posture.tolist()
+        check_posture(posture, robot.arm.position_limit)
         self.names = robot.actuator_names
         pl = robot.platform
         self.kinematics = WholeBodyKinematics(RobotModel.from_config(robot),
@@ -176,7 +178,7 @@ class TaskArbitration(Node):
                                         p["max_tcp_time"], p["psi_rate"])
         params = PlannerParameters(
             p["tcp_gain"], p["tcp_max_speed"], p["orientation_gain"], p["orientation_max_speed"], p["base_gain"],
-            p["base_max_speed"], p["base_max_yaw_rate"], p["posture_gain"], tuple(p["posture"]),
+            p["base_max_speed"], p["base_max_yaw_rate"], p["posture_gain"], tuple(posture),
             p["wheel_max_acceleration"], p["joint_max_acceleration"], p["velocity_scale"], p["position_tolerance"],
             p["orientation_tolerance"], p["base_standoff"], switching=switching,
             priority_formulation=p["priority_formulation"])

@@ -47,6 +47,7 @@ class ParameterSpec:
     low: float | None = None
     high: float | None = None
     length: int | None = None        # required length of an array parameter
+    empty_allowed: bool = False      # an empty array too (its description says what it then means)
     array_of: type | None = None     # element type of an array parameter (for an empty default)
     tunable: bool = False            # may change at run time (``on_tunable_change``); else read-only
 
@@ -79,6 +80,7 @@ class ParameterSpec:
         kind = _TYPE_NAMES[self.element_type]
         if self.is_list:
             text = f"a list of {self.length if self.length is not None else 'any number of'} {kind}s"
+            text += " (or an empty one)" if self.empty_allowed else ""
         else:
             text = f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}"
         if self.low is not None:
@@ -88,7 +90,8 @@ class ParameterSpec:
     def accepts(self, value: Any) -> bool:
         """Whether a value of the declared type is finite, in range and of the required length."""
         items = list(value) if self.is_list else [value]
-        if self.is_list and self.length is not None and len(items) != self.length:
+        if self.is_list and self.length is not None and len(items) != self.length \
+                and not (self.empty_allowed and not items):
             return False
         if any(isinstance(v, float) and not math.isfinite(v) for v in items):
             return False

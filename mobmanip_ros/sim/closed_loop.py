@@ -23,6 +23,7 @@ from mobmanip_ros.core.controllers import (
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
+from mobmanip_ros.core.errors import load_yaml_config
 from mobmanip_ros.core.kinematics import N_WHEELS, WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.odometry import integrate_wheel_increments, wrap_angle
@@ -31,10 +32,8 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.core.trajectories import WholeBodyTrajectory
+from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
-
-HOME = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
-"""The arm posture the fake hardware starts in (config/fake_hardware.yaml)."""
 
 COMPUTE_PARTS = ("trajectory", "inputs", "planner", "law", "logging", "plant")
 """Where a control period's time goes (``LoopLog.compute_time``): sampling the trajectory and tracking it
@@ -105,12 +104,13 @@ class OfflineLoop:
         limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot.arm.velocity_limit])
         self.planner = WholeBodyPlanner(self.kinematics, planner_params or PlannerParameters(), limits,
                                         robot.arm.position_limit)
-        self.plant = MobileManipulatorPlant(robot, plant_params, np.zeros(3), HOME, max_step=physics_step)
+        home = robot.arm.home_posture
+        self.plant = MobileManipulatorPlant(robot, plant_params, np.zeros(3), home, max_step=physics_step)
         self.controller = controller
         self.effort_limits = robot.effort_limits
         self.dt, self.delay, self.physics_step = 1.0 / rate, delay, physics_step
         self.slip = slip or (lambda t: np.zeros(4))
-        self.planner.reset(np.zeros(4), HOME, np.zeros(3))
+        self.planner.reset(np.zeros(4), home, np.zeros(3))
         self.localisation, self.wheel_velocity_noise = localisation, wheel_velocity_noise
         self._rng = np.random.default_rng(seed)
         self._odometry = np.zeros(3)
@@ -252,7 +252,10 @@ class OfflineLoop:
 
 
 def fake_hardware_plant() -> PlantParameters:
-    """The fake hardware's true robot (config/fake_hardware.yaml): a payload and joint friction."""
-    return PlantParameters(payload_mass=1.5, payload_com=np.array([0.0, 0.0, 0.05]),
-                           arm_viscous_friction=np.array([0.8, 0.8, 0.6, 0.2, 0.2, 0.2]),
-                           arm_coulomb_friction=np.array([1.5, 1.5, 1.0, 0.4, 0.4, 0.4]))
+    """The fake hardware's true robot, as config/fake_hardware.yaml gives it to the node: a payload and joint
+    friction the nominal model lacks."""
+    p = load_yaml_config(config_file("fake_hardware.yaml"), "fake hardware config",
+                         lambda data: data["/**/fake_hardware"]["ros__parameters"])
+    return PlantParameters(payload_mass=float(p["payload_mass"]), payload_com=np.array(p["payload_com"], dtype=float),
+                           arm_viscous_friction=np.array(p["arm_viscous_friction"], dtype=float),
+                           arm_coulomb_friction=np.array(p["arm_coulomb_friction"], dtype=float))

@@ -24,7 +24,6 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.recording.bag_writer import BagWriter
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.sim.closed_loop import HOME
 
 STACK_MESSAGES_PER_SECOND = 6 * 250
 """Six topics at the 250 Hz control rate (docs/architecture.md)."""
@@ -50,9 +49,9 @@ def recorder(count: int) -> None:
           f"a core at the stack's {STACK_MESSAGES_PER_SECOND} messages/s (the node adds rclpy's delivery)")
 
 
-def identification_time(arm: ArmDynamics) -> None:
+def identification_time(arm: ArmDynamics, home: np.ndarray) -> None:
     rng = np.random.default_rng(0)
-    traj = scaled_to_limits(FourierExcitation.from_free(rng.normal(size=48), 6, 5, 0.2 * np.pi, HOME), RANGE,
+    traj = scaled_to_limits(FourierExcitation.from_free(rng.normal(size=48), 6, 5, 0.2 * np.pi, home), RANGE,
                             np.full(6, 1.5), ACCELERATION)
     t = np.linspace(0, traj.period, 500)
     q, qd, qdd = traj.sample(t)
@@ -66,7 +65,7 @@ def identification_time(arm: ArmDynamics) -> None:
           f"median {np.median(times):.2f} s")
 
 
-def conditioning(arm: ArmDynamics, velocity_limit: np.ndarray) -> None:
+def conditioning(arm: ArmDynamics, velocity_limit: np.ndarray, home: np.ndarray) -> None:
     base = base_parameters(arm)
     grid = np.linspace(0, 10, 60)
 
@@ -74,9 +73,9 @@ def conditioning(arm: ArmDynamics, velocity_limit: np.ndarray) -> None:
         return float(np.linalg.cond(base.reduce(stacked_regressor(arm, *traj.sample(grid)))))
 
     rng = np.random.default_rng(1)
-    random = [cond(scaled_to_limits(FourierExcitation.from_free(rng.normal(size=48), 6, 5, 0.2 * np.pi, HOME),
+    random = [cond(scaled_to_limits(FourierExcitation.from_free(rng.normal(size=48), 6, 5, 0.2 * np.pi, home),
                                     RANGE, velocity_limit, ACCELERATION)) for _ in range(20)]
-    _, optimised = optimise_excitation(cond, 6, HOME, RANGE, velocity_limit, ACCELERATION, candidates=40)
+    _, optimised = optimise_excitation(cond, 6, home, RANGE, velocity_limit, ACCELERATION, candidates=40)
     print(f"3. cond(W): optimised {optimised:.0f}; random Fourier trajectories at the same limits median "
           f"{np.median(random):.0f} (best {np.min(random):.0f}, worst {np.max(random):.0f})")
 
@@ -88,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     robot = load_robot_config(config_file("robot.yaml"))
     arm = ArmDynamics(RobotModel.from_config(robot).arm)
     recorder(args.messages)
-    identification_time(arm)
-    conditioning(arm, 0.5 * robot.arm.velocity_limit)
+    identification_time(arm, robot.arm.home_posture)
+    conditioning(arm, 0.5 * robot.arm.velocity_limit, robot.arm.home_posture)
     return 0
 
 

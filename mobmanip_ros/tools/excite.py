@@ -31,7 +31,6 @@ from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
-from mobmanip_ros.sim.closed_loop import HOME
 
 TRUTH = ("payload_mass", "payload_com", "calibration_mass", "calibration_com", "arm_viscous_friction",
          "arm_coulomb_friction")
@@ -81,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         traj = load_excitation(args.excitation)
         cond = excitation_condition(arm, base, traj)
     else:
-        traj, cond = design_excitation(arm, base, HOME, robot.arm.velocity_limit, args.seed, args.candidates,
-                                       progress=lambda s: print(s, file=sys.stderr, flush=True))
+        traj, cond = design_excitation(arm, base, robot.arm.home_posture, robot.arm.velocity_limit, args.seed,
+                                       args.candidates, progress=lambda s: print(s, file=sys.stderr, flush=True))
     common, per_node = params_from_file(str(config_file("sim.yaml")))
     per_node.setdefault("hybrid_controller", {})["law"] = "pid"
     fake = per_node.setdefault("fake_hardware", {})
