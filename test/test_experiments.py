@@ -119,14 +119,15 @@ def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None
 
 def test_the_trade_off_front_is_every_candidate_no_other_beats_in_both(rng) -> None:
     """Against the definition, pair by pair: a row is on the front iff no row has both less RMS error and less
-    chattering (ties broken towards the first; diverged candidates, J inf, are on no front)."""
+    chattering (ties broken towards the first; diverged or early-stopped candidates are on no front)."""
     candidates = tune.Candidates()
     table = np.column_stack([rng.integers(0, 5, 200), rng.random(200), rng.random(200), rng.random(200),
-                             rng.random(200)])
-    table[::17, 1] = np.inf
+                             rng.random(200), np.ones(200)])
+    table[::17, 1:5] = [np.inf, np.nan, np.nan, np.nan]         # diverged
+    table[::13, 2:6] = [np.nan, np.nan, np.nan, 0.0]            # stopped early: J is a bound, no metrics
     candidates.rows = [tuple(r) for r in table]
     front = candidates.pareto_front()
-    alive = table[np.isfinite(table[:, 1])]
+    alive = table[np.isfinite(table[:, 2])]
     dominated = [any((o[2] <= r[2] and o[3] <= r[3]) and (o[2] < r[2] or o[3] < r[3]) for o in alive) for r in alive]
     expected = alive[~np.array(dominated)]
     np.testing.assert_array_equal(front, expected[np.argsort(expected[:, 2])])

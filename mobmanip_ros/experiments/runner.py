@@ -49,8 +49,10 @@ class CaseResult:
 
 
 def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
-             progress: Callable[[float], None] | None = None) -> CaseResult:
-    """One case, start to end, seeded by ``case.seed`` (noise, slip)."""
+             progress: Callable[[float], None] | None = None,
+             watch: Callable[[LoopLog], None] | None = None) -> CaseResult:
+    """One case, start to end, seeded by ``case.seed`` (noise, slip). ``watch(log)`` sees the log once per
+    simulated second and may end the run by raising (``tuning.objective`` stops a run that cannot win)."""
     scenario = case.scenario
     arm = None
     if identified and case.variant.mode == "hybrid" and case.variant.model == "identified":
@@ -73,9 +75,12 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
         last[0] = now
         if progress is not None:
             progress(done)
+        if watch is not None:
+            watch(running)
 
+    running = LoopLog()
     start, cpu_start = time.perf_counter(), time.process_time()
-    log = loop.follow(trajectory, case.duration, LoopLog(), report).arrays()
+    log = loop.follow(trajectory, case.duration, running, report).arrays()
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     return CaseResult(case, log, run_metrics(log), wall, float(np.median(chunk_times)) if chunk_times else wall, cpu)
 

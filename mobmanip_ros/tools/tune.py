@@ -41,36 +41,43 @@ HELD_OUT_SEED_OFFSET = 1000
 """Held-out trajectories are drawn from seed + this, so they never coincide with the training ones."""
 DEFAULT_DURATION = 6.0
 """s per trajectory: long enough for a 1.5 s ramp, a cruise and a turn or a whole vertical circle."""
-CANDIDATE_COLUMNS = ("generation", "J", "rms_tcp_mm", "chattering_Nm_per_s", "mean_power_W")
+CANDIDATE_COLUMNS = ("generation", "J", "rms_tcp_mm", "chattering_Nm_per_s", "mean_power_W", "complete")
+"""Per candidate; J is a lower bound where ``complete`` is 0 (stopped once it could not beat its particle's best)."""
 
 
 @dataclass
 class Candidates:
-    """Every candidate the swarm evaluated: its generation, J and the means of its runs' metrics."""
+    """Every candidate the swarm evaluated: its generation, J and the means of its runs' metrics (NaN where cut)."""
 
     rows: list[tuple[float, ...]] = field(default_factory=list)
 
     def add(self, generation: int, evaluation: Evaluation, duration: float) -> None:
-        for value, scores, runs in zip(evaluation.values, evaluation.scores, evaluation.metrics, strict=True):
-            if scores.max() >= PENALTY:
-                self.rows.append((generation, np.inf, np.nan, np.nan, np.nan))
-                continue
-            self.rows.append((generation, float(value), *(float(np.mean([r[k] for r in runs])) for k in
-                                                           ("rms_tcp_mm", "chattering_Nm_per_s")),
-                              float(np.mean([r["energy_J"] for r in runs])) / duration))
+        for value, scores, runs, cut in zip(evaluation.values, evaluation.scores, evaluation.metrics, evaluation.cut,
+                                            strict=True):
+            if cut:
+                self.rows.append((generation, float(value), np.nan, np.nan, np.nan, 0.0))
+            elif np.max(scores) >= PENALTY:
+                self.rows.append((generation, np.inf, np.nan, np.nan, np.nan, 1.0))
+            else:
+                self.rows.append((generation, float(value), *(float(np.mean([r[k] for r in runs])) for k in
+                                                               ("rms_tcp_mm", "chattering_Nm_per_s")),
+                                  float(np.mean([r["energy_J"] for r in runs])) / duration, 1.0))
 
     @property
     def table(self) -> np.ndarray:
         return np.array(self.rows, dtype=float)
 
     def generation_means(self) -> list[float]:
-        """Mean J per generation over its candidates that did not diverge."""
+        """Mean J per generation over its candidates evaluated to the end that did not diverge."""
         t = self.table
-        return [float(np.mean(t[(t[:, 0] == g) & np.isfinite(t[:, 1]), 1])) for g in np.unique(t[:, 0])]
+        return [float(np.mean(t[(t[:, 0] == g) & np.isfinite(t[:, 2]), 1])) for g in np.unique(t[:, 0])]
+
+    def cut_share(self) -> float:
+        return float(np.mean(self.table[:, 5] == 0))
 
     def pareto_front(self) -> np.ndarray:
-        """The rows no other row beats in both RMS error and chattering, by RMS error."""
-        t = self.table[np.isfinite(self.table[:, 1])]
+        """The rows evaluated to the end that no other beats in both RMS error and chattering, by RMS error."""
+        t = self.table[np.isfinite(self.table[:, 2])]
         t = t[np.lexsort((t[:, 3], t[:, 2]))]
         front, best_chattering = [], np.inf
         for row in t:
@@ -88,7 +95,7 @@ def plot(result: PsoResult, candidates: Candidates, held_start: np.ndarray, held
 
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(15, 4))
     a.plot(range(len(result.history)), result.history, "o-", label="best")
-    a.plot(range(len(result.history)), candidates.generation_means(), "s--", ms=3, label="mean (not diverged)")
+    a.plot(range(len(result.history)), candidates.generation_means(), "s--", ms=3, label="mean (run to the end)")
     if result.start_value is not None:
         a.axhline(result.start_value, color="tab:red", ls="--", label="defaults")
     a.set_yscale("log")
@@ -151,15 +158,15 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     with Workers(options.particles * max(args.train, args.held_out), args.jobs) as workers, \
             tqdm(total=options.particles * (options.iterations + 1), unit="candidate", desc=f"tune {args.mode}") as bar:
-        def objective(points: np.ndarray) -> np.ndarray:
-            evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers)
+        def objective(points: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+            evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers, bounds=bounds)
             candidates.add(len(candidates.rows) // options.particles, evaluation, args.duration)
             bar.update(len(points))
             return evaluation.values
 
         result = minimise(objective, np.array(space.lower), np.array(space.upper), options,
                           start=start_point(args.mode),
-                          progress=lambda g, best: bar.set_postfix(generation=g, best=f"{best:.3f}"))
+                          progress=lambda g, best: bar.set_postfix(generation=g, best=f"{best:.3f}"), bounded=True)
         check = evaluate(args.mode, np.vstack([start_point(args.mode), result.best_position]), held, robot, weights,
                          args.seed, workers)
     held_values = check.values
@@ -190,7 +197,9 @@ def report_text(args: argparse.Namespace, options: PsoOptions, weights: Weights,
              f"Objective: RMS TCP error (mm) + {weights.energy} x mean mechanical power (W) + {weights.chattering} x "
              f"chattering index (N m/s), mean over {args.train} training trajectories of {args.duration:g} s. "
              f"{options.particles} particles x {options.iterations} generations ({result.evaluations} candidates, "
-             f"{result.evaluations * args.train} runs) in {wall:.0f} s.", "",
+             f"{result.evaluations * args.train} runs) in {wall:.0f} s; {100 * candidates.cut_share():.0f} % of the "
+             "candidates were stopped once they could no longer beat their particle's best (a lower bound of J "
+             "already above it: the swarm's path is the same as with every run to its end).", "",
              "| gain | default | tuned |", "|---|---|---|"]
     lines += [f"| {n} | {a:.4g} | {b:.4g} |" for n, a, b in zip(names, start_point(args.mode), result.best_position,
                                                                strict=True)]

@@ -28,7 +28,8 @@ from numpy.typing import NDArray
 from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
-from mobmanip_ros.experiments.runner import Workers, run_cases
+from mobmanip_ros.experiments.metrics import N_WHEELS
+from mobmanip_ros.experiments.runner import Workers, simulate
 from mobmanip_ros.experiments.scenarios import (
     CONTROL_RATE,
     Case,
@@ -37,6 +38,7 @@ from mobmanip_ros.experiments.scenarios import (
     Variant,
     VerticalCircleRun,
 )
+from mobmanip_ros.sim.closed_loop import LoopLog
 
 DIVERGED = 1.0          # m of TCP error
 PENALTY = 1e6
@@ -104,24 +106,92 @@ def score(metrics: dict[str, float], duration: float, weights: Weights) -> float
     return rms + weights.energy * energy / duration + weights.chattering * chattering
 
 
+class CannotWin(Exception):  # noqa: N818 - a signal, not an error: the run's J is known to lose
+    """Raised inside a run whose candidate's J is already known to exceed what it must beat."""
+
+
+class PartialScore:
+    """A lower bound on one run's J from the part simulated so far. Every term of J only grows as the run goes
+    on: the sum of squared TCP errors, of |tau q_dot| dt and of the arm torque's variation, each divided by its
+    whole-run count or duration (``experiments/metrics.py``'s definitions). A TCP error already beyond
+    ``DIVERGED`` means ``PENALTY``."""
+
+    def __init__(self, duration: float, weights: Weights) -> None:
+        self.samples = round(duration * CONTROL_RATE)
+        self.duration, self.weights = duration, weights
+        self.squared_error = self.work = self.variation = 0.0
+        self.diverged = False
+        self.rows = 0               # log rows counted so far (errors and variation; work up to the one before)
+
+    def update(self, log: LoopLog) -> float:
+        """Count the rows ``log`` gained since the last call; the bound."""
+        n = len(log.time)
+        if n > self.rows:
+            error = np.array(log.tcp_true[self.rows:n]) - np.array(log.tcp_desired[self.rows:n])
+            self.squared_error += float(np.sum(error ** 2))
+            self.diverged |= bool(np.abs(error).max() > DIVERGED)
+            first = max(self.rows - 1, 0)
+            torque = np.array(log.torque[first:n])
+            self.variation += float(np.sum(np.abs(np.diff(torque[:, N_WHEELS:], axis=0))))
+            dt = np.diff(np.array(log.time[first:n]))
+            self.work += float(np.sum(np.abs(torque[:-1] * np.array(log.velocity[first:n - 1])) * dt[:, None]))
+            self.rows = n
+        return self.bound()
+
+    def bound(self) -> float:
+        if self.diverged:
+            return PENALTY
+        return (1e3 * np.sqrt(self.squared_error / self.samples) + self.weights.energy * self.work / self.duration
+                + self.weights.chattering * self.variation / ((self.samples - 1) / CONTROL_RATE))
+
+
 @dataclass
 class Evaluation:
-    values: NDArray[np.float64]                 # J per point, the mean over the trajectories
-    scores: NDArray[np.float64]                 # J per point and trajectory
-    metrics: list[list[dict[str, float]]]       # per point and trajectory ({} for a failed run)
+    values: NDArray[np.float64]                 # J per point, the mean over the trajectories (a bound if cut)
+    scores: NDArray[np.float64]                 # J per point and trajectory (NaN where not run to the end)
+    metrics: list[list[dict[str, float]]]       # per point and trajectory ({} for a failed or cut run)
+    cut: NDArray[np.bool_]                      # per point: stopped once its J could no longer beat its bound
+
+
+def evaluate_point(mode: str, x: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
+                   seed: int, base: ControllerSettings | None, bound: float
+                   ) -> tuple[float, list[float], list[dict[str, float]], bool]:
+    """(J, J per trajectory, metrics per trajectory, cut) of one point, its trajectories run in turn. Once the
+    J done so far plus the running trajectory's ``PartialScore`` exceeds ``bound``, the rest is not run and J
+    is that lower bound (cut): the caller only needs J exactly where it is below ``bound``."""
+    settings, variant, m = settings_at(mode, x, base), Variant(mode, mode), len(trajectories)
+    scores: list[float] = []
+    metrics: list[dict[str, float]] = []
+    for trajectory in trajectories:
+        done, partial = sum(scores), PartialScore(trajectory.duration, weights)
+
+        def watch(log: LoopLog, done: float = done, partial: PartialScore = partial) -> None:
+            if (done + partial.update(log)) / m > bound * (1 + 1e-9) + 1e-12:    # not a rounding's doubt
+                raise CannotWin
+
+        try:
+            run = simulate(Case(trajectory, variant, trajectory.duration, seed, settings), robot, watch=watch).metrics
+        except CannotWin:
+            missing = m - len(scores)
+            return (done + partial.bound()) / m, scores + [np.nan] * missing, metrics + [{}] * missing, True
+        except (ValueError, ArithmeticError, RuntimeError):     # a gain set that drives the plant non-finite
+            run = {}
+        scores.append(score(run, trajectory.duration, weights) if run else PENALTY)
+        metrics.append(run)
+    return sum(scores) / m, scores, metrics, False
 
 
 def evaluate(mode: str, points: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
-             seed: int, workers: Workers | None = None, base: ControllerSettings | None = None) -> Evaluation:
-    """J of every point over ``trajectories``, the runs spread over ``workers`` (default: a pool for this
-    call)."""
+             seed: int, workers: Workers | None = None, base: ControllerSettings | None = None,
+             bounds: NDArray | None = None) -> Evaluation:
+    """J of every point over ``trajectories``, one point per task on ``workers`` (default: a pool for this
+    call); a point whose J exceeds its ``bounds`` entry (default: none) may be cut (``evaluate_point``)."""
     points = np.atleast_2d(points)
-    variant = Variant(mode, mode)
-    cases = [Case(t, variant, t.duration, seed, settings_at(mode, x, base)) for x in points for t in trajectories]
-    results = run_cases(cases, robot, show_progress=False, failures_as_none=True, workers=workers, keep_logs=False)
-    m = len(trajectories)
-    metrics = [[r.metrics if r is not None else {} for r in results[i * m:(i + 1) * m]] for i in range(len(points))]
-    scores = np.array([[score(run, t.duration, weights) if run else PENALTY for run, t in zip(row, trajectories,
-                                                                                                strict=True)]
-                       for row in metrics])
-    return Evaluation(scores.mean(axis=1), scores, metrics)
+    if workers is None:
+        with Workers(len(points)) as own:
+            return evaluate(mode, points, trajectories, robot, weights, seed, own, base, bounds)
+    bounds = np.full(len(points), np.inf) if bounds is None else np.asarray(bounds, dtype=float)
+    futures = [workers.pool.submit(evaluate_point, mode, x, trajectories, robot, weights, seed, base, float(b))
+               for x, b in zip(points, bounds, strict=True)]
+    values, scores, metrics, cut = zip(*(f.result() for f in futures), strict=True)
+    return Evaluation(np.array(values), np.array(scores), list(metrics), np.array(cut))

@@ -40,11 +40,14 @@ class PsoResult:
     evaluations: int = 0
 
 
-def minimise(objective: Callable[[NDArray[np.float64]], NDArray[np.float64]], lower: NDArray, upper: NDArray,
+def minimise(objective: Callable[..., NDArray[np.float64]], lower: NDArray, upper: NDArray,
              options: PsoOptions = PsoOptions(), start: NDArray | None = None,
-             progress: Callable[[int, float], None] | None = None) -> PsoResult:
+             progress: Callable[[int, float], None] | None = None, bounded: bool = False) -> PsoResult:
     """Minimise ``objective`` (batch of points (k, d) -> values (k,)) over the box [lower, upper];
-    ``progress(generation, best)`` after each generation."""
+    ``progress(generation, best)`` after each generation. ``bounded``: the objective is called as
+    ``objective(points, bounds)`` with each particle's best value so far (inf at first), and where a point's
+    value exceeds its bound any value above the bound will do: the swarm only compares it with that bound,
+    so an objective that stops such a point early (at a lower bound of its value) changes nothing."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     if lower.shape != upper.shape or np.any(upper <= lower):
         raise ValueError(f"need lower < upper per coordinate, got {lower} and {upper}")
@@ -54,7 +57,8 @@ def minimise(objective: Callable[[NDArray[np.float64]], NDArray[np.float64]], lo
     if start is not None:
         x[0] = np.clip(np.asarray(start, float), lower, upper)
     v = (rng.random(x.shape) - 0.5) * options.max_velocity * span
-    values = _checked(objective(x), options.particles)
+    values = _checked(objective(x, np.full(options.particles, np.inf)) if bounded else objective(x),
+                      options.particles)
     best_x, best_f = x.copy(), values.copy()
     g = int(np.argmin(best_f))
     result = PsoResult(best_x[g].copy(), float(best_f[g]), float(values[0]) if start is not None else None,
@@ -69,7 +73,7 @@ def minimise(objective: Callable[[NDArray[np.float64]], NDArray[np.float64]], lo
         x = x + v
         hit = (x < lower) | (x > upper)
         x, v = np.clip(x, lower, upper), np.where(hit, 0.0, v)
-        values = _checked(objective(x), options.particles)
+        values = _checked(objective(x, best_f.copy()) if bounded else objective(x), options.particles)
         result.evaluations += options.particles
         better = values < best_f
         best_x[better], best_f[better] = x[better], values[better]
