@@ -93,20 +93,12 @@ def _init_worker(progress) -> None:
     _PROGRESS = progress
 
 
-def _run_indexed(args: tuple[int, Case, RobotConfig, str | None, bool, bool]) -> CaseResult | None:
-    index, case, robot, identified, tolerate, keep_log = args
+def _run_indexed(args: tuple[int, Case, RobotConfig, str | None]) -> CaseResult:
+    index, case, robot, identified = args
 
     def progress(done: float) -> None:
         _PROGRESS[index] = done
-    try:
-        result = simulate(case, robot, identified, progress)
-    except (ValueError, ArithmeticError, RuntimeError):
-        if tolerate:       # a candidate gain set that drives the plant to a non-finite state
-            return None
-        raise
-    if not keep_log:       # the metrics are computed: sending the log back would cost more than the run's end
-        result.log = {}
-    return result
+    return simulate(case, robot, identified, progress)
 
 
 class Workers:
@@ -131,14 +123,12 @@ class Workers:
 
 
 def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None = None, jobs: int | None = None,
-              show_progress: bool = True, failures_as_none: bool = False, workers: Workers | None = None,
-              keep_logs: bool = True) -> list[CaseResult | None]:
+              show_progress: bool = True, workers: Workers | None = None) -> list[CaseResult]:
     """Every case, ``jobs`` at a time (default: one per core) on ``workers`` (default: a pool for this call), in
-    the order given; with ``failures_as_none`` a run that fails numerically gives None instead of raising;
-    without ``keep_logs`` the results carry their metrics but an empty log."""
+    the order given."""
     if workers is None:
         with Workers(len(cases), jobs) as own:
-            return run_cases(cases, robot, identified, jobs, show_progress, failures_as_none, own, keep_logs)
+            return run_cases(cases, robot, identified, jobs, show_progress, own)
     from tqdm import tqdm
 
     if len(cases) > len(workers.progress):
@@ -147,7 +137,7 @@ def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None 
     for i in range(len(cases)):
         progress[i] = 0.0
     total = sum(c.duration for c in cases)
-    futures = [workers.pool.submit(_run_indexed, (i, c, robot, identified, failures_as_none, keep_logs))
+    futures = [workers.pool.submit(_run_indexed, (i, c, robot, identified))
                for i, c in enumerate(cases)]
     if show_progress:
         with tqdm(total=round(total), unit="sim s", desc="experiments") as bar:
