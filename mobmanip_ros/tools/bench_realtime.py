@@ -220,7 +220,8 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offs
         tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
         goal = tcp.translation + goal_offset
         publisher = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
-        time.sleep(0.3)
+        g.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0, "the planner subscribed to the goal")
+        time.sleep(0.3)     # discovery matched both ways: the planner's reader has the writer too
         moved_at = time.time()
         publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
                                                    pin.SE3(tcp.rotation, goal)))
