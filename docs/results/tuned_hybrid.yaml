@@ -1,24 +1,20 @@
-# tune hybrid: PSO 8 particles x 6 generations, seed 0; training J 0.3046 -> 0.2949; held-out J 0.374 -> 0.3495
+# tune hybrid: PSO 30 particles x 30 generations, seed 0; training J 6.897 -> 0.4419; held-out J 6.87 -> 0.4709
 /**/hybrid_controller:
   ros__parameters:
     law: hybrid
     smc:
-      alpha: 52.31229607106346
-      beta: 37.575774538800935
-      gamma: 1.1649566239207965
-      rho: 0.9277820623321504
-      k0: 15.386479559057928
-      kp: 64.99390992202723
+      alpha: 60.0
+      beta: 2.7915448027579055
+      gamma: 1.1450771631034753
+      rho: 0.798878888141908
+      k0: 19.122988504639864
+      kp: 25.097514832791276
       kd: 0.1
-      boundary_layer: 0.5
-      epsilon: 0.001
-      inertia_posture:
-      - 0.0
-      - -1.5708
-      - 1.5708
-      - -1.5708
-      - -1.5708
-      - 0.0
+      boundary_layer: 10.0
+      epsilon: 0.04887268038749834
+      integral_gain: 997.8554591698723
+      integral_limit: 0.2
+      error_rate_filter: 0.007512961251200049
     pid:
       kp:
       - 20.0
@@ -64,3 +60,4 @@
       - 8.0
       - 8.0
       - 8.0
+    feedback_inertia: eq11

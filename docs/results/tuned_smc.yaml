@@ -1,24 +1,20 @@
-# tune smc: PSO 8 particles x 6 generations, seed 0; training J 5.236 -> 4.103; held-out J 4.966 -> 4.71
+# tune smc: PSO 30 particles x 30 generations, seed 0; training J 8.813 -> 2.185; held-out J 9.243 -> 2.245
 /**/hybrid_controller:
   ros__parameters:
     law: smc
     smc:
-      alpha: 47.194286336276306
-      beta: 25.20137652014156
-      gamma: 1.392649611511286
-      rho: 0.7813112232834969
-      k0: 38.287886897142826
-      kp: 18.907001685044875
+      alpha: 21.64235501036235
+      beta: 9.914825344677263
+      gamma: 2.0054485805956066
+      rho: 0.7697565406942982
+      k0: 50.80687854205771
+      kp: 12.318500978677632
       kd: 0.1
-      boundary_layer: 0.5
-      epsilon: 0.001
-      inertia_posture:
-      - 0.0
-      - -1.5708
-      - 1.5708
-      - -1.5708
-      - -1.5708
-      - 0.0
+      boundary_layer: 9.883749901732871
+      epsilon: 0.04030520941909645
+      integral_gain: 999.3120592313405
+      integral_limit: 0.2
+      error_rate_filter: 0.0
     pid:
       kp:
       - 20.0
@@ -64,3 +60,4 @@
       - 8.0
       - 8.0
       - 8.0
+    feedback_inertia: eq11
