@@ -6,10 +6,11 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
+from harness import HOME
 
 from mobmanip_ros.core.arbitration import GoalBounds, GoalRejected, KeepOutBox, PlannerParameters, WholeBodyPlanner
 
-POSTURE = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
+POSTURE = HOME
 DT = 0.004
 
 

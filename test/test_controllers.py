@@ -261,3 +261,21 @@ def test_the_filtered_law_lags_a_rate_step_and_resume_restarts_it_keeping_the_in
     np.testing.assert_allclose(filtered.compute(moving, reference, dt).feedback,
                                plain.compute(moving, reference, dt).feedback, rtol=1e-12)
     np.testing.assert_allclose(filtered.integral.sigma, plain.integral.sigma, rtol=1e-12)
+
+
+def test_switching_the_rate_filter_off_is_refused_while_the_law_runs_and_taken_once_it_is_reset(combined,
+                                                                                               robot_config) -> None:
+    """Off, the law would act on the raw rate at once: a step of its rate gain times the noise the filter held
+    back. Lowering it keeps the filter's state, so that is taken; off is taken once the law is reset (inactive)."""
+    on = ControllerSettings(sliding=replace(SlidingModeGains(), error_rate_filter=0.02))
+    controller = build_controller(on, combined, robot_config)
+    q = np.concatenate([np.zeros(4), Q0])
+    controller.compute(ActuatorState(q, np.full(10, 0.01)), ActuatorReference(q, np.zeros(10), np.zeros(10)), 0.004)
+    off = replace(on, sliding=replace(on.sliding, error_rate_filter=0.0))
+    with pytest.raises(ValueError, match="error_rate_filter 0 while the law runs"):
+        retune(controller, off)
+    assert controller.gains.error_rate_filter == 0.02
+    retune(controller, replace(on, sliding=replace(on.sliding, error_rate_filter=0.005)))
+    controller.reset()
+    retune(controller, off)
+    assert controller.gains.error_rate_filter == 0.0

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from harness import HOME
 
 from mobmanip_ros.core.arbitration import GoalRejected, PlannerParameters, WholeBodyPlanner
 from mobmanip_ros.core.controllers import ActuatorReference, ActuatorState
@@ -35,7 +36,7 @@ from mobmanip_ros.sim.closed_loop import make_controller
 
 REFERENCE = Path(__file__).parent / "data" / "hot_path_reference.npz"
 SCENARIOS, PERIODS, LAW_CASES = 48, 10, 300
-POSTURE = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
+POSTURE = HOME
 STATUS_FLOATS = ("psi", "mu", "tcp_error", "orientation_error", "base_error", "tcp_distance", "platform_distance",
                  "primary_residual_1", "primary_residual_2")
 GOAL_KINDS = ("none", "set", "set_with_base", "track", "hold")

@@ -221,7 +221,8 @@ class WholeBodyPlanner:
         self._shoulder_in_base = mount.act(np.array([0.0, 0.0, cfg.arm.dh_d[0]]))
         self._reach = float(abs(cfg.arm.dh_a[1]) + abs(cfg.arm.dh_a[2]) + cfg.arm.dh_d[4] + cfg.arm.dh_d[5])
         # Constant per planner: the posture task's target and Jacobian [0, I], J_c of Eq. 1.
-        self._posture = finite_vector("posture", params.posture or cfg.arm.home_posture, N_ARM)
+        self._posture = finite_vector("posture", params.posture if len(params.posture) else cfg.arm.home_posture,
+                                      N_ARM)
         self._posture_jacobian = np.hstack([np.zeros((N_ARM, N_WHEELS)), np.eye(N_ARM)])
         self._forward = kinematics.mecanum.forward_matrix
         self.goal: Goal | None = None

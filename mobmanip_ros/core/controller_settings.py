@@ -59,6 +59,8 @@ class ControllerSettings:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"controller law must be one of {MODES}, got {self.mode!r}")
+        if len(self.smc_inertia_posture) not in (0, 6):
+            raise ValueError(f"smc.inertia_posture needs 6 joint angles or none, got {self.smc_inertia_posture}")
         if self.feedback_inertia not in FEEDBACK_INERTIAS:
             raise ValueError(f"feedback_inertia must be one of {FEEDBACK_INERTIAS}, got {self.feedback_inertia!r}")
 
@@ -93,7 +95,8 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics, r
         return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
     integral = SurfaceIntegral(robot.effort_limits)
     if settings.mode == "smc":
-        posture = np.array(settings.smc_inertia_posture or robot.arm.home_posture, dtype=float)
+        posture = np.array(settings.smc_inertia_posture if len(settings.smc_inertia_posture) else
+                           robot.arm.home_posture, dtype=float)
         return SlidingModeController(np.diag(combined.mass_matrix(posture)),
                                      settings.sliding, integral)
     coupled = CoupledInertia(robot) if settings.feedback_inertia == "coupled" else None
@@ -108,6 +111,10 @@ def retune(controller: Controller, settings: ControllerSettings) -> None:
         g = settings.pid
         controller.retune(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
     elif isinstance(controller, (HybridController, SlidingModeController)) and settings.mode != "pid":
+        if (settings.sliding.error_rate_filter == 0 < controller.gains.error_rate_filter
+                and controller.rate_filter.rate is not None):
+            raise ValueError("error_rate_filter 0 while the law runs would step the torque by its rate gain times "
+                             "the noise the filter holds back: lower it gradually, or switch it off while inactive")
         controller.integral.retune(controller.gains, settings.sliding)
         controller.gains = settings.sliding
     else:

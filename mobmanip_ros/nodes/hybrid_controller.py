@@ -129,7 +129,7 @@ SPECS = CAN_SPECS + [
     ParameterSpec("smc.integral_limit", G.integral_limit, "share of each actuator's effort limit the surface "
                   "integral may hold (0-1)", 0.0, 1.0, tunable=True),
     ParameterSpec("smc.error_rate_filter", G.error_rate_filter, "time constant of the low-pass on the error rate "
-                  "the sliding-mode law uses (s; an extension, core/sliding_mode.py; 0: off)", 0.0, 0.1,
+                  "the sliding-mode law uses (s; an extension, core/sliding_mode.py; 0: off)", 0.0, 0.05,
                   tunable=True),
     ParameterSpec(SMC_POSTURE, list(DEFAULT.smc_inertia_posture), "arm posture whose inertia diagonal scales plain "
                   "SMC (rad); empty: robot.yaml's arm.home_posture", -TWO_PI, TWO_PI, length=6, array_of=float,

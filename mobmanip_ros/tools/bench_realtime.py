@@ -17,8 +17,8 @@ case:
 - CPU (% of one core over the measured window) and RSS per process;
 - the hold: the largest arm joint error (measured vs reference) over the hold's last second;
 - the goal: the true TCP's distance from it after it settled (or the timeout), and the arm's chattering index
-  while it moved there (total variation of the arm efforts in /joint_states per second, N m/s, as
-  ``experiments/metrics.py`` defines it).
+  from the goal until it settled (the total variation per second of the arm efforts /joint_states reports,
+  N m/s: ``experiments/metrics.py``'s index, but of the drives' measured currents, not the commanded torque).
 
 ``--params FILE`` gives every process one more parameters file (a ``tune`` output, to re-check tuned gains on
 the stack); ``--velocity-noise`` the fake drives' velocity noise (the §5 experiments use 0.05 rad/s).

@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     options = PsoOptions(args.particles, args.iterations, seed=args.seed)
     candidates = Candidates()
     start = time.perf_counter()
-    with Workers(options.particles * max(args.train, args.held_out), args.jobs) as workers, \
+    with Workers(options.particles, args.jobs) as workers, \
             tqdm(total=options.particles * (options.iterations + 1), unit="candidate", desc=f"tune {args.mode}") as bar:
         def objective(points: np.ndarray, bounds: np.ndarray) -> np.ndarray:
             evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers, bounds=bounds)
@@ -204,8 +204,9 @@ def report_text(args: argparse.Namespace, options: PsoOptions, weights: Weights,
     lines += [f"| {n} | {a:.4g} | {b:.4g} |" for n, a, b in zip(names, start_point(args.mode), result.best_position,
                                                                strict=True)]
     lines += ["", f"Training J: defaults {result.start_value:.4g}, tuned {result.best_value:.4g}.", "",
-              "Trade-off (training means): the Pareto front of RMS TCP error against chattering index over every "
-              "candidate.", "", "| RMS TCP (mm) | chattering (N m/s) | mean power (W) | J | generation |",
+              "Trade-off (training means): the Pareto front of RMS TCP error against chattering index over the "
+              f"candidates run to the end ({100 * (1 - candidates.cut_share()):.0f} % of them).", "",
+              "| RMS TCP (mm) | chattering (N m/s) | mean power (W) | J | generation |",
               "|---|---|---|---|---|"]
     front = candidates.pareto_front()
     for row in front[np.unique(np.linspace(0, len(front) - 1, min(len(front), 12)).round().astype(int))]:

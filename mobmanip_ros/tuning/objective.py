@@ -20,6 +20,7 @@ parameters drawn from a seed, so training and held-out sets differ.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -117,7 +118,7 @@ class PartialScore:
     ``DIVERGED`` means ``PENALTY``."""
 
     def __init__(self, duration: float, weights: Weights) -> None:
-        self.samples = round(duration * CONTROL_RATE)
+        self.samples = max(math.ceil(duration * CONTROL_RATE - 1e-6), 2)   # the loop's periods (``follow``)
         self.duration, self.weights = duration, weights
         self.squared_error = self.work = self.variation = 0.0
         self.diverged = False
