@@ -178,7 +178,7 @@ class ErrorRateFilter:
         """The filtered e_dot after one more period ``dt``; with ``time_constant`` 0, ``e_dot`` itself (and the
         filter follows it, so that turning the filter on later is bumpless)."""
         if self.rate is None or time_constant <= 0:
-            self.rate = np.array(e_dot, dtype=float)
+            self.rate = np.asarray(e_dot, dtype=float)     # never changed in place: no copy needed
         else:
             self.rate = self.rate + (1.0 - np.exp(-dt / time_constant)) * (e_dot - self.rate)
         return self.rate
