@@ -15,7 +15,7 @@ from trajectory_msgs.msg import JointTrajectory
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample
-from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec
+from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, ControlMode
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions
@@ -88,10 +88,12 @@ class ReferenceFeed:
 
 class BusDriver:
     """Test stand-in for a controller on one virtual bus: enables the drives, then sends
-    ``control(t, sample)`` joint torques every period from its own thread (sample: latest feedback or None)."""
+    ``control(t, sample)`` joint torques (N*m) every period from its own thread (sample: latest feedback or None);
+    with ``velocity_mode`` the drives close their velocity loops and ``control`` gives joint velocities (rad/s)."""
 
     def __init__(self, channel: str, drives: tuple, control: Callable[[float, JointSample | None], np.ndarray],
-                 rate: float = 250.0) -> None:
+                 rate: float = 250.0, velocity_mode: bool = False) -> None:
+        self.velocity_mode = velocity_mode
         self.codec = CanSimpleCodec()
         self.drives = drives
         self.tracker = FeedbackTracker(drives, self.codec)
@@ -105,7 +107,8 @@ class BusDriver:
 
     def __enter__(self) -> BusDriver:
         for d in self.drives:
-            self.send(self.codec.encode_controller_mode(d.node_id))
+            self.send(self.codec.encode_controller_mode(
+                d.node_id, ControlMode.VELOCITY_CONTROL if self.velocity_mode else ControlMode.TORQUE_CONTROL))
             self.send(self.codec.encode_axis_state(d.node_id, AxisState.CLOSED_LOOP_CONTROL))
         self.t0 = time.monotonic()
         self._thread.start()
@@ -118,9 +121,10 @@ class BusDriver:
             while (msg := self.bus.recv(timeout=0.0)) is not None:
                 if self.tracker.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp):
                     sample = self.tracker.take_sample()
-            torques = self.control(time.monotonic() - self.t0, sample)
-            for d, torque in zip(self.drives, torques, strict=True):
-                self.send(self.codec.encode_torque(d.node_id, d.motor_torque(float(torque))))
+            commands = self.control(time.monotonic() - self.t0, sample)
+            for d, command in zip(self.drives, commands, strict=True):
+                self.send(self.codec.encode_velocity(d.node_id, d.motor_turns(float(command))) if self.velocity_mode
+                          else self.codec.encode_torque(d.node_id, d.motor_torque(float(command))))
             next_tick += self.period
             time.sleep(max(0.0, next_tick - time.monotonic()))
 

@@ -1,6 +1,7 @@
 """Closed-loop tests of the hardware path on the fake hardware: odometry, joint states, staleness, bus health."""
 from __future__ import annotations
 
+import itertools
 import time
 
 import can
@@ -12,6 +13,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from mobmanip_ros.nodes import fake_hardware
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
@@ -88,6 +90,39 @@ def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout)
         # (Whether the square closes depends on the wall-clock driver keeping time, which load can upset.)
         xy = np.array([planar_pose(m)[:2] for _, m in g.probe.messages[TRUTH]])
         assert np.all(np.ptp(xy, axis=0) > 0.3), np.ptp(xy, axis=0)
+
+
+WHEEL_RATES = np.full(4, 15.0)
+"""rad/s: straight ahead at 1.2 m/s, reached in 1.5 s."""
+
+
+def test_a_late_drive_period_is_a_late_sample_not_a_jump(monkeypatch, mecanum, robot_layout) -> None:
+    # At the robot's 250 Hz the drives hold 15 rad/s in their own velocity loops, so the plant's motion does not
+    # depend on this process's timing. On a loaded machine the fake's clock thread can be held up between sampling
+    # the plant and sending its frames: here every 100th send (two per period) waits 30 ms. Each frame carries
+    # the instant it reports, so the host sees a late sample. (Stamped at send, as before, the next sample
+    # seemed to have made 30 ms of motion in one period: implausible_jump rejections, re-baselined wheels and
+    # odometry that lost their increment.)
+    sends, send = itertools.count(), fake_hardware.send_frames
+
+    def late_send(*args, **kwargs) -> None:
+        if next(sends) % 100 == 0:
+            time.sleep(0.03)
+        send(*args, **kwargs)
+
+    monkeypatch.setattr(fake_hardware, "send_frames", late_send)
+    with RosGraph([FakeHardware, WheelOdometry], {"control_rate": 250.0}) as g:
+        record_state_topics(g)
+        g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
+        with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
+                       lambda t, _: WHEEL_RATES * min(1.0, t / 1.5), velocity_mode=True):    # no wheel slip
+            time.sleep(3.0)
+        time.sleep(0.5)
+        path = float(np.linalg.norm(planar_pose(g.probe.latest(TRUTH))[:2]))
+        health = g.nodes["wheel_odometry"].tracker.health()
+        assert next(sends) > 800 and path > 2.5     # eight late periods or more
+        assert not health.rejected and not health.rebaselined, health
+        assert aligned_error(g) < 0.005 * path
 
 
 def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> None:

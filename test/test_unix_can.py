@@ -23,7 +23,7 @@ import can
 import pytest
 
 from mobmanip_ros.core.errors import ConfigError
-from mobmanip_ros.hardware.bus import drain, listen, open_bus
+from mobmanip_ros.hardware.bus import drain, listen, open_bus, send_frames
 from mobmanip_ros.hardware.unix_can import UnixCanBus, channel_directory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,6 +171,41 @@ def test_every_frame_field_round_trips_between_two_processes(channel: str, buses
         assert there["timestamp"] <= back.timestamp <= time.time(), "stamped again when the peer sent it back"
         assert back.is_rx and back.channel == channel
     peer.close()
+
+
+def test_a_bus_that_preserves_timestamps_delivers_each_frames_own(channel: str, buses: list) -> None:
+    # An emulated drive stamps each frame with its wire time (python-can's virtual bus has the same option): the
+    # receiver in another process gets exactly those, not the send time; a plain bus sending back stamps anew.
+    stamps = [1000.25, 1000.004, 2.0e9 + 0.125]
+    peer = Peer(channel, "echo", len(stamps))
+    bus = opened(buses, channel, preserve_timestamps=True)
+    bus.send_batch([can.Message(timestamp=t, arbitration_id=0x29 + i, is_extended_id=False, data=bytes([i]))
+                    for i, t in enumerate(stamps)])
+    there = [peer.json() for _ in stamps]
+    assert [m["timestamp"] for m in there] == stamps
+    assert [m["arbitration_id"] for m in there] == [0x29, 0x2A, 0x2B]
+    before = time.time()
+    back = [bus.recv(LINE_TIMEOUT) for _ in stamps]
+    assert all(before - 1.0 <= m.timestamp <= time.time() for m in back), "the peer's bus stamps at send"
+    peer.close()
+
+
+def test_preserved_timestamps_through_open_bus_and_send_frames_refused_on_socketcan() -> None:
+    name = f"test_unix_can_wire_{os.getpid()}"
+    for interface in ("unix", "virtual"):
+        drive = open_bus(interface, name, 1e6, preserve_timestamps=True)
+        host = open_bus(interface, name, 1e6)
+        try:
+            send_frames(drive, [(0x029, bytes(8)), (0x049, bytes(8))], [5.5, 5.75])
+            got = [host.recv(LINE_TIMEOUT) for _ in range(2)]
+            assert [(m.arbitration_id, m.timestamp) for m in got] == [(0x029, 5.5), (0x049, 5.75)], interface
+            send_frames(host, [(0x00C, bytes(8))], [5.5])     # a bus that does not preserve them stamps at send
+            assert drive.recv(LINE_TIMEOUT).timestamp > 1e9
+        finally:
+            drive.shutdown()
+            host.shutdown()
+    with pytest.raises(ValueError, match="preserve_timestamps"):
+        open_bus("socketcan", "can0", 1e6, preserve_timestamps=True)
 
 
 def test_frames_of_each_sender_arrive_in_order(channel: str, buses: list) -> None:

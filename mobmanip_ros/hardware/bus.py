@@ -44,16 +44,24 @@ def check_interface_up(channel: str, sysfs: Path = SYSFS_NET) -> None:
 
 
 def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages: bool = False,
-             message_ids: tuple[int, ...] | None = None) -> can.BusABC:
+             message_ids: tuple[int, ...] | None = None, preserve_timestamps: bool = False) -> can.BusABC:
     """A python-can bus; refuses multicast transports. For socketcan the bitrate is set by ``ip link``.
 
     ``message_ids``: receive only these CAN Simple message ids (any node), filtered by python-can
     (in the kernel on socketcan), so a consumer is not woken for frames it does not use.
+    ``preserve_timestamps``: on ``virtual`` and ``unix``, frames reach receivers with the timestamp of the
+    ``can.Message`` sent (an emulated device's wire time) instead of the send time; socketcan always stamps
+    at reception, so it is refused there.
     """
     if interface in REFUSED_INTERFACES:
         raise ValueError(f"CAN interface {interface!r} multicasts on the host network; "
                          "use socketcan, virtual or unix")
     kwargs: dict = {"interface": interface, "channel": channel, "receive_own_messages": receive_own_messages}
+    if preserve_timestamps:
+        if interface not in ("virtual", "unix"):
+            raise ValueError(f"CAN interface {interface!r} stamps frames itself: preserve_timestamps needs "
+                             "virtual or unix")
+        kwargs["preserve_timestamps"] = True
     if message_ids is not None:
         kwargs["can_filters"] = [{"can_id": i, "can_mask": 0x1F, "extended": False} for i in message_ids]
     if interface not in ("socketcan", "virtual", "unix"):
@@ -71,12 +79,13 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
 
 
 def open_buses(interface: str, channels: dict[str, str], bitrate: float,
-               message_ids: tuple[int, ...] | None = None) -> dict[str, can.BusABC]:
+               message_ids: tuple[int, ...] | None = None, preserve_timestamps: bool = False) -> dict[str, can.BusABC]:
     """``open_bus`` for each name -> channel; if one fails, the ones already open are shut down first."""
     buses: dict[str, can.BusABC] = {}
     try:
         for name, channel in channels.items():
-            buses[name] = open_bus(interface, channel, bitrate, message_ids=message_ids)
+            buses[name] = open_bus(interface, channel, bitrate, message_ids=message_ids,
+                                   preserve_timestamps=preserve_timestamps)
     except Exception:
         for bus in buses.values():
             bus.shutdown()
@@ -84,10 +93,14 @@ def open_buses(interface: str, channels: dict[str, str], bitrate: float,
     return buses
 
 
-def send_frames(bus: can.BusABC, frames: Sequence[tuple[int, bytes]]) -> None:
+def send_frames(bus: can.BusABC, frames: Sequence[tuple[int, bytes]],
+                timestamps: Sequence[float] | None = None) -> None:
     """Send standard-id frames (id, data) in order: on ``unix`` as one batch, elsewhere one by one (a CAN
-    controller sends them one by one anyway). Raises ``can.CanError`` as ``send`` does."""
-    msgs = [can.Message(arbitration_id=can_id, data=data, is_extended_id=False) for can_id, data in frames]
+    controller sends them one by one anyway). ``timestamps``: per frame, its wire time (s, wall clock), which
+    receivers see where the bus preserves timestamps. Raises ``can.CanError`` as ``send`` does."""
+    stamps = [0.0] * len(frames) if timestamps is None else timestamps
+    msgs = [can.Message(timestamp=stamp, arbitration_id=can_id, data=data, is_extended_id=False)
+            for (can_id, data), stamp in zip(frames, stamps, strict=True)]
     if isinstance(bus, UnixCanBus):
         bus.send_batch(msgs)
         return

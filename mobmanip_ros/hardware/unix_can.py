@@ -15,9 +15,12 @@ there would be one of each per frame (the fake hardware's per-period burst is 12
 The receiver still returns them one at a time, in order, each with its own fields.
 
 Like CAN: frames of one sender arrive in order, stamped with ``time.time()`` at send (as python-can's
-virtual bus does); a send never blocks; a receiver whose buffer is full loses frames (the kernel's
-socket buffer, about 270 frames per sender, like socketcan's), counted in ``rx_overflows``; a send
-that finds no other live instance on the channel raises ``can.CanOperationError`` (no node to
+virtual bus does), or with the timestamp the sent ``can.Message`` carries if the sender's bus was opened with
+``preserve_timestamps`` (python-can's virtual bus has the same option): an emulated drive stamps its frame with
+the instant it would have been on the wire, as socketcan stamps a real one at reception, so a late sender
+cannot make its samples look closer in time than they are. A send never blocks; a receiver whose buffer is
+full loses frames (the kernel's socket buffer, about 270 frames per sender, like socketcan's), counted in
+``rx_overflows``; a send that finds no other live instance on the channel raises ``can.CanOperationError`` (no node to
 acknowledge). A peer whose process died is noticed by the kernel (hang-up or refused connection), dropped
 and its stale files removed.
 
@@ -117,8 +120,9 @@ class UnixCanBus(can.BusABC):
     """A python-can bus shared by the processes that open the same channel on this machine."""
 
     def __init__(self, channel: str, can_filters: CanFilters | None = None, receive_own_messages: bool = False,
-                 **kwargs: object) -> None:
+                 preserve_timestamps: bool = False, **kwargs: object) -> None:
         self.channel = channel
+        self.preserve_timestamps = preserve_timestamps
         self.directory = channel_directory(channel)
         self._id = f"{os.getpid()}-{secrets.token_hex(4)}"
         self._socket_path = self.directory / (self._id + SOCKET_SUFFIX)
@@ -178,8 +182,9 @@ class UnixCanBus(can.BusABC):
 
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """``send`` each of ``msgs`` in order, as one packet per receiving instance (per ``MAX_BATCH`` frames)."""
-        frames = [(msg.arbitration_id, msg.is_extended_id, _flags(msg), msg.dlc, bytes(msg.data)) for msg in msgs]
-        if any(len(data) > MAX_DATA or not 0 <= dlc <= MAX_DATA for _, _, _, dlc, data in frames):
+        frames = [(msg.arbitration_id, msg.is_extended_id, _flags(msg), msg.dlc, bytes(msg.data), msg.timestamp)
+                  for msg in msgs]
+        if any(len(data) > MAX_DATA or not 0 <= dlc <= MAX_DATA for _, _, _, dlc, data, _ in frames):
             raise can.CanOperationError(f"{self.channel_info}: CAN (FD) frames carry at most {MAX_DATA} data bytes")
         with self._send_lock:
             if self._is_shutdown:
@@ -187,14 +192,15 @@ class UnixCanBus(can.BusABC):
             self._refresh_peers()
             if all(peer.is_self for peer in self._peers.values()):
                 raise can.CanOperationError(f"no other node on {self.channel_info} to acknowledge the frame")
-            stamp = time.time()
+            now = time.time()
             for peer_id, peer in list(self._peers.items()):
                 taken = [f for f in frames if _takes(peer.filters, f[0], f[1])]
                 own = OWN if peer.is_self else 0
                 for start in range(0, len(taken), MAX_BATCH):
                     packet = bytearray()
-                    for arbitration_id, _, flags, dlc, data in taken[start:start + MAX_BATCH]:
-                        packet += FRAME.pack(peer.next_sequence, stamp, arbitration_id, flags | own, dlc, len(data))
+                    for arbitration_id, _, flags, dlc, data, stamp in taken[start:start + MAX_BATCH]:
+                        packet += FRAME.pack(peer.next_sequence, stamp if self.preserve_timestamps else now,
+                                             arbitration_id, flags | own, dlc, len(data))
                         packet += data
                         peer.next_sequence += 1
                     try:

@@ -11,8 +11,13 @@ the plant is advanced to the present under the torques the powered axes apply
 (idle wheels: zero torque; idle arm joints: held by their brakes) and the
 drives answer with encoder-estimate, Iq (current from torque by the drives'
 true Eq. 38) and heartbeat frames, with the configured noise, latency and
-frame loss. The plant's clock is monotonic; a frame's timestamp (wall time) is mapped onto it and
-kept between the last advance and now, so a wall-clock step neither freezes nor jumps the plant.
+frame loss. Each frame carries its wire time, the instant the state it reports
+describes plus the latency (the buses preserve timestamps, as socketcan stamps a
+real drive's frame at reception): a period this process runs late is then a
+late sample to the host, not one that seems to have moved too far too fast.
+The plant's clock is monotonic; a host frame's timestamp (wall time) is mapped
+onto it and kept between the last advance and now, so a wall-clock step
+neither freezes nor jumps the plant.
 Ground truth goes to /fake_hardware/ground_truth/{odom,tcp_pose} for tests.
 
 Managed (``ros.managed``): configure opens the buses; activate starts the drives' clock (they answer and
@@ -135,7 +140,7 @@ class FakeHardware(ManagedNode):
                                                  p["drive_velocity_gain"], [limit[d.joint] for d in layout.on_bus(bus)])
                            for bus in ("wheels", "arm")}
         self._axes = [a for bus in ("wheels", "arm") for a in self._emulators[bus].axes]
-        self._outbox: list[tuple[float, int, str, int, bytes]] = []
+        self._outbox: list[tuple[float, int, str, int, bytes]] = []   # (wire time, sequence, bus, id, data)
         self._sequence = 0
         self._heartbeat_period = 1.0 / layout.heartbeat_rate
         self._next_heartbeat = 0.0
@@ -161,7 +166,7 @@ class FakeHardware(ManagedNode):
     def configure(self) -> None:
         p = self.params
         self._buses = open_buses(p["can_interface"], {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]},
-                                 self._bitrate, message_ids=HOST_COMMANDS)
+                                 self._bitrate, message_ids=HOST_COMMANDS, preserve_timestamps=True)
 
     def activate(self) -> None:
         with self._lock:
@@ -244,12 +249,12 @@ class FakeHardware(ManagedNode):
         for instant, bus, msg in self._received_commands(now):
             try:
                 self._advance(instant)
-                answers = self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data),
-                                                      time.time() - (now - instant), is_extended=msg.is_extended_id,
-                                                      is_remote=msg.is_remote_frame)
+                wall_instant = time.time() - (now - instant)
+                answers = self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), wall_instant,
+                                                      is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame)
                 for can_id, data in answers:          # Get_Error's answer, with this period's feedback
                     self._sequence += 1
-                    heapq.heappush(self._outbox, (0.0, self._sequence, bus, can_id, data))
+                    heapq.heappush(self._outbox, (wall_instant, self._sequence, bus, can_id, data))
             except Exception as exc:  # noqa: BLE001 - no frame may stop the drives' clock
                 self.get_logger().error(f"command frame 0x{msg.arbitration_id:x} failed: {exc!r}",
                                         throttle_duration_sec=1.0)
@@ -286,7 +291,7 @@ class FakeHardware(ManagedNode):
         position = position + self._noise("position_noise_std") + self.encoder_offsets
         velocity = velocity + self._noise("velocity_noise_std")
         current_noise = self._noise("current_noise_std")
-        due = now + p["feedback_latency"]
+        due = self._state_stamp + p["feedback_latency"]     # the frames' wire time
         heartbeat = now >= self._next_heartbeat
         if heartbeat:
             self._next_heartbeat = now + self._heartbeat_period
@@ -314,13 +319,15 @@ class FakeHardware(ManagedNode):
 
     def _flush(self, now: float) -> None:
         due: dict[str, list[tuple[int, bytes]]] = {bus: [] for bus in self._buses}
+        wire_times: dict[str, list[float]] = {bus: [] for bus in self._buses}
         while self._outbox and self._outbox[0][0] <= now:
-            _, _, bus, can_id, data = heapq.heappop(self._outbox)
+            wire_time, _, bus, can_id, data = heapq.heappop(self._outbox)
             due[bus].append((can_id, data))
+            wire_times[bus].append(wire_time)
         for bus, frames in due.items():
             try:
                 if frames:
-                    send_frames(self._buses[bus], frames)
+                    send_frames(self._buses[bus], frames, wire_times[bus])
             except can.CanError as exc:
                 self.get_logger().error(f"cannot send feedback on {bus}: {exc}", throttle_duration_sec=1.0)
 
