@@ -96,6 +96,22 @@ def test_the_shipped_gains_need_the_coupled_inertia_at_their_latency(robot_confi
     assert variation["coupled"] < 100.0 < 10 * 100.0 < variation["eq11"], variation
 
 
+def test_pid_wheels_do_not_fight_each_other_at_the_composition_rate(robot_config) -> None:
+    """Per-wheel PID gains set for the platform are ten times too stiff for the mode that turns the wheels
+    against each other (only their own inertia resists it): at the one-process composition's 100 Hz with 10 ms of
+    latency the PID limit-cycled it at 37 rad/s (the fake's wheels reached 87 rad/s in excite under load, and
+    the host rejected their feedback as implausible). Scaled to that mode's inertia, the wheels stay within
+    1 rad/s of turning together, and the goal is reached as at 250 Hz."""
+    goal = np.array([1.2, 0.3, 0.7])
+    controller, combined = make_controller(ControllerSettings("pid"), robot_config)
+    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=100.0, delay=0.01,
+                       wheel_velocity_noise=0.05)
+    log = loop.run([goal], 6.0)
+    internal = np.array(log.velocity)[:, :4] @ combined.platform.internal_mode().direction
+    assert np.abs(internal).max() < 1.0, np.abs(internal).max()       # measured 0.18 (before: 37)
+    assert np.linalg.norm(log.tcp_true[-1] - goal) < 0.005            # measured 1.4 mm (before: 11.6)
+
+
 def test_the_error_rate_filter_takes_the_hub_speed_noise_out_of_the_arm_torque(robot_config) -> None:
     """The §5 experiments' 0.05 rad/s noise on the measured hub speeds reaches the arm's torque through the
     wheels' stiff loop and the platform; the same law without the noise is the reference for what the path

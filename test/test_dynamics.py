@@ -109,6 +109,26 @@ def test_platform_kinetic_energy_is_lagrangian(platform_dynamics, mecanum, rng) 
         assert energy == pytest.approx(expected, rel=1e-12)
 
 
+def test_the_wheels_internal_mode_moves_nothing_but_the_wheels(platform_dynamics, mecanum, rng) -> None:
+    mode = platform_dynamics.internal_mode()
+    # The printed J_c (R/4 [[1,1,1,1], [-1,1,-1,1], [-1,-1,1,1]/(W+L)], A-D) annuls (1, -1, -1, 1): wheels A and D
+    # against B and C; only the wheels' own inertia resists it (the Lagrangian's J_w |theta_d|^2 term).
+    expected = np.array([1.0, -1.0, -1.0, 1.0]) / 2.0
+    assert abs(mode.direction @ expected) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(mecanum.forward_matrix @ mode.direction, 0.0, atol=1e-15)
+    np.testing.assert_allclose(platform_dynamics.mass_matrix() @ mode.direction,
+                               platform_dynamics.wheel_inertia * mode.direction, rtol=1e-12)
+    assert mode.scale == pytest.approx(platform_dynamics.wheel_inertia
+                                       / np.mean(np.diag(platform_dynamics.mass_matrix())), rel=1e-12)
+    assert 0.05 < mode.scale < 0.15
+    # Torques that drive the platform (J_c^T F: a force on the body) pass unchanged; the internal part is scaled.
+    for force in rng.normal(size=(5, 3)):
+        moving = mecanum.forward_matrix.T @ force
+        np.testing.assert_allclose(mode.apply(moving), moving, atol=1e-12)
+        np.testing.assert_allclose(mode.apply(moving + 2.0 * expected), moving + 2.0 * mode.scale * expected,
+                                   atol=1e-12)
+
+
 def test_platform_inverse_dynamics_eq10(platform_dynamics, mecanum) -> None:
     # Steady forward drive: only friction and rolling resistance; reversing flips both.
     rates = mecanum.wheel_rates([1.0, 0.0, 0.0])

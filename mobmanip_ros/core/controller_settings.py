@@ -92,7 +92,8 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics, r
     ``identified_arm`` when given)."""
     if settings.mode == "pid":
         g = settings.pid
-        return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
+        return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)),
+                             combined.platform.internal_mode())
     integral = SurfaceIntegral(robot.effort_limits)
     if settings.mode == "smc":
         posture = np.array(settings.smc_inertia_posture if len(settings.smc_inertia_posture) else

@@ -23,8 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mobmanip_ros.core.coupled_inertia import CoupledInertia
-from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics
+from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, WheelInternalMode
 from mobmanip_ros.core.errors import finite_vector
+from mobmanip_ros.core.kinematics import N_WHEELS
 from mobmanip_ros.core.sliding_mode import (
     ErrorRateFilter,
     SlidingModeGains,
@@ -189,21 +190,32 @@ class SlidingModeController:
 
 @dataclass
 class PidController:
+    """A PID per actuator (gains per actuator, N m per rad, per rad s, per rad/s). With ``wheel_internal_mode``
+    the wheels' torque along the mode that moves only the wheels is scaled to its inertia (``WheelInternalMode``);
+    every wheel torque that moves the platform is the per-wheel PID's."""
+
     kp: NDArray[np.float64]
     ki: NDArray[np.float64]
     kd: NDArray[np.float64]
     integral_limit: NDArray[np.float64]
+    wheel_internal_mode: WheelInternalMode | None = None
     _integral: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N))
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
         bound = np.where(self.ki > 0, self.integral_limit / np.maximum(self.ki, 1e-12), 0.0)
         self._integral = np.minimum(np.maximum(self._integral - e * dt, -bound), bound)
-        return ControlOutput(np.zeros(N), -self.kp * e + self.ki * self._integral - self.kd * e_dot)
+        return ControlOutput(np.zeros(N), self._through_wheel_mode(-self.kp * e + self.ki * self._integral
+                                                                   - self.kd * e_dot))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the integral holds now."""
-        return self.ki * self._integral
+        return self._through_wheel_mode(self.ki * self._integral)
+
+    def _through_wheel_mode(self, torque: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.wheel_internal_mode is not None:
+            torque[:N_WHEELS] = self.wheel_internal_mode.apply(torque[:N_WHEELS])
+        return torque
 
     def reset(self) -> None:
         self._integral = np.zeros(N)

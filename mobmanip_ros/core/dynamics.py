@@ -117,6 +117,25 @@ class ArmDynamics:
         return np.concatenate(links + [self.model.armature])
 
 
+class WheelInternalMode:
+    """The wheel combination n that moves only the wheels: J_c n = 0 (Eq. 13), so four wheels on three platform
+    DOF turn against each other while the rollers spin. Only the wheels' own J_w resists it (Eq. 10: J n = J_w n),
+    9 % of a wheel's inertia in the platform's motions (the diagonal of J), so gains set per wheel for the
+    platform are ten times too stiff there: a PID at 100 Hz with 10 ms latency limit-cycles the mode at
+    37 rad/s. ``apply`` scales a per-wheel torque's part along n by ``scale`` = J_w / mean diag(J), the same
+    gains per unit of inertia, and leaves every torque that moves the platform as it is.
+    """
+
+    def __init__(self, direction: NDArray[np.float64], scale: float) -> None:
+        self.direction = direction / np.linalg.norm(direction)
+        self.scale = scale
+
+    def apply(self, wheel_torque: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``wheel_torque`` (4, N m) with its part along the internal mode scaled by ``scale``."""
+        n = self.direction
+        return wheel_torque - (1.0 - self.scale) * float(n @ wheel_torque) * n
+
+
 class PlatformDynamics:
     """Eq. 9-10 in wheel space: T_M = J theta_dd + f theta_d + N.
 
@@ -144,13 +163,18 @@ class PlatformDynamics:
         g = float(np.linalg.norm(cfg.gravity))
         self.rolling_torque = p.rolling_resistance_coefficient * p.wheel_radius * self.translating_mass * g / 4.0
         self.sign_velocity = sign_velocity
-        jc = mecanum.forward_matrix
+        jc = self._jc = mecanum.forward_matrix
         body = np.diag([self.translating_mass, self.translating_mass, self.yaw_inertia])
         self._mass = jc.T @ body @ jc + self.wheel_inertia * np.eye(4)
 
     def mass_matrix(self) -> NDArray[np.float64]:
         """J of Eq. 10 (4x4, kg m^2), wheel order A-D."""
         return self._mass.copy()
+
+    def internal_mode(self) -> WheelInternalMode:
+        """The wheels' internal mode of this platform (see ``WheelInternalMode``)."""
+        direction = np.linalg.svd(self._jc)[2][-1]
+        return WheelInternalMode(direction, self.wheel_inertia / float(np.mean(np.diag(self._mass))))
 
     def resistance(self, wheel_rates: ArrayLike, manipulator_force: float = 0.0) -> NDArray[np.float64]:
         """N of Eq. 10: rolling resistance plus R F_rd / 4 of the arm's push along the motion (Eq. 9)."""

@@ -221,6 +221,7 @@ class HybridControllerNode(ManagedNode):
         combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(pl.wheel_radius, pl.half_wheelbase,
                                                                               pl.half_track)), self.arm)
         self.controller = self._make_controller(robot, combined)
+        self._wheel_mode = combined.platform.internal_mode()
         self.limits = robot.effort_limits
         self.names = robot.actuator_names
         velocity_limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
@@ -640,9 +641,11 @@ class HybridControllerNode(ManagedNode):
 
     def _hold_torque(self, position: np.ndarray, velocity: np.ndarray, now: float) -> np.ndarray:
         """Gravity plus a PD to the hold's stop, which starts at the state the hold began in, plus what the law's
-        integral held when the hold began (frozen), so that leaving the law drops none of the payload."""
+        integral held when the hold began (frozen), so that leaving the law drops none of the payload. The wheels'
+        PD is scaled to the inertia of the mode that moves only them (``WheelInternalMode``)."""
         target = self._stop.sample(now - self._stop_started)
         torque = self._hold_kp * (target.position - position) + self._hold_kd * (target.velocity - velocity)
+        torque[WHEELS] = self._wheel_mode.apply(torque[WHEELS])
         torque[4:] += self.arm.gravity(position[4:])
         return torque + self.controller.held_torque(position)
 
