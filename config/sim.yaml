@@ -33,6 +33,14 @@
       epsilon: 0.01
       integral_gain: 100.0       # 1/s^2: zeta = 1.5 against K0/Phi + kp = 30 1/s
     max_reference_age: 0.1       # s: the shared executor can stall a 10 ms timer for tens of ms
+    # PID (excite's law): the arm's gains are half the robot's (core/controller_settings.PidGains). Offline on an
+    # excitation at 100 Hz the robot's gains are stable up to 10 ms of latency and diverge at 20 ms (the wrists at
+    # 10 rad/s; this composition's cycles come up to 20-30 ms apart); halved, the joints stay below 1.6 rad/s at
+    # 20 and 30 ms (and track within 40 mrad RMS).
+    pid:
+      kp: [20.0, 20.0, 20.0, 20.0, 300.0, 300.0, 200.0, 40.0, 40.0, 30.0]
+      ki: [5.0, 5.0, 5.0, 5.0, 150.0, 150.0, 100.0, 20.0, 20.0, 15.0]
+      kd: [2.0, 2.0, 2.0, 2.0, 30.0, 30.0, 20.0, 4.0, 4.0, 3.0]
 /**/task_arbitration:
   ros__parameters:
     max_state_age: 0.15
