@@ -17,10 +17,7 @@
     initial_state: active        # the composition brings its managed nodes up at start, drives first
 /**/fake_hardware:
   ros__parameters:
-    physics_step: 0.005
-    # The drives' true Eq. 38 as in config/fake_hardware.yaml (see there).
-    torque_constant_scale: [1.0, 1.0, 1.0, 1.0, 1.06, 0.95, 1.04, 0.93, 1.05, 0.97]
-    torque_offset_error: [0.0, 0.0, 0.0, 0.0, 0.8, -0.6, 0.5, 0.1, -0.15, 0.1]
+    physics_step: 0.005          # (its true robot, payload to Eq. 38, is config/fake_hardware.yaml's: the defaults)
 /**/hybrid_controller:
   ros__parameters:
     feedback_inertia: coupled    # as config/hybrid_controller.yaml; with Eq. 11's the loop chatters at 10 ms

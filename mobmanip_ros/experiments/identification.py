@@ -25,9 +25,9 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.experiments.scenarios import CONTROL_RATE, LATENCY, PHYSICS_STEP
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros.graph import params_from_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
 from mobmanip_ros.sim.plant import PlantParameters
+from mobmanip_ros.sim.true_robot import true_robot
 from mobmanip_ros.tools.identification_report import fake_truth, report, true_model_nmse
 
 START_DELAY = 1.0
@@ -36,8 +36,7 @@ START_DELAY = 1.0
 
 def fake_sensing() -> tuple[list[float], list[float]]:
     """The fake arm drives' Eq. 38 errors (K_id scale, B_id error) from config/fake_hardware.yaml."""
-    _, per_node = params_from_file(str(config_file("fake_hardware.yaml")))
-    fake = per_node["fake_hardware"]
+    fake = true_robot()
     return list(fake["torque_constant_scale"])[-6:], list(fake["torque_offset_error"])[-6:]
 
 

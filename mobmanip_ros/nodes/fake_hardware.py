@@ -51,7 +51,10 @@ from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, d
 from mobmanip_ros.ros.periodic import PeriodicThread
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
+from mobmanip_ros.sim.true_robot import true_robot
 
+TRUE_ROBOT = true_robot()
+"""The defaults of the parameters that make the fake robot differ from the nominal model (config/fake_hardware.yaml)."""
 SPECS = CAN_SPECS + [
     ParameterSpec("physics_step", 0.004, "largest plant integration sub-step (s)", 1e-4, 0.01),
     ParameterSpec("initial_arm_positions", [], "arm joint positions at start (rad); empty: robot.yaml's "
@@ -69,21 +72,22 @@ SPECS = CAN_SPECS + [
     ParameterSpec("feedback_latency", 0.0, "delay from plant to bus (s)", 0.0, 1.0),
     ParameterSpec("drop_probability", 0.0, "probability that a feedback frame is lost", 0.0, 1.0),
     ParameterSpec("seed", 1, "random seed of noise, slip and frame loss", 0, 2**31 - 1),
-    ParameterSpec("payload_mass", 1.5, "payload at the flange the nominal model lacks (kg)", 0.0, 10.0),
-    ParameterSpec("payload_com", [0.0, 0.0, 0.05], "payload centre of mass in the flange frame (m)", -1.0, 1.0,
-                  length=3),
-    ParameterSpec("calibration_mass", 0.0, "known extra mass at the flange for a current calibration run (kg)",
+    ParameterSpec("payload_mass", TRUE_ROBOT["payload_mass"], "payload at the flange the nominal model lacks (kg)",
                   0.0, 10.0),
-    ParameterSpec("calibration_com", [0.08, 0.0, 0.05], "its centre of mass in the flange frame (m)", -1.0, 1.0,
-                  length=3),
-    ParameterSpec("arm_viscous_friction", [0.8, 0.8, 0.6, 0.2, 0.2, 0.2], "joint viscous friction (N m s/rad)",
+    ParameterSpec("payload_com", TRUE_ROBOT["payload_com"], "payload centre of mass in the flange frame (m)",
+                  -1.0, 1.0, length=3),
+    ParameterSpec("calibration_mass", TRUE_ROBOT["calibration_mass"],
+                  "known extra mass at the flange for a current calibration run (kg)", 0.0, 10.0),
+    ParameterSpec("calibration_com", TRUE_ROBOT["calibration_com"], "its centre of mass in the flange frame (m)",
+                  -1.0, 1.0, length=3),
+    ParameterSpec("arm_viscous_friction", TRUE_ROBOT["arm_viscous_friction"], "joint viscous friction (N m s/rad)",
                   0.0, 100.0, length=6),
-    ParameterSpec("arm_coulomb_friction", [1.5, 1.5, 1.0, 0.4, 0.4, 0.4], "joint Coulomb friction (N m)",
+    ParameterSpec("arm_coulomb_friction", TRUE_ROBOT["arm_coulomb_friction"], "joint Coulomb friction (N m)",
                   0.0, 100.0, length=6),
-    ParameterSpec("torque_constant_scale", [1.0] * 10, "true K_id of Eq. 38 per drive, relative to drives.yaml",
-                  0.5, 2.0, length=10),
-    ParameterSpec("torque_offset_error", [0.0] * 10, "true B_id of Eq. 38 per drive minus drives.yaml's (N m)",
-                  -10.0, 10.0, length=10),
+    ParameterSpec("torque_constant_scale", TRUE_ROBOT["torque_constant_scale"],
+                  "true K_id of Eq. 38 per drive, relative to drives.yaml", 0.5, 2.0, length=10),
+    ParameterSpec("torque_offset_error", TRUE_ROBOT["torque_offset_error"],
+                  "true B_id of Eq. 38 per drive minus drives.yaml's (N m)", -10.0, 10.0, length=10),
     ParameterSpec("ground_truth_rate", 50.0, "rate of the ground-truth topics (Hz)", 0.1, 1000.0),
     ParameterSpec("diagnostics_rate", 5.0, "rate of /diagnostics (Hz)", 0.1, 100.0),
     ParameterSpec("current_hard_max", [1e4] * 10, "motor current per drive (A, Eq. 38) above which a torque "

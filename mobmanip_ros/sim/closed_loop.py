@@ -23,7 +23,6 @@ from mobmanip_ros.core.controllers import (
     saturate,
 )
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
-from mobmanip_ros.core.errors import load_yaml_config
 from mobmanip_ros.core.kinematics import N_WHEELS, WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.odometry import integrate_wheel_increments, wrap_angle
@@ -32,8 +31,8 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.core.trajectories import WholeBodyTrajectory
-from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
+from mobmanip_ros.sim.true_robot import true_robot
 
 COMPUTE_PARTS = ("trajectory", "inputs", "planner", "law", "logging", "plant")
 """Where a control period's time goes (``LoopLog.compute_time``): sampling the trajectory and tracking it
@@ -254,8 +253,7 @@ class OfflineLoop:
 def fake_hardware_plant() -> PlantParameters:
     """The fake hardware's true robot, as config/fake_hardware.yaml gives it to the node: a payload and joint
     friction the nominal model lacks."""
-    p = load_yaml_config(config_file("fake_hardware.yaml"), "fake hardware config",
-                         lambda data: data["/**/fake_hardware"]["ros__parameters"])
+    p = true_robot()
     return PlantParameters(payload_mass=float(p["payload_mass"]), payload_com=np.array(p["payload_com"], dtype=float),
                            arm_viscous_friction=np.array(p["arm_viscous_friction"], dtype=float),
                            arm_coulomb_friction=np.array(p["arm_coulomb_friction"], dtype=float))

@@ -1,0 +1,38 @@
+"""The fake hardware's true robot has one copy, config/fake_hardware.yaml, whichever way the fake is run."""
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.nodes.fake_hardware import SPECS
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.sim.closed_loop import fake_hardware_plant
+from mobmanip_ros.sim.true_robot import TRUTH_KEYS, _truth
+
+
+def config_section(name: str, node: str) -> dict:
+    return yaml.safe_load(config_file(name).read_text()).get(f"/**/{node}", {}).get("ros__parameters", {})
+
+
+def test_the_node_defaults_and_the_offline_plant_are_the_config_file_and_no_other_file_repeats_it() -> None:
+    truth = config_section("fake_hardware.yaml", "fake_hardware")
+    defaults = {spec.name: spec.default for spec in SPECS}
+    assert {key: defaults[key] for key in TRUTH_KEYS} == {key: truth[key] for key in TRUTH_KEYS}
+    assert truth["payload_mass"] > 0 and any(k != 1.0 for k in truth["torque_constant_scale"])   # it differs
+    plant = fake_hardware_plant()
+    assert plant.payload_mass == truth["payload_mass"]
+    assert plant.arm_coulomb_friction.tolist() == truth["arm_coulomb_friction"]
+    # The one-process composition loads sim.yaml instead of the node's file: no other file restates the truth.
+    for path in config_file("fake_hardware.yaml").parent.glob("*.yaml"):
+        if path.name != "fake_hardware.yaml":
+            for section in (yaml.safe_load(path.read_text()) or {}).values():
+                if isinstance(section, dict):
+                    assert not set(TRUTH_KEYS) & set(section.get("ros__parameters", {})), path.name
+
+
+def test_a_config_without_the_truth_is_refused_naming_what_is_missing() -> None:
+    with pytest.raises(ConfigError, match="payload_mass"):
+        _truth({"/**/fake_hardware": {"ros__parameters": {"seed": 1}}})
+    with pytest.raises(ConfigError, match="ros__parameters"):
+        _truth({"something": 1})
