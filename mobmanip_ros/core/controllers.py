@@ -140,7 +140,8 @@ class HybridController:
         """The torque the surface integral holds now, at the actuator ``position`` (10), frozen: what a hold
         keeps applying so that leaving the law drops nothing."""
         q_arm = np.asarray(position, dtype=float)[4:]
-        nominal = self._feedback_inertia(q_arm, self.dynamics.mass_matrix_unchecked(q_arm))
+        nominal = (self.dynamics.mass_matrix_unchecked(q_arm) if self.coupled_inertia is None
+                   else self.coupled_inertia.matrix_unchecked(q_arm))     # the nominal model's, never identified
         return -(nominal @ (self.gains.integral_gain * self.integral.sigma))
 
     @property
