@@ -96,20 +96,24 @@ def test_the_shipped_gains_need_the_coupled_inertia_at_their_latency(robot_confi
     assert variation["coupled"] < 100.0 < 10 * 100.0 < variation["eq11"], variation
 
 
-def test_pid_wheels_do_not_fight_each_other_at_the_composition_rate(robot_config) -> None:
-    """Per-wheel PID gains set for the platform are ten times too stiff for the mode that turns the wheels
-    against each other (only their own inertia resists it): at the one-process composition's 100 Hz with 10 ms of
-    latency the PID limit-cycled it at 37 rad/s (the fake's wheels reached 87 rad/s in excite under load, and
-    the host rejected their feedback as implausible). Scaled to that mode's inertia, the wheels stay within
-    1 rad/s of turning together, and the goal is reached as at 250 Hz."""
+@pytest.mark.parametrize("mode, rate, delay", [("pid", 100.0, 0.01), ("smc", 250.0, 0.002)])
+def test_the_wheels_do_not_fight_each_other(robot_config, mode, rate, delay) -> None:
+    """Per-wheel gains (the PID's, plain SMC's diagonal inertia) set for the platform are ten times too stiff for
+    the mode that turns the wheels against each other (only their own inertia resists it). Unscaled, the PID at
+    the one-process composition's 100 Hz with 10 ms of latency limit-cycled it at 37 rad/s (the fake's wheels
+    reached 87 rad/s in excite under load, and the host rejected their feedback as implausible), and plain SMC
+    at the robot's 250 Hz at 7.4 rad/s with 11 N m RMS of wheel torque against wheel torque (6 N m is a
+    wheel's limit). Scaled to that mode's inertia, the wheels stay within 1 rad/s of turning together."""
     goal = np.array([1.2, 0.3, 0.7])
-    controller, combined = make_controller(ControllerSettings("pid"), robot_config)
-    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=100.0, delay=0.01,
+    controller, combined = make_controller(ControllerSettings(mode), robot_config)
+    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay,
                        wheel_velocity_noise=0.05)
     log = loop.run([goal], 6.0)
-    internal = np.array(log.velocity)[:, :4] @ combined.platform.internal_mode().direction
-    assert np.abs(internal).max() < 1.0, np.abs(internal).max()       # measured 0.18 (before: 37)
-    assert np.linalg.norm(log.tcp_true[-1] - goal) < 0.005            # measured 1.4 mm (before: 11.6)
+    direction = combined.platform.internal_mode().direction
+    internal_rate, internal_torque = np.array(log.velocity)[:, :4] @ direction, np.array(log.torque)[:, :4] @ direction
+    assert np.abs(internal_rate).max() < 1.0, np.abs(internal_rate).max()      # measured 0.18 (PID), 0.59 (SMC)
+    assert np.sqrt(np.mean(internal_torque ** 2)) < 0.5                        # measured 0.01, 0.14 N m
+    assert np.linalg.norm(log.tcp_true[-1] - goal) < 0.005      # measured 1.4, 0.7 mm (before: 11.6, 1.4)
 
 
 def test_the_error_rate_filter_takes_the_hub_speed_noise_out_of_the_arm_torque(robot_config) -> None:

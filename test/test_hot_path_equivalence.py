@@ -212,10 +212,11 @@ def test_planner_step_matches_the_frozen_outputs(reference) -> None:
 def test_control_laws_match_the_frozen_outputs(reference) -> None:
     got = replay_laws(robot(), split(reference, "law_in_"))
     expected = split(reference, "law_out_")
-    # One change on purpose since the freeze: the PID's wheel torque along the wheels' internal mode is scaled to
-    # that mode's inertia (session 9; test_dynamics.py checks the mode from first principles).
+    # One change on purpose since the freeze: the PID's and plain SMC's wheel torque along the wheels' internal
+    # mode is scaled to that mode's inertia (session 9; test_dynamics.py checks the mode from first principles).
     mode = make_controller("pid", robot())[1].platform.internal_mode()
-    expected["pid_feedback"][:, :4] = [mode.apply(wheels) for wheels in expected["pid_feedback"][:, :4]]
+    for law in ("pid", "smc"):
+        expected[f"{law}_feedback"][:, :4] = [mode.apply(wheels) for wheels in expected[f"{law}_feedback"][:, :4]]
     assert set(got) == set(expected)
     for name, value in expected.items():
         np.testing.assert_allclose(got[name], value, **TOLERANCE, err_msg=name)

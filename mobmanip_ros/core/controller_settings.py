@@ -99,7 +99,7 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics, r
         posture = np.array(settings.smc_inertia_posture if len(settings.smc_inertia_posture) else
                            robot.arm.home_posture, dtype=float)
         return SlidingModeController(np.diag(combined.mass_matrix(posture)),
-                                     settings.sliding, integral)
+                                     settings.sliding, integral, wheel_internal_mode=combined.platform.internal_mode())
     coupled = CoupledInertia(robot) if settings.feedback_inertia == "coupled" else None
     return HybridController(combined, settings.sliding, identified_arm, coupled, integral)
 

@@ -88,6 +88,13 @@ def _sliding_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64], ga
     return a_smc - integral.acceleration(s, gains, dt, inertia_diagonal) if gains.integral_gain > 0 else a_smc
 
 
+def _through_wheel_mode(mode: WheelInternalMode | None, torque: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``torque`` (a new array of N, changed in place) with its wheel part scaled on ``mode``, if any."""
+    if mode is not None:
+        torque[:N_WHEELS] = mode.apply(torque[:N_WHEELS])
+    return torque
+
+
 def _errors(state: ActuatorState, reference: ActuatorReference
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(q, q_dot, q_dot_d, e, e_dot) as float vectors of N; ``ValueError`` naming the input that is not N finite
@@ -163,21 +170,27 @@ class HybridController:
 
 @dataclass
 class SlidingModeController:
-    """Sliding mode alone: constant diagonal inertia, no model feed-forward."""
+    """Sliding mode alone: constant diagonal inertia, no model feed-forward. With ``wheel_internal_mode`` the
+    wheels' torque along the mode that moves only them is scaled to that mode's inertia (a wheel's diagonal
+    entry is 11x it: unscaled, the law saturates the wheels against each other)."""
 
     inertia_diagonal: NDArray[np.float64]
     gains: SlidingModeGains = field(default_factory=SlidingModeGains)
     integral: SurfaceIntegral = field(default_factory=lambda: SurfaceIntegral(np.zeros(N)))
     rate_filter: ErrorRateFilter = field(default_factory=ErrorRateFilter)
+    wheel_internal_mode: WheelInternalMode | None = None
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
-        return ControlOutput(np.zeros(N), self.inertia_diagonal * _sliding_acceleration(
-            e, e_dot, self.gains, self.integral, self.rate_filter, dt, self.inertia_diagonal))
+        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, self.inertia_diagonal
+                                                              * _sliding_acceleration(e, e_dot, self.gains,
+                                                                                      self.integral, self.rate_filter,
+                                                                                      dt, self.inertia_diagonal)))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the surface integral holds now (see ``HybridController.held_torque``)."""
-        return -self.inertia_diagonal * (self.gains.integral_gain * self.integral.sigma)
+        return _through_wheel_mode(self.wheel_internal_mode,
+                                   -self.inertia_diagonal * (self.gains.integral_gain * self.integral.sigma))
 
     def reset(self) -> None:
         """The surface integral back to 0 and the rate filter restarted."""
@@ -206,17 +219,12 @@ class PidController:
         e, e_dot = _errors(state, reference)[3:]
         bound = np.where(self.ki > 0, self.integral_limit / np.maximum(self.ki, 1e-12), 0.0)
         self._integral = np.minimum(np.maximum(self._integral - e * dt, -bound), bound)
-        return ControlOutput(np.zeros(N), self._through_wheel_mode(-self.kp * e + self.ki * self._integral
-                                                                   - self.kd * e_dot))
+        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, -self.kp * e
+                                                              + self.ki * self._integral - self.kd * e_dot))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the integral holds now."""
-        return self._through_wheel_mode(self.ki * self._integral)
-
-    def _through_wheel_mode(self, torque: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self.wheel_internal_mode is not None:
-            torque[:N_WHEELS] = self.wheel_internal_mode.apply(torque[:N_WHEELS])
-        return torque
+        return _through_wheel_mode(self.wheel_internal_mode, self.ki * self._integral)
 
     def reset(self) -> None:
         self._integral = np.zeros(N)
