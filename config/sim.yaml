@@ -33,7 +33,8 @@
     # PID (excite's law): the arm's gains are half the robot's (core/controller_settings.PidGains). Offline on an
     # excitation at 100 Hz the robot's gains are stable up to 10 ms of latency and diverge at 20 ms (the wrists at
     # 10 rad/s; this composition's cycles come up to 20-30 ms apart); halved, the joints stay below 1.6 rad/s at
-    # 20 and 30 ms (and track within 40 mrad RMS).
+    # 20 ms (tracking within 40 mrad RMS), not at 30 ms (a third would, at 70 mrad:
+    # test_identification_loop.py).
     pid:
       kp: [20.0, 20.0, 20.0, 20.0, 300.0, 300.0, 200.0, 40.0, 40.0, 30.0]
       ki: [5.0, 5.0, 5.0, 5.0, 150.0, 150.0, 100.0, 20.0, 20.0, 15.0]

@@ -118,8 +118,11 @@ def test_the_wheels_internal_mode_moves_nothing_but_the_wheels(platform_dynamics
     np.testing.assert_allclose(mecanum.forward_matrix @ mode.direction, 0.0, atol=1e-15)
     np.testing.assert_allclose(platform_dynamics.mass_matrix() @ mode.direction,
                                platform_dynamics.wheel_inertia * mode.direction, rtol=1e-12)
-    assert mode.scale == pytest.approx(platform_dynamics.wheel_inertia
-                                       / np.mean(np.diag(platform_dynamics.mass_matrix())), rel=1e-12)
+    # J_w over a wheel's inertia in the platform's motions, the diagonal of the corrected Eq. 9:
+    # (R/4)^2 (2 m + J_z / (W+L)^2) + J_w.
+    m, j_z, j_w = platform_dynamics.translating_mass, platform_dynamics.yaw_inertia, platform_dynamics.wheel_inertia
+    diagonal = (mecanum.wheel_radius / 4) ** 2 * (2 * m + j_z / (mecanum.half_track + mecanum.half_wheelbase) ** 2)
+    assert mode.scale == pytest.approx(j_w / (diagonal + j_w), rel=1e-12)
     assert 0.05 < mode.scale < 0.15
     # Torques that drive the platform (J_c^T F: a force on the body) pass unchanged; the internal part is scaled.
     for force in rng.normal(size=(5, 3)):

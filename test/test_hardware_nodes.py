@@ -1,6 +1,7 @@
 """Closed-loop tests of the hardware path on the fake hardware: odometry, joint states, staleness, bus health."""
 from __future__ import annotations
 
+import contextlib
 import itertools
 import time
 
@@ -13,6 +14,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from mobmanip_ros.hardware import bus
 from mobmanip_ros.nodes import fake_hardware
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
@@ -123,6 +125,25 @@ def test_a_late_drive_period_is_a_late_sample_not_a_jump(monkeypatch, mecanum, r
         assert next(sends) > 800 and path > 2.5     # eight late periods or more
         assert not health.rejected and not health.rebaselined, health
         assert aligned_error(g) < 0.005 * path
+
+
+def test_the_fake_stamps_its_frames_itself_only_where_the_bus_lets_it(monkeypatch) -> None:
+    # socketcan (vcan too) stamps frames in the kernel and refuses preserve_timestamps: the fake must still
+    # configure there, as config/fake_hardware.yaml and the README's vcan set-up have it.
+    asked: dict[str, bool] = {}
+
+    def recording_open_buses(interface, channels, bitrate, message_ids=None, preserve_timestamps=False):
+        with pytest.raises(ValueError, match="preserve_timestamps") if interface == "socketcan" and \
+                preserve_timestamps else contextlib.nullcontext():
+            bus.open_buses(interface, {}, bitrate, message_ids, preserve_timestamps)
+        asked[interface] = preserve_timestamps
+        return bus.open_buses("virtual", channels, bitrate, message_ids)
+
+    monkeypatch.setattr(fake_hardware, "open_buses", recording_open_buses)
+    for interface in ("socketcan", "virtual", "unix"):
+        with RosGraph([FakeHardware], per_node={"fake_hardware": {"can_interface": interface}}) as g:
+            assert g.nodes["fake_hardware"].is_active
+    assert asked == {"socketcan": False, "virtual": True, "unix": True}
 
 
 def test_slip_window_drift_only_inside_and_reported(mecanum, robot_layout) -> None:

@@ -214,9 +214,12 @@ def test_control_laws_match_the_frozen_outputs(reference) -> None:
     expected = split(reference, "law_out_")
     # One change on purpose since the freeze: the PID's and plain SMC's wheel torque along the wheels' internal
     # mode is scaled to that mode's inertia (session 9; test_dynamics.py checks the mode from first principles).
-    mode = make_controller("pid", robot())[1].platform.internal_mode()
+    # Here n and the scale are written out: n = (1, -1, -1, 1)/2 and J_w over a wheel's diagonal inertia.
+    platform = make_controller("pid", robot())[1].platform
+    n, scale = np.array([1.0, -1.0, -1.0, 1.0]) / 2, platform.wheel_inertia / platform.mass_matrix()[0, 0]
     for law in ("pid", "smc"):
-        expected[f"{law}_feedback"][:, :4] = [mode.apply(wheels) for wheels in expected[f"{law}_feedback"][:, :4]]
+        wheels = expected[f"{law}_feedback"][:, :4]
+        expected[f"{law}_feedback"][:, :4] = wheels - (1 - scale) * np.outer(wheels @ n, n)
     assert set(got) == set(expected)
     for name, value in expected.items():
         np.testing.assert_allclose(got[name], value, **TOLERANCE, err_msg=name)

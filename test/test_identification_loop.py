@@ -11,6 +11,8 @@ from harness import HOME
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
+from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation
 from mobmanip_ros.core.identification.estimation import base_parameters, full_parameters
@@ -86,6 +88,28 @@ def test_a_controller_fault_keeps_the_whole_periods_before_it(tmp_path, capsys) 
     assert "holds 6 whole periods" in capsys.readouterr().err
     assert excite._stopped(HELD_OUT * 10.0 + 5.0, 10.0, "position jumped", tmp_path) == 1
     assert "run again" in capsys.readouterr().err
+
+
+def test_the_compositions_pid_plays_the_excitation_where_the_robots_diverges(robot_config, excitation) -> None:
+    # excite plays the excitation with the PID in the one-process composition at 100 Hz, whose cycles come up to
+    # 20-30 ms apart: sim.yaml's gains must stay stable with 20 ms of latency; the robot's (250 Hz) gains do not.
+    latency = 0.02
+    section = yaml.safe_load(config_file("sim.yaml").read_text())["/**/hybrid_controller"]["ros__parameters"]
+    composition = ControllerSettings.from_parameters({"law": "pid",
+                                                      **{f"pid.{k}": v for k, v in section["pid"].items()}})
+    peak = {}
+    for name, settings in (("composition", composition), ("robot", ControllerSettings("pid"))):
+        loop = OfflineLoop(robot_config, make_controller(settings, robot_config)[0], fake_hardware_plant(),
+                           rate=100.0, delay=latency, physics_step=0.005)
+
+        def reference(t: float) -> ActuatorReference:
+            q, qd, qdd = (x[0] for x in excitation.sample(float(np.clip(t - 1.0, 0.0, excitation.period))))
+            return ActuatorReference(np.concatenate([np.zeros(4), q]), np.concatenate([np.zeros(4), qd]),
+                                     np.concatenate([np.zeros(4), qdd]))
+
+        positions = loop.track(reference, excitation.period + 2.0)[1]
+        peak[name] = float(np.abs(np.diff(positions, axis=0)).max() * 100.0)     # rad/s
+    assert peak["composition"] < 2.0 < 5.0 < peak["robot"], peak       # measured 1.5 against 10 rad/s at 20 ms
 
 
 def true_base(robot_model, arm_dynamics):

@@ -18,7 +18,8 @@ def config_section(name: str, node: str) -> dict:
 def test_the_node_defaults_and_the_offline_plant_are_the_config_file_and_no_other_file_repeats_it() -> None:
     truth = config_section("fake_hardware.yaml", "fake_hardware")
     defaults = {spec.name: spec.default for spec in SPECS}
-    assert {key: defaults[key] for key in TRUTH_KEYS} == {key: truth[key] for key in TRUTH_KEYS}
+    assert {key: defaults[key] for key in TRUTH_KEYS} == {key: truth[key] if isinstance(truth[key], float)
+                                                          else tuple(truth[key]) for key in TRUTH_KEYS}
     assert truth["payload_mass"] > 0 and any(k != 1.0 for k in truth["torque_constant_scale"])   # it differs
     plant = fake_hardware_plant()
     assert plant.payload_mass == truth["payload_mass"]
@@ -36,3 +37,16 @@ def test_a_config_without_the_truth_is_refused_naming_what_is_missing() -> None:
         _truth({"/**/fake_hardware": {"ros__parameters": {"seed": 1}}})
     with pytest.raises(ConfigError, match="ros__parameters"):
         _truth({"something": 1})
+    good = config_section("fake_hardware.yaml", "fake_hardware")
+    for key, bad in (("payload_mass", float("nan")), ("payload_com", "up"), ("arm_viscous_friction", [0.8, None]),
+                     ("calibration_mass", True)):
+        with pytest.raises(ConfigError, match=key):
+            _truth({"/**/fake_hardware": {"ros__parameters": {**good, key: bad}}})
+
+
+def test_an_integer_in_the_file_is_still_a_float_parameter() -> None:
+    # A ROS parameter's type follows its default's: "payload_mass: 2" must not make later 2.5 overrides refused.
+    good = config_section("fake_hardware.yaml", "fake_hardware")
+    truth = _truth({"/**/fake_hardware": {"ros__parameters": {**good, "payload_mass": 2, "payload_com": [0, 0, 1]}}})
+    assert type(truth["payload_mass"]) is float and truth["payload_mass"] == 2.0
+    assert all(type(x) is float for x in truth["payload_com"])

@@ -201,6 +201,9 @@ def test_preserved_timestamps_through_open_bus_and_send_frames_refused_on_socket
             assert [(m.arbitration_id, m.timestamp) for m in got] == [(0x029, 5.5), (0x049, 5.75)], interface
             send_frames(host, [(0x00C, bytes(8))], [5.5])     # a bus that does not preserve them stamps at send
             assert drive.recv(LINE_TIMEOUT).timestamp > 1e9
+            before = time.time()
+            send_frames(drive, [(0x029, bytes(8))])           # no wire time given: now, never 0
+            assert before <= host.recv(LINE_TIMEOUT).timestamp <= time.time()
         finally:
             drive.shutdown()
             host.shutdown()

@@ -8,8 +8,11 @@
   (``core.coupled_inertia``), the whole body's coupled actuator-space inertia.
 * ``smc``: the same sliding-mode law with no model: tau = M0 a_smc with M0 the
   constant diagonal of the inertia at the start pose (no feed-forward, no gravity).
-* ``pid``: tau = K_p e + K_i int(e) + K_d e_dot, independent per actuator
+* ``pid``: tau = K_p e + K_i int(e) + K_d e_dot per actuator
   (anti-windup: the integral is clamped to ``integral_limit`` N m / K_i).
+Built by ``controller_settings.build_controller``, plain SMC and the PID scale their wheel torque along the
+wheels' internal mode to its inertia (``dynamics.WheelInternalMode``): per-wheel gains are ten times too
+stiff there.
 All return the torque split into feed-forward and feedback parts for logging
 (Fig. 12-13 of the paper), before saturation; ``saturate`` clips to the limits.
 """
@@ -25,7 +28,6 @@ from numpy.typing import NDArray
 from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, WheelInternalMode
 from mobmanip_ros.core.errors import finite_vector
-from mobmanip_ros.core.kinematics import N_WHEELS
 from mobmanip_ros.core.sliding_mode import (
     ErrorRateFilter,
     SlidingModeGains,
@@ -90,9 +92,7 @@ def _sliding_acceleration(e: NDArray[np.float64], e_dot: NDArray[np.float64], ga
 
 def _through_wheel_mode(mode: WheelInternalMode | None, torque: NDArray[np.float64]) -> NDArray[np.float64]:
     """``torque`` (a new array of N, changed in place) with its wheel part scaled on ``mode``, if any."""
-    if mode is not None:
-        torque[:N_WHEELS] = mode.apply(torque[:N_WHEELS])
-    return torque
+    return torque if mode is None else mode.apply_to_actuators(torque)
 
 
 def _errors(state: ActuatorState, reference: ActuatorReference
@@ -134,21 +134,20 @@ class HybridController:
         a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, self.rate_filter, dt, np.diag(nominal))
         return ControlOutput(feedforward, nominal @ a_smc)
 
-    def _feedback_inertia(self, q_arm: NDArray[np.float64], feedforward_inertia: NDArray[np.float64]
+    def _feedback_inertia(self, q_arm: NDArray[np.float64], feedforward_inertia: NDArray[np.float64] | None = None
                           ) -> NDArray[np.float64]:
         """The inertia scaling the sliding-mode acceleration: the coupled one, or Eq. 11's nominal one (with the
-        nominal feed-forward, the feed-forward's own matrix)."""
+        nominal feed-forward, ``feedforward_inertia``, the feed-forward's own matrix, when given)."""
         if self.coupled_inertia is not None:
             return self.coupled_inertia.matrix_unchecked(q_arm)
-        arm = self.feedforward_arm
-        return feedforward_inertia if arm is self.dynamics.arm else self.dynamics.mass_matrix_unchecked(q_arm)
+        if feedforward_inertia is not None and self.feedforward_arm is self.dynamics.arm:
+            return feedforward_inertia
+        return self.dynamics.mass_matrix_unchecked(q_arm)
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the surface integral holds now, at the actuator ``position`` (10), frozen: what a hold
         keeps applying so that leaving the law drops nothing."""
-        q_arm = np.asarray(position, dtype=float)[4:]
-        nominal = (self.dynamics.mass_matrix_unchecked(q_arm) if self.coupled_inertia is None
-                   else self.coupled_inertia.matrix_unchecked(q_arm))     # the nominal model's, never identified
+        nominal = self._feedback_inertia(np.asarray(position, dtype=float)[4:])
         return -(nominal @ (self.gains.integral_gain * self.integral.sigma))
 
     @property

@@ -135,6 +135,11 @@ class WheelInternalMode:
         n = self.direction
         return wheel_torque - (1.0 - self.scale) * float(n @ wheel_torque) * n
 
+    def apply_to_actuators(self, torque: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``torque`` of the 10 actuators (wheels first), changed in place: its wheels' part through ``apply``."""
+        torque[:4] = self.apply(torque[:4])
+        return torque
+
 
 class PlatformDynamics:
     """Eq. 9-10 in wheel space: T_M = J theta_dd + f theta_d + N.

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import select
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
@@ -21,6 +22,9 @@ from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.hardware.unix_can import UnixCanBus
 
 REFUSED_INTERFACES = ("udp_multicast",)
+TIMESTAMP_PRESERVING_INTERFACES = ("virtual", "unix")
+"""Interfaces on which a sender can give its frames their timestamps (``open_bus``'s ``preserve_timestamps``);
+socketcan (vcan too) stamps every frame in the kernel."""
 """Interfaces that would put CAN traffic on the host network."""
 NOTIFIER_TIMEOUT = 0.05
 """s a notifier's receive waits before it looks whether it was stopped."""
@@ -58,7 +62,7 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
                          "use socketcan, virtual or unix")
     kwargs: dict = {"interface": interface, "channel": channel, "receive_own_messages": receive_own_messages}
     if preserve_timestamps:
-        if interface not in ("virtual", "unix"):
+        if interface not in TIMESTAMP_PRESERVING_INTERFACES:
             raise ValueError(f"CAN interface {interface!r} stamps frames itself: preserve_timestamps needs "
                              "virtual or unix")
         kwargs["preserve_timestamps"] = True
@@ -97,8 +101,8 @@ def send_frames(bus: can.BusABC, frames: Sequence[tuple[int, bytes]],
                 timestamps: Sequence[float] | None = None) -> None:
     """Send standard-id frames (id, data) in order: on ``unix`` as one batch, elsewhere one by one (a CAN
     controller sends them one by one anyway). ``timestamps``: per frame, its wire time (s, wall clock), which
-    receivers see where the bus preserves timestamps. Raises ``can.CanError`` as ``send`` does."""
-    stamps = [0.0] * len(frames) if timestamps is None else timestamps
+    receivers see where the bus preserves timestamps (default: now). Raises ``can.CanError`` as ``send`` does."""
+    stamps = [time.time()] * len(frames) if timestamps is None else timestamps
     msgs = [can.Message(timestamp=stamp, arbitration_id=can_id, data=data, is_extended_id=False)
             for (can_id, data), stamp in zip(frames, stamps, strict=True)]
     if isinstance(bus, UnixCanBus):

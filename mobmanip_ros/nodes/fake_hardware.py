@@ -11,10 +11,11 @@ the plant is advanced to the present under the torques the powered axes apply
 (idle wheels: zero torque; idle arm joints: held by their brakes) and the
 drives answer with encoder-estimate, Iq (current from torque by the drives'
 true Eq. 38) and heartbeat frames, with the configured noise, latency and
-frame loss. Each frame carries its wire time, the instant the state it reports
-describes plus the latency (the buses preserve timestamps, as socketcan stamps a
+frame loss. On the virtual and unix buses each frame carries its wire time, the
+instant the state it reports describes plus the latency (as socketcan stamps a
 real drive's frame at reception): a period this process runs late is then a
-late sample to the host, not one that seems to have moved too far too fast.
+late sample to the host, not one that seems to have moved too far too fast. (On
+vcan the kernel stamps the frames when this process sends them, late or not.)
 The plant's clock is monotonic; a host frame's timestamp (wall time) is mapped
 onto it and kept between the last advance and now, so a wall-clock step
 neither freezes nor jumps the plant.
@@ -39,7 +40,7 @@ from nav_msgs.msg import Odometry
 from std_srvs.srv import SetBool
 
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.hardware.bus import drain, open_buses, send_frames
+from mobmanip_ros.hardware.bus import TIMESTAMP_PRESERVING_INTERFACES, drain, open_buses, send_frames
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
@@ -110,6 +111,11 @@ MIN_ADVANCE_FRACTION = 0.5
 """A command within this fraction of a control period of the last plant step applies without a new step."""
 
 
+def _wall_time(instant: float) -> float:
+    """The wall-clock time (s) of a ``time.monotonic()`` instant."""
+    return time.time() - (time.monotonic() - instant)
+
+
 class FakeHardware(ManagedNode):
     NODE_NAME = "fake_hardware"
 
@@ -170,7 +176,8 @@ class FakeHardware(ManagedNode):
     def configure(self) -> None:
         p = self.params
         self._buses = open_buses(p["can_interface"], {"wheels": p["wheel_bus_channel"], "arm": p["arm_bus_channel"]},
-                                 self._bitrate, message_ids=HOST_COMMANDS, preserve_timestamps=True)
+                                 self._bitrate, message_ids=HOST_COMMANDS,
+                                 preserve_timestamps=p["can_interface"] in TIMESTAMP_PRESERVING_INTERFACES)
 
     def activate(self) -> None:
         with self._lock:
@@ -227,7 +234,7 @@ class FakeHardware(ManagedNode):
         if not dt >= self._min_advance:
             return
         self._last_advance = until
-        self._state_stamp = time.time() - (time.monotonic() - until)
+        self._state_stamp = _wall_time(until)
         braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
         tau = self.applied_torques()
@@ -239,7 +246,7 @@ class FakeHardware(ManagedNode):
     def _received_commands(self, now: float) -> list[tuple[float, str, can.Message]]:
         """The host frames received since the last period, (monotonic instant, bus, frame) in time order: each
         frame's timestamp on the monotonic clock (``now``), kept between the last advance and now."""
-        wall_minus_monotonic = time.time() - now
+        wall_minus_monotonic = time.time() - time.monotonic()
         frames = []
         for name, bus in self._buses.items():
             try:
@@ -253,7 +260,7 @@ class FakeHardware(ManagedNode):
         for instant, bus, msg in self._received_commands(now):
             try:
                 self._advance(instant)
-                wall_instant = time.time() - (now - instant)
+                wall_instant = _wall_time(instant)
                 answers = self._emulators[bus].handle(msg.arbitration_id, bytes(msg.data), wall_instant,
                                                       is_extended=msg.is_extended_id, is_remote=msg.is_remote_frame)
                 for can_id, data in answers:          # Get_Error's answer, with this period's feedback

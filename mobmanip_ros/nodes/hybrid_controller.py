@@ -645,7 +645,7 @@ class HybridControllerNode(ManagedNode):
         PD is scaled to the inertia of the mode that moves only them (``WheelInternalMode``)."""
         target = self._stop.sample(now - self._stop_started)
         torque = self._hold_kp * (target.position - position) + self._hold_kd * (target.velocity - velocity)
-        torque[WHEELS] = self._wheel_mode.apply(torque[WHEELS])
+        self._wheel_mode.apply_to_actuators(torque)
         torque[4:] += self.arm.gravity(position[4:])
         return torque + self.controller.held_torque(position)
 

@@ -31,17 +31,15 @@ from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
-
-TRUTH = ("payload_mass", "payload_com", "calibration_mass", "calibration_com", "arm_viscous_friction",
-         "arm_coulomb_friction")
+from mobmanip_ros.sim.true_robot import TRUTH_KEYS
 
 
 def fake_truth_parameters(overrides: dict) -> dict:
     """What the fake hardware runs with (its defaults, then ``overrides``) that identify compares against: the
     payload, the calibration mass, the joint friction and the arm drives' Eq. 38 errors."""
     values = {spec.name: spec.default for spec in FAKE_SPECS} | overrides
-    out = {key: values[key] for key in TRUTH}
-    for key in ("torque_constant_scale", "torque_offset_error"):
+    out = {key: values[key] for key in TRUTH_KEYS}
+    for key in ("torque_constant_scale", "torque_offset_error"):      # the arm's drives
         out[key] = list(values[key])[-6:]
     return out
 
