@@ -137,3 +137,19 @@ def test_after_a_step_a_moving_reference_is_caught_and_passed_through_again() ->
         position = start + 0.5 * k * DT                  # 0.3 rad ahead at once, then 0.5 rad/s
         limited.append(limiter.step(np.array([position]), np.array([0.5]), np.zeros(1), DT).limited)
     assert limited[0] and not any(limited[-100:]), "rejoined pass-through once caught up"
+
+
+def test_an_absurd_reference_is_survived_and_the_limiter_recovers_from_it() -> None:
+    """A hostile publisher's finite but absurd reference (1e308) for a few periods, then the arm's pose again:
+    no overflow (before: the velocity check's sum overflowed to inf and kept the limiter out of pass-through
+    until it was reset), the limited reference stays within its velocity limit, and it passes through again."""
+    limiter = ReferenceLimiter(np.array([3.0]), np.array([4.0]), DT)
+    limiter.reset(np.zeros(1), np.zeros(1))
+    outputs = []
+    with np.errstate(over="raise", invalid="raise"):
+        for _ in range(5):
+            outputs.append(limiter.step(np.array([1e308]), np.array([1e308]), np.array([1e308]), DT))
+        for _ in range(2500):       # 10 s of the arm's pose with no velocity
+            outputs.append(limiter.step(np.zeros(1), np.zeros(1), np.zeros(1), DT))
+    assert all(abs(out.velocity[0]) <= 3.0 for out in outputs)
+    assert not outputs[-1].limited and outputs[-1].position[0] == 0.0

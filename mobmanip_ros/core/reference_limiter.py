@@ -36,7 +36,7 @@ JITTER_MARGIN = 1.25
 APPROACH_GAIN = 10.0
 """1/s: the final approach is exponential with a 0.1 s time constant."""
 FAR = 1e6
-"""rad: a reference farther than this is approached as if it were this far (no overflow for absurd ones)."""
+"""rad (rad/s, rad/s^2): an incoming reference beyond this is taken as this (no overflow for absurd ones)."""
 DRIFT_TIME = 0.2
 """s: the memory of the check that a reference's velocity matches its positions."""
 DRIFT_TOLERANCE = 0.05
@@ -90,9 +90,12 @@ class ReferenceLimiter:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         v_max, a_max = self.velocity_limit, self.acceleration_limit
+        # An absurd (finite) reference is judged as one FAR away: no sum below can overflow and poison the checks.
+        position, velocity = np.clip(position, -FAR, FAR), np.clip(velocity, -FAR, FAR)
+        acceleration = np.clip(acceleration, -FAR, FAR)
         last_position, last_velocity = self._incoming
         increment = position - last_position
-        self._incoming = (position.copy(), velocity.copy())
+        self._incoming = (position, velocity)
         # Does the reference move the way its velocity says? The leaky sum of the difference stays within a few
         # periods' motion for a consistent one, whatever the delivery jitter; a claimed velocity the positions do
         # not follow grows it to v * DRIFT_TIME.
@@ -116,7 +119,7 @@ class ReferenceLimiter:
             return LimitedReference(self._position, self._velocity, acceleration, 0.0, False)
         self._passing = False
         # Follow the reference's own motion: its velocity where the positions bear it out, else their increments.
-        feed_forward = np.where(consistent, velocity, np.clip(np.clip(increment, -FAR, FAR) / dt, -v_max, v_max))
+        feed_forward = np.where(consistent, velocity, np.clip(increment / dt, -v_max, v_max))
         gap = position - predicted
         distance = np.minimum(np.abs(gap), FAR)
         # The fastest approach that can still stop on the target, for a velocity held constant over each step.
