@@ -203,8 +203,15 @@ def test_joint_states_match_the_true_arm(robot_layout, robot_config, arm_dynamic
             msg = g.probe.latest("/joint_states")
             lag = 0.05 * np.abs(fake.plant.state.q_dot) + 1e-4
             assert np.all(np.abs(np.array(msg.position) - fake.plant.state.q) <= lag)
-            # Effort by Eq. 38 from the drives' current: the torque the drives apply.
-            np.testing.assert_allclose(msg.effort, fake.applied_torques()[4:], atol=0.1)
+            # Effort by the nominal Eq. 38 (drives.yaml) from the drives' current. The fake's drives follow
+            # their true Eq. 38, K_true = s K and B_true = B + e, so the current i = (tau - B_true) / K_true
+            # reads back as K i + B = (tau - B - e) / s + B: the errors identify --payload-bag recovers.
+            scale = np.array(fake.get_parameter("torque_constant_scale").value)[4:]
+            offset_error = np.array(fake.get_parameter("torque_offset_error").value)[4:]
+            offset = np.array([d.torque_offset for d in robot_layout.on_bus("arm")])
+            assert np.abs(offset_error).max() > 0.1, "the fake's drives have Eq. 38 errors to read back"
+            expected = (fake.applied_torques()[4:] - offset - offset_error) / scale + offset
+            np.testing.assert_allclose(msg.effort, expected, atol=0.1)
         # Powered with these torques the brakes are off and the arm sags; idle again, the brakes hold it.
         time.sleep(0.1)
         held = np.array(g.probe.latest("/joint_states").position)

@@ -70,7 +70,9 @@ def test_sim_exits_0_without_traceback_on_sigint_and_sigterm(stops: list[Stop]) 
 
 def test_sim_exits_within_3_s_of_the_signal(stops: list[Stop]) -> None:
     seconds = [stop.seconds for stop in stops]
-    assert max(seconds) < 3.0, f"exit times {[round(s, 2) for s in seconds]} s, median {statistics.median(seconds):.2f}"
+    slowest = max(stops, key=lambda stop: stop.seconds)
+    assert max(seconds) < 3.0, (f"exit times {[round(s, 2) for s in seconds]} s, median "
+                                f"{statistics.median(seconds):.2f}; the slowest's log:\n{slowest.stderr[-4000:]}")
 
 
 def test_sigint_brakes_every_drive_through_spin_nodes(robot_layout, monkeypatch: pytest.MonkeyPatch) -> None:
