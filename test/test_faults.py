@@ -703,3 +703,27 @@ def test_arming_through_a_hold_starts_the_law_afresh(arm_dynamics) -> None:
             assert not law.integral.sigma.any(), law.integral.sigma
         time.sleep(0.4)
         assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "armed into hold")
+
+
+def test_the_holds_wheel_damping_is_scaled_to_the_mode_that_moves_only_the_wheels(mecanum, platform_dynamics) -> None:
+    """In hold, the wheels' PD damps the mode that turns them against each other, n = (1, -1, -1, 1) / 2 with
+    J_c n = 0, with its gain scaled to that mode's inertia, J_w / ((R/4)^2 (2 m + J_z / (W+L)^2) + J_w) from the
+    robot's numbers (before: the full per-wheel damping, which limit-cycles the mode), and a wheel rate along
+    the platform's forward mode p = (1, 1, 1, 1) / 2 with the full gain."""
+    with armed_controller(recorded=False) as (g, fake, controller, feed, start):
+        feed.pause()
+        g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
+        platform = platform_dynamics                          # robot.yaml's, built by the test's own fixture
+        m, j_z, j_w = platform.translating_mass, platform.yaw_inertia, platform.wheel_inertia
+        diagonal = (mecanum.wheel_radius / 4) ** 2 * (2 * m + j_z / (mecanum.half_track + mecanum.half_wheelbase) ** 2)
+        kd = controller.get_parameter("hold.kd").value[:4]
+        assert np.ptp(kd) == 0.0 and kd[0] > 0.0, kd
+        internal, forward = np.array([1.0, -1.0, -1.0, 1.0]) / 2, np.ones(4) / 2
+        with controller._lock:                                # noqa: SLF001 - between two control cycles
+            now = time.monotonic()
+            at_rest = controller._hold_torque(start, np.zeros(10), now)                   # noqa: SLF001
+            kicked = {name: controller._hold_torque(start, np.concatenate([3.0 * mode, np.zeros(6)]), now)  # noqa: SLF001
+                      for name, mode in (("internal", internal), ("forward", forward))}
+        np.testing.assert_allclose(kicked["internal"][:4] - at_rest[:4],
+                                   -kd[0] * j_w / (diagonal + j_w) * 3.0 * internal, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(kicked["forward"][:4] - at_rest[:4], -kd[0] * 3.0 * forward, rtol=1e-9)
