@@ -1,20 +1,20 @@
-# tune smc: PSO 30 particles x 30 generations, seed 0; training J 8.813 -> 2.185; held-out J 9.243 -> 2.245
+# tune smc: PSO 30 particles x 30 generations, seed 0; training J 47.13 -> 1.073; held-out J 31.99 -> 1.101
 /**/hybrid_controller:
   ros__parameters:
     law: smc
     smc:
-      alpha: 21.64235501036235
-      beta: 9.914825344677263
-      gamma: 2.0054485805956066
-      rho: 0.7697565406942982
-      k0: 50.80687854205771
-      kp: 12.318500978677632
+      alpha: 59.97138122141256
+      beta: 22.695314214498673
+      gamma: 1.1521440087624772
+      rho: 0.94961417513622
+      k0: 54.32460456421334
+      kp: 29.777259417898623
       kd: 0.1
-      boundary_layer: 9.883749901732871
-      epsilon: 0.04030520941909645
-      integral_gain: 999.3120592313405
+      boundary_layer: 8.717137202803872
+      epsilon: 0.03837060511007345
+      integral_gain: 998.8775911495749
       integral_limit: 0.2
-      error_rate_filter: 0.0
+      error_rate_filter: 0.008162843539555882
     pid:
       kp:
       - 20.0
