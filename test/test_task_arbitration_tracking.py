@@ -108,7 +108,8 @@ def test_reference_held_without_tracking_and_resumed_within_the_limits(robot_con
             g.wait_for(lambda: held(g.probe.since(REFERENCE, time.monotonic() - 0.05), state.position), 2.0,
                        "the reference held after the tracking message timed out")
             assert time.monotonic() - t_silent >= 0.5 - 0.06, "held before controller_tracking_timeout"
-            assert f"no word on {CONTROLLER_TOPIC}" in status(g).message
+            # The status says why from its next report on (it is periodic: the one before may still be newest).
+            g.wait_for(lambda: f"no word on {CONTROLLER_TOPIC}" in status(g).message, 1.0, "the reason in the status")
             assert value(g, "goal") != "none", "the goal is kept while held"
         finally:
             stand_in.close()
