@@ -181,10 +181,8 @@ class SlidingModeController:
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
-        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, self.inertia_diagonal
-                                                              * _sliding_acceleration(e, e_dot, self.gains,
-                                                                                      self.integral, self.rate_filter,
-                                                                                      dt, self.inertia_diagonal)))
+        a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, self.rate_filter, dt, self.inertia_diagonal)
+        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, self.inertia_diagonal * a_smc))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the surface integral holds now (see ``HybridController.held_torque``)."""
@@ -218,8 +216,8 @@ class PidController:
         e, e_dot = _errors(state, reference)[3:]
         bound = np.where(self.ki > 0, self.integral_limit / np.maximum(self.ki, 1e-12), 0.0)
         self._integral = np.minimum(np.maximum(self._integral - e * dt, -bound), bound)
-        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, -self.kp * e
-                                                              + self.ki * self._integral - self.kd * e_dot))
+        torque = -self.kp * e + self.ki * self._integral - self.kd * e_dot
+        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, torque))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the integral holds now."""

@@ -22,10 +22,10 @@ from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.hardware.unix_can import UnixCanBus
 
 REFUSED_INTERFACES = ("udp_multicast",)
+"""Interfaces that would put CAN traffic on the host network."""
 TIMESTAMP_PRESERVING_INTERFACES = ("virtual", "unix")
 """Interfaces on which a sender can give its frames their timestamps (``open_bus``'s ``preserve_timestamps``);
 socketcan (vcan too) stamps every frame in the kernel."""
-"""Interfaces that would put CAN traffic on the host network."""
 NOTIFIER_TIMEOUT = 0.05
 """s a notifier's receive waits before it looks whether it was stopped."""
 SYSFS_NET = Path("/sys/class/net")
