@@ -432,6 +432,8 @@ def test_failed_sends_escalate_to_a_latched_fault_and_activate_recovers() -> Non
         record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
         feed = armed_graph(g, controller, fake)
+        # 'active' comes with the arming requests; a drive whose request was not yet sent would never trip.
+        g.wait_for(lambda: all(a.powered for a in fake._axes), 1.0, "every drive armed")
         arm_bus = controller._buses["arm"]
         real_send = arm_bus.send
         failing = threading.Event()
