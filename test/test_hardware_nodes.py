@@ -62,11 +62,6 @@ def aligned_error(g: RosGraph) -> float:
     raise AssertionError("no /odom message inside the recorded ground truth")
 
 
-def final_error(g: RosGraph) -> float:
-    odom, truth = planar_pose(g.probe.latest(ODOM)), planar_pose(g.probe.latest(TRUTH))
-    return float(np.linalg.norm(odom[:2] - truth[:2]))
-
-
 NOISY = {"position_noise_std": 1e-4, "velocity_noise_std": 1e-3, "seed": 7}
 
 
@@ -86,7 +81,7 @@ def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout)
         g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
         path = drive(g, mecanum, robot_layout, profile, duration)
         assert path > 2.0, f"the platform barely moved ({path:.2f} m)"
-        error = final_error(g)
+        error = aligned_error(g)     # the platform still rolls out: compared at the same instant
         assert error < 0.005 * path, f"odometry off by {error * 1000:.1f} mm after {path:.2f} m"
         # The drive was two-dimensional (corners or a circle, not a line): the check covers x, y and yaw.
         # (Whether the square closes depends on the wall-clock driver keeping time, which load can upset.)
