@@ -7,19 +7,20 @@ import numpy as np
 import pytest
 import yaml
 
+from mobmanip_ros.control.stack import StackOptions, build_control_stack
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 
 FAR_GOAL = np.array([2.29, 0.13, 0.74])     # 1.5 m ahead of the start TCP
 SIM_GAINS = SlidingModeGains(alpha=8.0, beta=8.0, k0=15.0, kp=15.0, boundary_layer=1.0, epsilon=0.01)
 
 
 def far_run(robot_config, gains, rate, delay):
-    controller, _ = make_controller("hybrid", robot_config, gains)
-    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay)
+    stack = build_control_stack(robot_config, ControllerSettings("hybrid", gains), StackOptions(rate=rate))
+    loop = OfflineLoop(robot_config, stack, fake_hardware_plant(), delay=delay)
     log = loop.run([FAR_GOAL], duration_per_goal=20.0).arrays()
     settled = log["time"] > log["time"][-1] - 1.0
     return log, np.abs(log["joint_error"][log["time"] > 1.0][:, 4:]).max(), \
@@ -46,8 +47,8 @@ HOLD_POSTURE = np.array([-0.5, -1.9, 2.0, -0.4, 1.2, -0.7])   # issue 11's start
 
 def hold_error(robot_config, settings: ControllerSettings, rate: float, delay: float) -> np.ndarray:
     """Per arm joint, the largest |q - q_ref| after 2 s of holding HOLD_POSTURE under the fake's payload."""
-    controller, _ = make_controller(settings, robot_config)
-    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay)
+    stack = build_control_stack(robot_config, settings, StackOptions(rate=rate))
+    loop = OfflineLoop(robot_config, stack, fake_hardware_plant(), delay=delay)
     loop.plant.state.q[:] = HOLD_POSTURE
     reference = ActuatorReference(np.concatenate([np.zeros(4), HOLD_POSTURE]), np.zeros(10), np.zeros(10))
     times, positions, _ = loop.track(lambda t: reference, 3.0)
@@ -85,8 +86,8 @@ def test_the_shipped_gains_need_the_coupled_inertia_at_their_latency(robot_confi
     assert settings.feedback_inertia == "coupled"
     variation = {}
     for inertia in ("coupled", "eq11"):
-        controller, _ = make_controller(replace(settings, feedback_inertia=inertia), robot_config)
-        loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay)
+        stack = build_control_stack(robot_config, replace(settings, feedback_inertia=inertia), StackOptions(rate=rate))
+        loop = OfflineLoop(robot_config, stack, fake_hardware_plant(), delay=delay)
         log = loop.run([FAR_GOAL], duration_per_goal=20.0).arrays()
         variation[inertia] = np.abs(np.diff(log["torque"], axis=0)).sum() / log["time"][-1]
         if inertia == "coupled":
@@ -105,9 +106,9 @@ def test_the_wheels_do_not_fight_each_other(robot_config, mode, rate, delay) -> 
     at the robot's 250 Hz at 7.4 rad/s with 11 N m RMS of wheel torque against wheel torque (6 N m is a
     wheel's limit). Scaled to that mode's inertia, the wheels stay within 1 rad/s of turning together."""
     goal = np.array([1.2, 0.3, 0.7])
-    controller, combined = make_controller(ControllerSettings(mode), robot_config)
-    loop = OfflineLoop(robot_config, controller, fake_hardware_plant(), rate=rate, delay=delay,
-                       wheel_velocity_noise=0.05)
+    stack = build_control_stack(robot_config, ControllerSettings(mode), StackOptions(rate=rate))
+    combined = stack.combined
+    loop = OfflineLoop(robot_config, stack, fake_hardware_plant(), delay=delay, wheel_velocity_noise=0.05)
     log = loop.run([goal], 6.0)
     direction = combined.platform.internal_mode().direction
     internal_rate, internal_torque = np.array(log.velocity)[:, :4] @ direction, np.array(log.torque)[:, :4] @ direction

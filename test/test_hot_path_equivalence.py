@@ -23,16 +23,17 @@ import pytest
 from harness import HOME
 
 from mobmanip_ros.core.arbitration import GoalRejected, PlannerParameters, WholeBodyPlanner
+from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller
 from mobmanip_ros.core.controllers import ActuatorReference, ActuatorState
 from mobmanip_ros.core.criteria import SwitchingParameters
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.kinematics import WholeBodyKinematics
 from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.models import combined_dynamics
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.trajectories import TrajectorySample
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.sim.closed_loop import make_controller
 
 REFERENCE = Path(__file__).parent / "data" / "hot_path_reference.npz"
 SCENARIOS, PERIODS, LAW_CASES = 48, 10, 300
@@ -171,9 +172,10 @@ def replay_laws(cfg, inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     nominal = ArmDynamics(RobotModel.from_config(cfg).arm)
     identified = nominal.with_parameters(inputs["identified_parameters"], inputs["identified_viscous"],
                                          inputs["identified_coulomb"])
-    laws = {"hybrid": make_controller("hybrid", cfg)[0], "identified": make_controller("hybrid", cfg,
-                                                                                       identified_arm=identified)[0],
-            "smc": make_controller("smc", cfg)[0], "pid": make_controller("pid", cfg)[0]}
+    def law(mode: str, arm: ArmDynamics | None = None):
+        return build_controller(ControllerSettings(mode), combined_dynamics(cfg), cfg, arm)
+
+    laws = {"hybrid": law("hybrid"), "identified": law("hybrid", identified), "smc": law("smc"), "pid": law("pid")}
     out: dict[str, list] = {f"{name}_{part}": [] for name in laws for part in ("feedforward", "feedback")}
     for c in range(LAW_CASES):
         state = ActuatorState(inputs["q"][c], inputs["v"][c])
@@ -215,7 +217,7 @@ def test_control_laws_match_the_frozen_outputs(reference) -> None:
     # One change on purpose since the freeze: the PID's and plain SMC's wheel torque along the wheels' internal
     # mode is scaled to that mode's inertia (session 9; test_dynamics.py checks the mode from first principles).
     # Here n and the scale are written out: n = (1, -1, -1, 1)/2 and J_w over a wheel's diagonal inertia.
-    platform = make_controller("pid", robot())[1].platform
+    platform = combined_dynamics(robot()).platform
     n, scale = np.array([1.0, -1.0, -1.0, 1.0]) / 2, platform.wheel_inertia / platform.mass_matrix()[0, 0]
     for law in ("pid", "smc"):
         wheels = expected[f"{law}_feedback"][:, :4]

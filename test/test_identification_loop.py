@@ -11,20 +11,20 @@ from harness import HOME
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
+from mobmanip_ros.control.stack import StackOptions, build_control_stack
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation
 from mobmanip_ros.core.identification.estimation import base_parameters, full_parameters
 from mobmanip_ros.core.identification.excitation import save_excitation
-from mobmanip_ros.core.identified_model import load_identified_arm
 from mobmanip_ros.core.robot_model import FLANGE_FRAME
 from mobmanip_ros.experiments.identification import fake_efforts, fake_parameters, record_excitation
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.recording.bag_writer import BagWriter
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import params_from_file
-from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 from mobmanip_ros.tools import excite, identify
 
 FAR_GOAL = np.array([2.29, 0.13, 0.74])
@@ -99,8 +99,8 @@ def test_the_compositions_pid_plays_the_excitation_where_the_robots_diverges(rob
                                                       **{f"pid.{k}": v for k, v in section["pid"].items()}})
     peak = {}
     for name, settings in (("composition", composition), ("robot", ControllerSettings("pid"))):
-        loop = OfflineLoop(robot_config, make_controller(settings, robot_config)[0], fake_hardware_plant(),
-                           rate=100.0, delay=latency, physics_step=0.005)
+        loop = OfflineLoop(robot_config, build_control_stack(robot_config, settings, StackOptions(rate=100.0)),
+                           fake_hardware_plant(), delay=latency, physics_step=0.005)
 
         def reference(t: float) -> ActuatorReference:
             q, qd, qdd = (x[0] for x in excitation.sample(float(np.clip(t - 1.0, 0.0, excitation.period))))
@@ -228,11 +228,10 @@ def test_the_fake_drives_efforts_are_predicted_within_5_percent_on_every_joint(t
 
 
 def test_identified_feedforward_tracks_better_than_nominal(identified, robot_config, arm_dynamics) -> None:
-    arm = load_identified_arm(identified / "params.yaml", arm_dynamics, robot_config.arm.joint_names)
     errors, feedback = {}, {}
-    for label, model in (("nominal", None), ("identified", arm)):
-        controller, _ = make_controller("hybrid", robot_config, identified_arm=model)
-        log = OfflineLoop(robot_config, controller, fake_hardware_plant()).run([FAR_GOAL], 20.0).arrays()
+    for label, path in (("nominal", ""), ("identified", str(identified / "params.yaml"))):
+        stack = build_control_stack(robot_config, ControllerSettings("hybrid"), identified_parameters=path)
+        log = OfflineLoop(robot_config, stack, fake_hardware_plant()).run([FAR_GOAL], 20.0).arrays()
         errors[label] = np.sqrt(np.mean(np.sum((log["tcp_true"] - log["tcp_reference"]) ** 2, axis=1)))
         feedback[label] = np.sqrt(np.mean(log["feedback"][:, 4:] ** 2))
     assert errors["identified"] < 0.5 * errors["nominal"], errors

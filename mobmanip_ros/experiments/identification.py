@@ -13,19 +13,20 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from mobmanip_ros.control.stack import StackOptions, build_control_stack
+from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.controllers import ActuatorReference
-from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation
 from mobmanip_ros.core.identification.estimation import base_parameters
 from mobmanip_ros.core.identification.excitation import FourierExcitation, save_excitation
 from mobmanip_ros.core.identification.pipeline import IdentificationResult, identify
 from mobmanip_ros.core.identified_model import save_identified_arm
+from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.core.robot_config import RobotConfig
-from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.experiments.scenarios import CONTROL_RATE, LATENCY, PHYSICS_STEP
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 from mobmanip_ros.sim.plant import PlantParameters
 from mobmanip_ros.sim.true_robot import true_robot
 from mobmanip_ros.tools.identification_report import fake_truth, report, true_model_nmse
@@ -55,8 +56,8 @@ def record_excitation(robot: RobotConfig, traj: FourierExcitation, periods: int,
                       ) -> tuple[NDArray, NDArray, NDArray]:
     """(time, arm positions, mean applied arm torque over each period) of ``periods`` periods tracked by PID,
     with rest before and after."""
-    controller, _ = make_controller("pid", robot)
-    loop = OfflineLoop(robot, controller, plant, rate=rate, delay=delay, physics_step=physics_step)
+    stack = build_control_stack(robot, ControllerSettings("pid"), StackOptions(rate=rate))
+    loop = OfflineLoop(robot, stack, plant, delay=delay, physics_step=physics_step)
     length = periods * traj.period
 
     def reference(t: float) -> ActuatorReference:
@@ -83,7 +84,7 @@ def identify_offline(robot: RobotConfig, out: Path, periods: int = PERIODS, seed
                      progress: Callable[[str], None] | None = None) -> tuple[Path, IdentificationResult]:
     """Design, play and identify; writes ``out/identified_arm.yaml`` (and the excitation beside it)."""
     out.mkdir(parents=True, exist_ok=True)
-    nominal = ArmDynamics(RobotModel.from_config(robot).arm)
+    nominal = nominal_arm(robot)
     base = base_parameters(nominal)
     traj, cond = design_excitation(nominal, base, robot.arm.home_posture, robot.arm.velocity_limit, seed, candidates,
                                    progress)

@@ -11,10 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mobmanip_ros.core.dynamics import ArmDynamics
-from mobmanip_ros.core.identified_model import load_identified_arm
+from mobmanip_ros.control.stack import StackOptions, build_control_stack
 from mobmanip_ros.core.robot_config import RobotConfig
-from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.experiments.metrics import run_metrics
 from mobmanip_ros.experiments.scenarios import (
     CONTROL_RATE,
@@ -28,7 +26,6 @@ from mobmanip_ros.sim.closed_loop import (
     LoopLog,
     OfflineLoop,
     fake_hardware_plant,
-    make_controller,
 )
 from mobmanip_ros.sim.disturbances import SlipSchedule
 
@@ -54,14 +51,13 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
     """One case, start to end, seeded by ``case.seed`` (noise, slip). ``watch(log)`` sees the log once per
     simulated second and may end the run by raising (``tuning.objective`` stops a run that cannot win)."""
     scenario = case.scenario
-    arm = None
-    if identified and case.variant.mode == "hybrid" and case.variant.model == "identified":
-        arm = load_identified_arm(identified, ArmDynamics(RobotModel.from_config(robot).arm), robot.arm.joint_names)
-    controller, _ = make_controller(case.settings, robot, identified_arm=arm)
+    use_identified = identified and case.variant.mode == "hybrid" and case.variant.model == "identified"
+    stack = build_control_stack(robot, case.settings, StackOptions(rate=CONTROL_RATE),
+                                identified if use_identified else "")
     rng = np.random.default_rng(case.seed)
     slip = SlipSchedule(np.full(4, scenario.slip_ratio), slip_windows(scenario, case.duration), scenario.slip_noise,
                         rng)
-    loop = OfflineLoop(robot, controller, fake_hardware_plant(), rate=CONTROL_RATE, delay=LATENCY, slip=slip.at,
+    loop = OfflineLoop(robot, stack, fake_hardware_plant(), delay=LATENCY, slip=slip.at,
                        physics_step=PHYSICS_STEP, localisation=case.variant.localisation,
                        wheel_velocity_noise=scenario.hub_speed_noise, seed=case.seed + 1,
                        estimate_traction=case.variant.estimate_traction)

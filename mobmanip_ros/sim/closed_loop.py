@@ -1,7 +1,8 @@
 """The whole control loop without ROS: planner -> controller -> plant, faster than real time.
 
 The same core and plant code the nodes run, stepped in one thread: at every
-control period the planner advances, the controller computes torques from the
+control period the planner advances, the control stack (``control/stack.py``,
+built as the hybrid_controller node builds its own) computes torques from the
 plant's state, and the plant integrates them after ``delay`` seconds (the
 feedback-to-torque latency of a deployment). Used by the benchmarks, the
 experiments and the tests that pin down how the gains depend on latency.
@@ -14,21 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mobmanip_ros.control.stack import ControlStack, Tracked
 from mobmanip_ros.core.arbitration import PlannerParameters, WholeBodyPlanner
-from mobmanip_ros.core.controller_settings import ControllerSettings, build_controller
-from mobmanip_ros.core.controllers import (
-    ActuatorReference,
-    ActuatorState,
-    Controller,
-    saturate,
-)
-from mobmanip_ros.core.dynamics import ArmDynamics, CombinedDynamics, PlatformDynamics
-from mobmanip_ros.core.kinematics import N_WHEELS, WholeBodyKinematics
-from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.controllers import ActuatorReference, ActuatorState
+from mobmanip_ros.core.kinematics import N_WHEELS
+from mobmanip_ros.core.models import whole_body_kinematics
 from mobmanip_ros.core.odometry import integrate_wheel_increments, wrap_angle
 from mobmanip_ros.core.robot_config import RobotConfig
-from mobmanip_ros.core.robot_model import RobotModel
-from mobmanip_ros.core.sliding_mode import SlidingModeGains
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.core.trajectories import WholeBodyTrajectory
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
@@ -67,24 +60,13 @@ class LoopLog:
         return {k: np.asarray(v) for k, v in vars(self).items()}
 
 
-def make_controller(mode: str | ControllerSettings, robot: RobotConfig, gains: SlidingModeGains | None = None,
-                    identified_arm: ArmDynamics | None = None) -> tuple[Controller, CombinedDynamics]:
-    """The controller of ``mode`` (a mode name with optional sliding-mode ``gains``, or full settings) on the
-    nominal model, as hybrid_controller builds it."""
-    p = robot.platform
-    arm = ArmDynamics(RobotModel.from_config(robot).arm)
-    combined = CombinedDynamics(PlatformDynamics(robot, MecanumKinematics(p.wheel_radius, p.half_wheelbase,
-                                                                          p.half_track)), arm)
-    settings = mode if isinstance(mode, ControllerSettings) else ControllerSettings(mode, gains or SlidingModeGains())
-    return build_controller(settings, combined, robot, identified_arm), combined
-
-
 class OfflineLoop:
-    """One robot, one controller, one plant; ``run`` drives it through goals."""
+    """One robot, one control stack (``control.stack``, as the node builds it), one plant; ``run`` drives it
+    through goals."""
 
-    def __init__(self, robot: RobotConfig, controller: Controller, plant_params: PlantParameters,
-                 rate: float = 250.0, delay: float = 0.002, planner_params: PlannerParameters | None = None,
-                 slip: Callable[[float], np.ndarray] | None = None, physics_step: float = 1e-3,
+    def __init__(self, robot: RobotConfig, stack: ControlStack, plant_params: PlantParameters, delay: float = 0.002,
+                 planner_params: PlannerParameters | None = None, slip: Callable[[float], np.ndarray] | None = None,
+                 physics_step: float = 1e-3,
                  localisation: str = "external", wheel_velocity_noise: float = 0.0, seed: int = 0,
                  estimate_traction: bool = False) -> None:
         """``localisation``: the platform pose the planner closes its outer loop on, "external" (the true pose,
@@ -97,17 +79,13 @@ class OfflineLoop:
         if localisation not in ("external", "odometry"):
             raise ValueError(f"localisation must be 'external' or 'odometry', got {localisation!r}")
         p = robot.platform
-        model = RobotModel.from_config(robot)
-        self.kinematics = WholeBodyKinematics(model, MecanumKinematics(p.wheel_radius, p.half_wheelbase,
-                                                                       p.half_track))
-        limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot.arm.velocity_limit])
-        self.planner = WholeBodyPlanner(self.kinematics, planner_params or PlannerParameters(), limits,
+        self.kinematics = whole_body_kinematics(robot)
+        self.planner = WholeBodyPlanner(self.kinematics, planner_params or PlannerParameters(), stack.velocity_limits,
                                         robot.arm.position_limit)
         home = robot.arm.home_posture
         self.plant = MobileManipulatorPlant(robot, plant_params, np.zeros(3), home, max_step=physics_step)
-        self.controller = controller
-        self.effort_limits = robot.effort_limits
-        self.dt, self.delay, self.physics_step = 1.0 / rate, delay, physics_step
+        self.stack, self.controller = stack, stack.controller
+        self.dt, self.delay, self.physics_step = stack.dt, delay, physics_step
         self.slip = slip or (lambda t: np.zeros(4))
         self.planner.reset(np.zeros(4), home, np.zeros(3))
         self.localisation, self.wheel_velocity_noise = localisation, wheel_velocity_noise
@@ -121,6 +99,14 @@ class OfflineLoop:
         self._applied = np.zeros(10)
         self._applied_integral = np.zeros(10)
         self.time = 0.0
+        self._tracking = False
+
+    def _track(self, state: ActuatorState, reference: ActuatorReference) -> Tracked:
+        """One period of the stack's tracking; the first starts it at the state measured then, as arming does."""
+        if not self._tracking:
+            self.stack.start_tracking(state.position, state.velocity, fresh=True)
+            self._tracking = True
+        return self.stack.track(state, reference, self.dt)
 
     def _measured(self) -> ActuatorState:
         s = self.plant.state
@@ -174,8 +160,8 @@ class OfflineLoop:
         status = self.planner.step(self.dt, measured=(base, s.q), traction=traction)
         t1 = time.perf_counter()
         reference = ActuatorReference(self.planner.position, self.planner.velocity, self.planner.acceleration)
-        out = self.controller.compute(state, reference, self.dt)
-        torque, _ = saturate(out.torque, self.effort_limits)
+        out = self._track(state, reference)
+        torque = out.torque
         t2 = time.perf_counter()
         self._pending.append((self.time + self.delay, torque))
         log.time.append(self.time)
@@ -206,8 +192,7 @@ class OfflineLoop:
         times, positions, torques = [], [], []
         t0 = self.time
         while self.time - t0 < duration:
-            out = self.controller.compute(self._measured(), reference(self.time - t0), self.dt)
-            torque, _ = saturate(out.torque, self.effort_limits)
+            torque = self._track(self._measured(), reference(self.time - t0)).torque
             self._pending.append((self.time + self.delay, torque))
             times.append(self.time)
             positions.append(self.plant.state.q.copy())

@@ -20,12 +20,14 @@ import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
+from mobmanip_ros.control.stack import build_control_stack
+from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, topics
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
-from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 from mobmanip_ros.tools import bench_hot_paths
 
 GOALS = [np.array([2.29, 0.13, 0.74]), np.array([2.30, 0.90, 0.95]), np.array([2.20, 0.80, 0.80])]
@@ -72,8 +74,8 @@ def tracking_comparison(robot) -> None:
     print("\n3. tracking on the same goals, plant and 2 ms latency at 250 Hz (offline, paper gains)")
     print(f"   {'law':6s} {'RMS |TCP-ref| mm':>17} {'max mm':>8} {'final err mm':>12} {'time s':>7} {'RMS torque':>11}")
     for mode in ("hybrid", "smc", "pid"):
-        controller, _ = make_controller(mode, robot)
-        log = OfflineLoop(robot, controller, fake_hardware_plant()).run(GOALS, duration_per_goal=25.0).arrays()
+        stack = build_control_stack(robot, ControllerSettings(mode))
+        log = OfflineLoop(robot, stack, fake_hardware_plant()).run(GOALS, duration_per_goal=25.0).arrays()
         err = np.linalg.norm(log["tcp_true"] - log["tcp_reference"], axis=1) * 1e3
         final = np.linalg.norm(log["tcp_true"][-1] - GOALS[-1]) * 1e3
         print(f"   {mode:6s} {np.sqrt(np.mean(err**2)):17.2f} {err.max():8.2f} {final:12.2f} "

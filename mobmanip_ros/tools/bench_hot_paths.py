@@ -15,10 +15,12 @@ import time
 
 import numpy as np
 
+from mobmanip_ros.control.stack import build_control_stack
+from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant, make_controller
+from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 
 FAR_GOAL = np.array([2.29, 0.13, 0.74])
 """m, odom: out of reach of the start pose (the platform must drive)."""
@@ -36,8 +38,8 @@ def summary(name: str, seconds: list[float]) -> str:
 def measure(calls: int) -> dict[str, list[float]]:
     """Per-call wall times (s) of the planner step and of each law, ``calls`` periods of a closed-loop run."""
     robot = load_robot_config(config_file("robot.yaml"))
-    loop = OfflineLoop(robot, make_controller("hybrid", robot)[0], fake_hardware_plant())
-    laws = {mode: make_controller(mode, robot)[0] for mode in MODES}
+    loop = OfflineLoop(robot, build_control_stack(robot, ControllerSettings("hybrid")), fake_hardware_plant())
+    laws = {mode: build_control_stack(robot, ControllerSettings(mode)).controller for mode in MODES}
     times: dict[str, list[float]] = {"planner step": [], **{mode: [] for mode in MODES}}
     rotation = loop.plant.tcp_pose().rotation
     loop.planner.set_goal(FAR_GOAL, rotation)

@@ -20,8 +20,8 @@ from mobmanip_ros.core.identification.design import ACCELERATION, RANGE
 from mobmanip_ros.core.identification.estimation import base_parameters, stacked_regressor
 from mobmanip_ros.core.identification.excitation import FourierExcitation, optimise_excitation, scaled_to_limits
 from mobmanip_ros.core.identification.pipeline import identify
+from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.recording.bag_writer import BagWriter
 from mobmanip_ros.resources import config_file
 
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--messages", type=int, default=50_000)
     args = parser.parse_args(argv)
     robot = load_robot_config(config_file("robot.yaml"))
-    arm = ArmDynamics(RobotModel.from_config(robot).arm)
+    arm = nominal_arm(robot)
     recorder(args.messages)
     identification_time(arm, robot.arm.home_posture)
     conditioning(arm, 0.5 * robot.arm.velocity_limit, robot.arm.home_posture)

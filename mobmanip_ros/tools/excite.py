@@ -16,12 +16,11 @@ import sys
 import time
 from pathlib import Path
 
-from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation, excitation_condition
 from mobmanip_ros.core.identification.estimation import base_parameters
 from mobmanip_ros.core.identification.excitation import load_excitation, save_excitation
+from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.bag_recorder import BagRecorder
 from mobmanip_ros.nodes.excitation_player import ExcitationPlayer
@@ -72,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     robot = load_robot_config(config_file("robot.yaml"))
-    arm = ArmDynamics(RobotModel.from_config(robot).arm)
+    arm = nominal_arm(robot)
     base = base_parameters(arm)
     if args.excitation:
         traj = load_excitation(args.excitation)

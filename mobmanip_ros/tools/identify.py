@@ -37,8 +37,8 @@ from mobmanip_ros.core.identification.pipeline import (
     identify,
 )
 from mobmanip_ros.core.identified_model import save_identified_arm
+from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.hardware.drives import DriveLayout, load_drive_layout
 from mobmanip_ros.recording.bag_reader import BagContentError, read_joint_states, resample_uniform
 from mobmanip_ros.resources import config_file
@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     robot = load_robot_config(args.robot_config or config_file("robot.yaml"))
     joints = robot.arm.joint_names
-    nominal = ArmDynamics(RobotModel.from_config(robot).arm)
+    nominal = nominal_arm(robot)
     layout = load_drive_layout(args.drives_config or config_file("drives.yaml"), robot.actuator_names)
     excitation_file = Path(args.excitation) if args.excitation else Path(args.bag).parent / "excitation.yaml"
     excitation, fake = None, None
