@@ -1,12 +1,8 @@
 """task_arbitration's goal validation, from outside the node: every kind of bad goal is rejected with its
-reason in /whole_body/status and leaves the current goal alone; the goals just inside each bound are taken.
-An unstamped goal is aged by the middleware's source timestamp, which no publisher here can set: those cases
-hand the node's goal callback (or its check) a message info of their own."""
+reason in /whole_body/status and leaves the current goal alone; the goals just inside each bound are taken."""
 from __future__ import annotations
 
 import math
-import time
-from typing import Any
 
 import pytest
 from builtin_interfaces.msg import Time
@@ -24,8 +20,6 @@ from test_task_arbitration_harness import (
     value,
 )
 
-from mobmanip_ros.core.arbitration import GoalRejected
-from mobmanip_ros.nodes.task_arbitration import TaskArbitration
 from mobmanip_ros.ros import diagnostics
 
 BASE = (1.0, -2.0, 0.3)          # the measured platform pose (x, y, yaw): off the origin, turned
@@ -65,6 +59,8 @@ REJECTED = {
                       "future"),
     "negative stamp": (GOAL, lambda g, r: pose_msg(g, reachable(0.6), stamp=Time(sec=-5)), "epoch"),
     "stamped a minute ago": (GOAL, lambda g, r: pose_msg(g, reachable(0.6), stamp=now_stamp(g, -60.0)), "ago"),
+    # Issue 20: taken as "now" before, so one delayed a minute in transit ran when it arrived.
+    "unstamped": (GOAL, lambda g, r: pose_msg(g, reachable(0.6), stamp=Time()), "unstamped"),
     "inside the platform": (GOAL, lambda g, r: pose_msg(g, in_body(0.0, 0.2)), "inside the platform"),
     "just inside its front face": (GOAL, lambda g, r: pose_msg(g, in_body(r.platform.length / 2 + MARGIN - 0.02,
                                                                             0.2)), "inside the platform"),
@@ -102,7 +98,6 @@ def test_goals_just_inside_each_bound_are_taken(robot_config) -> None:
         # reference, and the robot here never follows).
         accepted = [
             pose_msg(g, reachable(0.6), stamp=now_stamp(g, 0.2)),                        # within the clock skew
-            pose_msg(g, reachable(0.5), stamp=Time()),                                   # unstamped
             pose_msg(g, in_body(robot_config.platform.length / 2 + MARGIN + 0.03, 0.2)),  # in front
             pose_msg(g, in_body(0.0, robot_config.platform.height + MARGIN + 0.05)),    # above it
             pose_msg(g, reachable(0.4), Quaternion(z=math.sin(0.5), w=math.cos(0.5) * (1 + 1e-3))),   # |q| ~ 1
@@ -158,92 +153,3 @@ def test_unmeasured_robot_takes_no_goal() -> None:
         assert "no measured state yet" in s.message
         assert s.level == diagnostics.STALE and value(g, "measured_state") == "waiting"
         assert value(g, "state") == "idle"
-
-
-# -- unstamped goals: aged by when they were sent ----------------------------------------------------------------
-def arbitration(g) -> TaskArbitration:
-    return g.nodes[TaskArbitration.NODE_NAME]
-
-
-def sent(ago: float, received: float = 0.0) -> dict[str, Any]:
-    """A message info as rclpy (Jazzy) hands a two-argument subscription callback: sent ``ago`` s ago and received
-    ``received`` s ago by the system clock (the middleware's), in int ns."""
-    now = time.time_ns()
-    return {"source_timestamp": now - int(ago * 1e9), "received_timestamp": now - int(received * 1e9),
-            "publication_sequence_number": 1, "reception_sequence_number": None}
-
-
-def goal_subscription(node: TaskArbitration, topic: str):
-    return next(s for s in node.subscriptions if s.topic_name == topic)
-
-
-def check(node: TaskArbitration, msg, info) -> str | None:
-    """The node's goal check: the reason of the rejection, None if the goal passes."""
-    try:
-        node._check_header(msg, info)
-    except GoalRejected as exc:
-        return str(exc)
-    return None
-
-
-def test_unstamped_goal_sent_a_minute_ago_is_rejected_with_its_reason(node, monkeypatch) -> None:
-    """Through the node's own callback, as the executor calls it with the message info: the goal is rejected,
-    the reason logged and in the status, and the current goal left alone."""
-    g, _ = node
-    ta = arbitration(g)
-    logger, warned = ta.get_logger(), []
-    warn = logger.warning
-    monkeypatch.setattr(logger, "warning", lambda text, **kw: (warned.append(text), warn(text, **kw))[1])
-    goal_before, count = value(g, "goal"), value(g, "rejected_goals")
-    goal_subscription(ta, GOAL).callback(pose_msg(g, reachable(0.6), stamp=Time()), sent(60.0))
-    g.wait_for(lambda: value(g, "rejected_goals") != count, 3.0, "the unstamped goal's rejection in the status")
-    assert int(value(g, "rejected_goals")) == int(count) + 1
-    reason = value(g, "last_rejection")
-    assert "unstamped" in reason and "60.0 s ago" in reason and "source timestamp" in reason, reason
-    assert reason in warned, f"the reason is logged: {warned}"
-    assert value(g, "goal") == goal_before and value(g, "pending_platform_goal") == "none"
-
-
-@pytest.mark.parametrize("topic", [GOAL, BASE_GOAL])
-def test_goal_subscriptions_hand_the_message_info_to_the_node(node, topic) -> None:
-    """rclpy passes the message info only to a callback that cannot take the message alone."""
-    from rclpy.subscription import Subscription
-    g, _ = node
-    assert goal_subscription(arbitration(g), topic)._callback_type is Subscription.CallbackType.WithMessageInfo
-
-
-def test_unstamped_goal_is_checked_by_when_it_was_sent(node) -> None:
-    g, _ = node
-    ta = arbitration(g)
-    msg = pose_msg(g, reachable(0.6), stamp=Time())
-    assert check(ta, msg, sent(0.0)) is None, "sent just now"
-    assert check(ta, msg, sent(4.0)) is None, "within max_goal_age (5 s)"
-    assert check(ta, msg, sent(-0.3)) is None, "publisher's clock within max_goal_future (0.5 s) ahead"
-    assert "6.0 s ago" in check(ta, msg, sent(6.0))
-    assert "future" in check(ta, msg, sent(-2.0)), "publisher's clock 2 s ahead"
-    for info in (None, {}, {**sent(0.0), "source_timestamp": 0}):      # no word from the middleware
-        assert "stamp the goal: header.stamp 0 cannot be aged" in check(ta, msg, info)
-    platform = pose_msg(g, reachable(1.0), stamp=Time())
-    assert check(ta, platform, sent(0.0)) is None and "60.0 s ago" in check(ta, platform, sent(60.0))
-
-
-def test_stamped_goal_is_checked_by_its_stamp_alone(node) -> None:
-    """The header stamp decides, whatever the middleware says: the rules for stamped goals are unchanged."""
-    g, _ = node
-    ta = arbitration(g)
-    assert check(ta, pose_msg(g, reachable(0.6)), sent(60.0)) is None
-    assert check(ta, pose_msg(g, reachable(0.6)), None) is None
-    assert "stamped 60.0 s ago" in check(ta, pose_msg(g, reachable(0.6), stamp=now_stamp(g, -60.0)), sent(0.0))
-    assert "stamped 2 s in the future" in check(ta, pose_msg(g, reachable(0.6), stamp=now_stamp(g, 2.0)), sent(0.0))
-
-
-def test_unstamped_goal_on_sim_time_is_aged_to_when_it_was_received() -> None:
-    """Sim time does not compare with the source timestamp (system time): the receive timestamp does."""
-    with arbitration_graph(use_sim_time=True) as g:
-        ta = arbitration(g)
-        assert ta.get_clock().ros_time_is_active
-        msg = pose_msg(g, reachable(0.6), stamp=Time())
-        assert check(ta, msg, sent(60.0, received=59.99)) is None, "sent a minute ago, delivered at once"
-        reason = check(ta, msg, sent(60.0))
-        assert "60.0 s ago" in reason and "sim time" in reason, reason
-        assert "cannot be aged on sim time" in check(ta, msg, {**sent(0.0), "received_timestamp": 0})

@@ -23,16 +23,13 @@ pose at rest and published, so the controller arms on where the robot is and
 motion restarts from there within the planner's limits (no lunge); the goal
 is kept.
 
-Goals are checked before anything is computed from them: frame, age (not
+Goals are checked before anything is computed from them: frame, stamp (not
 older than ``max_goal_age``, not ahead of the clock by more than
-``max_goal_future``: a stamped goal by its header stamp on the node's clock;
-an unstamped one, header.stamp 0, by when its publisher sent it, the
-middleware's source timestamp (system time, which rclpy hands a two-argument
-callback in its message info) against the node's clock, or under sim time
-against the middleware's receive timestamp; an unstamped goal without those
-timestamps is refused, as it cannot be aged), a unit quaternion, finite and
-bounded coordinates, reachable height (``WholeBodyPlanner.checked_goal``),
-within ``max_goal_distance`` of the platform and outside the platform's body
+``max_goal_future``; an unstamped goal is refused, as its age cannot be judged:
+the middleware's source timestamp would do, but rclpy's EventsExecutor, which
+the nodes spin on, cannot hand message info to a callback), a unit quaternion, finite and bounded coordinates,
+reachable height (``WholeBodyPlanner.checked_goal``), within
+``max_goal_distance`` of the platform and outside the platform's body
 (``GoalBounds``). A platform goal beyond the workspace bound is rejected at
 once; one that is kept for the next TCP goal is cleared when that goal is
 incompatible with it. No callback lets an exception out: an unexpected one
@@ -43,14 +40,13 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
@@ -86,11 +82,10 @@ SPECS = [
     ParameterSpec("status_rate", 10.0, "rate of /whole_body/status and of the stale-state check (Hz)", 0.1, 100.0),
     ParameterSpec("tcp_pose_rate", 50.0, "largest rate of /tcp_pose (Hz; at most one per planner step)", 0.1, 2000.0),
     ParameterSpec("odom_frame", "odom", "the only frame goals are accepted in"),
-    ParameterSpec("max_goal_age", 5.0, "goals stamped longer ago than this (s) are rejected, and unstamped "
-                  "ones (header.stamp 0) sent longer ago (the middleware's source timestamp); 0 = no check",
+    ParameterSpec("max_goal_age", 5.0, "goals stamped longer ago than this (s) are rejected; 0 = no check",
                   0.0, 3600.0),
-    ParameterSpec("max_goal_future", 0.5, "goals stamped (unstamped: sent) further ahead of the node's clock than "
-                  "this (s, the clock skew tolerated) are rejected", 0.0, 60.0),
+    ParameterSpec("max_goal_future", 0.5, "goals stamped further ahead of the node's clock than this (s, the "
+                  "clock skew tolerated) are rejected", 0.0, 60.0),
     ParameterSpec("max_goal_distance", 10.0, "workspace bound: largest horizontal distance (m) of a TCP or "
                   "platform goal from the platform's current position", 0.1, 1000.0),
     ParameterSpec("keep_out_margin", 0.05, "margin (m) around the platform's body (robot.yaml length x width x "
@@ -168,28 +163,6 @@ def rounded(values: np.ndarray) -> list[float]:
     return np.round(values, 3).tolist()
 
 
-MessageInfo = Mapping[str, Any]
-"""What rclpy (Jazzy) hands a two-argument subscription callback after the message: a dict with
-``source_timestamp`` (when the publisher sent it, its system time) and ``received_timestamp`` (this host's
-system time), both int ns (0 where the rmw does not provide them), and the publication and reception sequence
-numbers."""
-
-
-def message_info_time(info: MessageInfo | None, key: str) -> int | None:
-    """``info[key]`` (ns), or None when there is none (no info, the key missing, 0 or not an integer)."""
-    value = None if info is None else info.get(key)
-    return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
-
-
-def with_message_info(callback: Callable[[Any, MessageInfo], None]) -> Callable[[Any, MessageInfo], None]:
-    """``callback`` taking exactly (message, message info): rclpy's Subscription checks the callback's signature
-    and passes the message info only to a callback that cannot be called with the message alone (a
-    ``*args`` one, as ``_guarded`` makes, gets the message alone)."""
-    def take(msg: Any, info: MessageInfo) -> None:
-        callback(msg, info)
-    return take
-
-
 class TaskArbitration(Node):
     NODE_NAME = "task_arbitration"
 
@@ -239,10 +212,9 @@ class TaskArbitration(Node):
         self._tcp_pub = self.create_publisher(PoseStamped, topics.TCP_POSE, 10)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.STATUS, 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(PoseStamped, topics.GOAL,
-                                 with_message_info(self._guarded(topics.GOAL, self._on_goal)), 10)
-        self.create_subscription(PoseStamped, topics.BASE_GOAL,
-                                 with_message_info(self._guarded(topics.BASE_GOAL, self._on_base_goal)), 10)
+        self.create_subscription(PoseStamped, topics.GOAL, self._guarded(topics.GOAL, self._on_goal), 10)
+        self.create_subscription(PoseStamped, topics.BASE_GOAL, self._guarded(topics.BASE_GOAL, self._on_base_goal),
+                                 10)
         self._tracking_sub = None
         if topic := p["controller_tracking_topic"]:
             self._tracking_sub = self.create_subscription(Bool, topic, self._guarded(topic, self._on_tracking),
@@ -273,10 +245,7 @@ class TaskArbitration(Node):
                                 f"{self._last_error}", throttle_duration_sec=ERROR_LOG_PERIOD)
 
     # -- goals ---------------------------------------------------------------------------------------------------
-    def _check_header(self, msg: PoseStamped, info: MessageInfo | None = None) -> None:
-        """``GoalRejected`` unless the goal is in the odom frame and fresh: its header stamp, or if that is 0
-        (unstamped) the instant its publisher sent it (``info``, the subscription's message info), not older
-        than max_goal_age nor ahead of the clock by more than max_goal_future."""
+    def _check_header(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.params["odom_frame"]:
             raise GoalRejected(f"frame {msg.header.frame_id!r} is not {self.params['odom_frame']!r} "
                                "(no tf here to transform it)")
@@ -284,34 +253,14 @@ class TaskArbitration(Node):
         if stamp < 0:
             raise GoalRejected(f"goal stamp {stamp:.9g} s is before the clock's epoch")
         if stamp == 0:
-            (age, how), what = self._unstamped_age(info), "unstamped (header.stamp 0), sent"
-        else:
-            age, what, how = self.get_clock().now().nanoseconds * 1e-9 - stamp, "stamped", ""
+            raise GoalRejected("unstamped (header.stamp 0): its age cannot be judged, so a goal delayed in transit "
+                               "would run late; stamp it (ros2 topic pub: '{header: {stamp: now, frame_id: odom}}')")
+        age = self.get_clock().now().nanoseconds * 1e-9 - stamp
         if -age > self.params["max_goal_future"]:
-            raise GoalRejected(f"goal {what} {-age:.3g} s in the future ({how}max_goal_future "
+            raise GoalRejected(f"goal stamped {-age:.3g} s in the future (max_goal_future "
                                f"{self.params['max_goal_future']} s of clock skew)")
         if self.params["max_goal_age"] > 0 and age > self.params["max_goal_age"]:
-            raise GoalRejected(f"goal {what} {age:.1f} s ago ({how}max_goal_age {self.params['max_goal_age']} s)")
-
-    def _unstamped_age(self, info: MessageInfo | None) -> tuple[float, str]:
-        """(age in s, what it is measured by: for a rejection's reason) of an unstamped goal, from the middleware's
-        source timestamp (when the publisher sent it, on its system clock): to the node's clock now if that is
-        system time; under sim time, which does not compare with it, to the middleware's receive timestamp (this
-        host's system clock), which leaves out only the time the goal waited in the subscription's queue.
-        ``GoalRejected`` if a timestamp it needs is missing (an rmw that gives none, a call without ``info``)."""
-        sent = message_info_time(info, "source_timestamp")
-        if sent is None:
-            raise GoalRejected("stamp the goal: header.stamp 0 cannot be aged (the middleware gave no source "
-                               "timestamp)")
-        clock = self.get_clock()
-        if clock.clock_type == ClockType.SYSTEM_TIME or (
-                clock.clock_type == ClockType.ROS_TIME and not clock.ros_time_is_active):
-            return (clock.now().nanoseconds - sent) * 1e-9, "by the middleware's source timestamp; "
-        received = message_info_time(info, "received_timestamp")
-        if received is None:
-            raise GoalRejected("stamp the goal: header.stamp 0 cannot be aged on sim time (the middleware gave "
-                               "no receive timestamp)")
-        return (received - sent) * 1e-9, "on sim time: by the middleware's source to receive timestamp; "
+            raise GoalRejected(f"goal stamped {age:.1f} s ago (max_goal_age {self.params['max_goal_age']} s)")
 
     @staticmethod
     def _pose(msg: PoseStamped, what: str) -> pin.SE3:
@@ -328,9 +277,9 @@ class TaskArbitration(Node):
         self._rejected_at = time.monotonic()
         self.get_logger().warning(self._last_event)
 
-    def _on_goal(self, msg: PoseStamped, info: MessageInfo | None = None) -> None:
+    def _on_goal(self, msg: PoseStamped) -> None:
         try:
-            self._check_header(msg, info)
+            self._check_header(msg)
             target = self._pose(msg, "goal")
             if self._base_now is None:
                 raise GoalRejected("no measured state yet")
@@ -353,9 +302,9 @@ class TaskArbitration(Node):
                             f"{rounded(goal.base_pose)}{' (given)' if goal.base_given else ''}")
         self.get_logger().info(self._last_event)
 
-    def _on_base_goal(self, msg: PoseStamped, info: MessageInfo | None = None) -> None:
+    def _on_base_goal(self, msg: PoseStamped) -> None:
         try:
-            self._check_header(msg, info)
+            self._check_header(msg)
             pose = self._pose(msg, "platform goal")
             base = bounded_vector("platform goal", [pose.translation[0], pose.translation[1],
                                                     pin.rpy.matrixToRpy(pose.rotation)[2]], 3)
