@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import os
 import queue
 import select
@@ -304,6 +305,67 @@ def test_filters_set_later_reach_the_senders(channel: str, buses: list) -> None:
     receiver.set_filters(None)
     sender.send(can.Message(arbitration_id=0x021, is_extended_id=False, data=b"\x05"))
     assert bytes(receiver.recv(LINE_TIMEOUT).data) == b"\x05"
+
+
+
+INVALID_FILTERS = {
+    "not_json": (b'[{"can_id": 9', "not JSON"),
+    "not_utf8": (b"\xff\xfe\xff", "not JSON"),
+    "an_object_not_a_list": (b'{"can_id": 9, "can_mask": 31}', "not a list"),
+    "null": (b"null", "not a list"),
+    "entry_not_an_object": (b'[{"can_id": 9, "can_mask": 31}, 9]', "entry 1 is not an object"),
+    "no_can_id": (b'[{"can_mask": 31}]', "entry 0 has no can_id"),
+    "no_can_mask": (b'[{"can_id": 9}]', "entry 0 has no can_mask"),
+    "string_id": (b'[{"can_id": "x", "can_mask": 2047}]', "entry 0: can_id 'x' is not an integer"),
+    "float_mask": (b'[{"can_id": 9, "can_mask": 31.0}]', "entry 0: can_mask 31.0 is not an integer"),
+    "bool_id": (b'[{"can_id": true, "can_mask": 31}]', "entry 0: can_id True is not an integer"),
+    "negative_id": (b'[{"can_id": -1, "can_mask": 31}]', "entry 0: can_id -1 is outside 0..0x1fffffff"),
+    "id_over_11_bits": (b'[{"can_id": 2048, "can_mask": 31, "extended": false}]',
+                        "entry 0: can_id 2048 is outside 0..0x7ff"),
+    "mask_over_29_bits": (b'[{"can_id": 9, "can_mask": 536870912, "extended": true}]',
+                          "entry 0: can_mask 536870912 is outside 0..0x1fffffff"),
+    "extended_not_a_bool": (b'[{"can_id": 9, "can_mask": 31, "extended": 1}]',
+                            "entry 0: extended 1 is not true, false or null"),
+    "one_bad_entry_among_good": (b'[{"can_id": 9, "can_mask": 31, "extended": false}, '
+                                 b'{"can_id": "x", "can_mask": 2047}]', "entry 1: can_id 'x' is not an integer"),
+}
+
+
+def publish(bus: UnixCanBus, content: bytes) -> None:
+    """Overwrite ``bus``'s filters file as a peer would publish it (atomically: the directory changes)."""
+    temporary = bus._filters_path.with_name(bus._filters_path.name + ".tmp")
+    temporary.write_bytes(content)
+    os.replace(temporary, bus._filters_path)
+
+
+@pytest.mark.parametrize("content, reason", INVALID_FILTERS.values(), ids=INVALID_FILTERS.keys())
+def test_a_peers_invalid_filters_are_logged_once_and_it_gets_every_frame(channel: str, buses: list, caplog,
+                                                                         content: bytes, reason: str) -> None:
+    # A peer's filters file another program wrote: the senders must not fail on it, and (since a dropped entry could
+    # have taken frames the others do not) the peer gets every frame; its own bus has no filters here, so the frames
+    # it returns are those sent to it.
+    sender, receiver = opened(buses, channel), opened(buses, channel)
+    publish(receiver, content)
+    sent = [can.Message(arbitration_id=0x021, is_extended_id=False, data=b"\x01"),     # the good entry's filter
+            can.Message(arbitration_id=0x009, is_extended_id=False, data=b"\x02"),     # would drop all but 0x009
+            can.Message(arbitration_id=0x12345, is_extended_id=True, data=b"\x03"),
+            can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b"\x04")]
+    with caplog.at_level(logging.WARNING, logger="mobmanip_ros.hardware.unix_can"):
+        sender.send(sent[0])
+        publish(receiver, content)                     # the same content again: read again, not logged again
+        sender.send_batch(sent[1:])
+        got = [receiver.recv(LINE_TIMEOUT) for _ in sent]
+        assert [fields(m) for m in got if m is not None] == [fields(m) for m in sent]
+        assert receiver.recv(0.2) is None
+    warnings = [r for r in caplog.records if r.name == "mobmanip_ros.hardware.unix_can"]
+    assert len(warnings) == 1, [r.getMessage() for r in warnings]
+    assert warnings[0].levelno == logging.WARNING
+    assert receiver._id in warnings[0].getMessage() and reason in warnings[0].getMessage()
+    receiver.set_filters([{"can_id": 0x009, "can_mask": 0x1F, "extended": False}])   # valid again: filtered again
+    sender.send(can.Message(arbitration_id=0x021, is_extended_id=False))
+    assert not select.select([receiver.fileno()], [], [], 0.3)[0]
+    sender.send(can.Message(arbitration_id=0x029, is_extended_id=False))
+    assert receiver.recv(LINE_TIMEOUT).arbitration_id == 0x029
 
 
 def test_own_messages_only_when_asked(channel: str, buses: list) -> None:

@@ -7,7 +7,12 @@ node, removed by its last), an absolute path is that directory itself. A sender 
 other instance it finds there and sends each frame to those whose filters take it: each instance
 publishes its ``can_filters`` in ``<id>.filters`` next to its socket, and senders re-read them when the
 directory changes, so a process is never woken for a frame it filtered out (a new sender wakes it
-once, to accept the connection).
+once, to accept the connection). A filters file that is not python-can's ``can_filters`` (a JSON list of
+``{"can_id", "can_mask"[, "extended"]}``: an id of 11 bits if ``extended`` is false, else of 29, a mask of 29,
+``extended`` true, false or null) is logged once per content, and its instance is sent every frame as if it
+had no filters: it filters itself on receive, as every python-can bus does. A single bad entry does the same,
+it is not just dropped: filters are alternatives, so dropping one could withhold frames it was meant to take,
+where sending every frame costs only wake-ups.
 
 ``send_batch`` hands a burst of frames (a drive set's feedback of one period, a controller's commands) to
 each receiver as one packet: one system call per receiver and one wake-up of it, where frame by frame
@@ -32,6 +37,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import json
+import logging
 import os
 import re
 import secrets
@@ -48,6 +54,7 @@ from pathlib import Path
 import can
 from can.typechecking import CanFilters
 
+LOG = logging.getLogger(__name__)
 SOCKET_SUFFIX = ".sock"
 FILTERS_SUFFIX = ".filters"
 INSTANCE_ID = re.compile(r"\d+-[0-9a-f]{8}")
@@ -86,8 +93,32 @@ def _flags(msg: can.Message) -> int:
             | (BITRATE_SWITCH if msg.bitrate_switch else 0) | (ERROR_STATE if msg.error_state_indicator else 0))
 
 
-def _compiled(filters: CanFilters | None) -> CompiledFilters:
-    return tuple((f["can_id"], f["can_mask"], f.get("extended")) for f in filters or ())
+def _compiled(published: bytes) -> CompiledFilters:
+    """A filters file's content, checked as python-can's ``can_filters``; ``ValueError`` says what is wrong."""
+    try:
+        filters = json.loads(published)
+    except ValueError as exc:            # UnicodeDecodeError too
+        raise ValueError(f"not JSON: {exc}") from None
+    if not isinstance(filters, list):
+        raise ValueError(f"not a list but {type(filters).__name__}")
+    return tuple(_compiled_entry(index, entry) for index, entry in enumerate(filters))
+
+
+def _compiled_entry(index: int, entry: object) -> tuple[int, int, bool | None]:
+    if not isinstance(entry, dict):
+        raise ValueError(f"entry {index} is not an object: {entry!r}")
+    extended = entry.get("extended")
+    if extended is not None and not isinstance(extended, bool):
+        raise ValueError(f"entry {index}: extended {extended!r} is not true, false or null")
+    for key, limit in (("can_id", 0x7FF if extended is False else 0x1FFFFFFF), ("can_mask", 0x1FFFFFFF)):
+        if key not in entry:
+            raise ValueError(f"entry {index} has no {key}")
+        value = entry[key]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"entry {index}: {key} {value!r} is not an integer")
+        if not 0 <= value <= limit:
+            raise ValueError(f"entry {index}: {key} {value} is outside 0..{limit:#x}")
+    return entry["can_id"], entry["can_mask"], extended
 
 
 def _takes(filters: CompiledFilters, arbitration_id: int, is_extended: bool) -> bool:
@@ -105,6 +136,8 @@ class _Peer:
     sock: socket.socket
     is_self: bool
     filters: CompiledFilters = ()
+    published: bytes | None = None
+    """Its filters file as last read: an invalid one is logged when its content is new."""
     next_sequence: int = 0
 
 
@@ -302,7 +335,7 @@ class UnixCanBus(can.BusABC):
                 continue
             peer = self._peers.get(peer_id) or self._connect(peer_id)
             if peer is not None:
-                peer.filters = self._read_filters(peer_id)
+                self._read_filters(peer_id, peer)
         for name in names:   # files left by an instance whose socket is gone (killed while writing them)
             owner = name.lstrip(".").split(".", 1)[0]
             if (not name.endswith(SOCKET_SUFFIX) and INSTANCE_ID.fullmatch(owner) and owner not in present
@@ -338,11 +371,22 @@ class UnixCanBus(can.BusABC):
         self._hangups.register(sock, select.POLLHUP)
         return peer
 
-    def _read_filters(self, peer_id: str) -> CompiledFilters:
+    def _read_filters(self, peer_id: str, peer: _Peer) -> None:
+        """Take the peer's published filters; none (every frame) while its file is missing or invalid."""
         try:
-            return _compiled(json.loads((self.directory / (peer_id + FILTERS_SUFFIX)).read_text()))
-        except (OSError, ValueError):    # not written yet, or gone: send it everything, it filters itself
-            return ()
+            published = (self.directory / (peer_id + FILTERS_SUFFIX)).read_bytes()
+        except OSError:                  # not written yet, or gone: send it everything, it filters itself
+            peer.filters, peer.published = (), None
+            return
+        if published == peer.published:
+            return
+        peer.published = published
+        try:
+            peer.filters = _compiled(published)
+        except ValueError as exc:
+            peer.filters = ()
+            LOG.warning("%s: node %s published invalid CAN filters (%s): sending it every frame",
+                        self.channel_info, peer_id, exc)
 
     def _drop_peer(self, peer_id: str) -> None:
         """Forget a peer that hung up or vanished; if its process died, remove its files."""
