@@ -100,13 +100,14 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         controller, fake = g.nodes["hybrid_controller"], g.nodes["fake_hardware"]
         g.wait_for(lambda: controller.mode == "active", 10.0, "the stack to come up")
         transitions: list[tuple[float, str, str, np.ndarray]] = []    # (time, from, to, true arm posture)
-        enter = controller._enter
+        supervisor = controller.supervisor
+        enter = supervisor._enter
 
-        def observed_enter(mode, reason, now, **kwargs):          # observation only: when the controller arms
-            if mode != controller.mode:
-                transitions.append((time.monotonic(), controller.mode, mode, fake.plant.state.q.copy()))
-            enter(mode, reason, now, **kwargs)
-        controller._enter = observed_enter
+        def observed_enter(mode, reason, now, state):             # observation only: when the controller arms
+            if mode != supervisor.mode:
+                transitions.append((time.monotonic(), supervisor.mode, mode, fake.plant.state.q.copy()))
+            enter(mode, reason, now, state)
+        supervisor._enter = observed_enter
         goals = g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
         base_goals = g.probe.create_publisher(PoseStamped, "/whole_body/base_goal", 10)
         references = g.probe.create_publisher(JointTrajectory, "/whole_body/reference", 10)
@@ -147,7 +148,7 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         assert g.nodes["task_arbitration"]._callback_errors == 0
         # Nothing non-finite went out; every torque within the limits.
         efforts = np.array([m.effort for m in g.probe.since("/effort_command", t0)])
-        assert np.isfinite(efforts).all() and np.all(np.abs(efforts) <= controller.limits + 1e-9)
+        assert np.isfinite(efforts).all() and np.all(np.abs(efforts) <= controller.stack.effort_limits + 1e-9)
         for m in g.probe.since("/whole_body/reference", t0):
             if m.header.frame_id == ROGUE:
                 continue                                  # the fuzz's own

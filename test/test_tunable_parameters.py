@@ -41,11 +41,11 @@ def test_accepted_gains_reach_the_running_law(tracking) -> None:
     g, controller = tracking
     [k0, kp] = set_parameters(g, {"smc.k0": 12.0, "smc.kp": 14.0})
     assert k0.successful and kp.successful
-    assert (controller.controller.gains.k0, controller.controller.gains.kp) == (12.0, 14.0)
+    assert (controller.stack.controller.gains.k0, controller.stack.controller.gains.kp) == (12.0, 14.0)
     assert controller.get_parameter("smc.k0").value == 12.0
     hold = [0.0] * 4 + [700.0, 700.0, 450.0, 90.0, 90.0, 50.0]
     assert set_parameters(g, {"hold.kp": hold})[0].successful
-    assert list(controller._hold_kp) == hold            # noqa: SLF001
+    assert list(controller.stack.hold_kp) == hold
     time.sleep(0.5)
     assert controller.mode == "active", controller.reason
 
@@ -56,14 +56,18 @@ def test_accepted_gains_reach_the_running_law(tracking) -> None:
     ({"smc.boundary_layer": 0.001}, "chatter"),                # in range, but too thin for the period
     ({"hold.kp": [1.0, 2.0]}, "a list of 10"),                 # wrong length
     ({"law": "pid"}, ""),                                      # start-only: read-only
+    # Issue 20: accepted before, each kicked the arm or made the hold unstable at 250 Hz.
+    ({"smc.integral_gain": 1e5}, "ring"),                     # over (K0/Phi + kp)^2 (sim.yaml: 900)
+    ({"hold.kp": [0.0] * 4 + [1e5] * 6}, "effort limit"),      # 1e5 N m/rad: 1000 N m at 10 mrad
+    ({"use_sim_time": True}, "not this node's"),               # would switch the clock every age is judged by
 ])
 def test_refused_changes_say_why_and_leave_the_law_as_it_was(tracking, values, reason) -> None:
     g, controller = tracking
-    gains = controller.controller.gains
+    gains = controller.stack.controller.gains
     [result] = set_parameters(g, values)
     assert not result.successful
     assert reason in result.reason and result.reason, result.reason
-    assert controller.controller.gains == gains
+    assert controller.stack.controller.gains == gains
     [name] = values
     assert controller.get_parameter(name).value != values[name]
 
@@ -94,7 +98,7 @@ def test_the_packages_params_file_sets_the_grouped_names_as_rclpy_reads_it(ros_d
 
 def test_the_surface_integral_retunes_bumplessly_and_is_not_dropped_while_it_holds_the_payload(tracking) -> None:
     g, controller = tracking
-    law = controller.controller
+    law = controller.stack.controller
 
     def held() -> np.ndarray:
         with controller._lock:                                # noqa: SLF001 - between two control cycles

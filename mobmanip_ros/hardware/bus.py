@@ -139,44 +139,87 @@ def drain(bus: can.BusABC, limit: int = MAX_DRAIN) -> list[can.Message]:
     return frames
 
 
+MAX_BATCH = 1024
+"""Frames one wake-up takes at most across its buses before ``on_batch``: a backlog after a stall is taken whole
+(its consumer acts once, on the newest sample), and a flood still cannot hold the consumer off for ever."""
+
+
 class BusListener:
-    """Calls ``on_message(name, msg)`` for every frame received on the named buses, until ``stop()``.
+    """Calls ``on_message(name, msg)`` for every frame received on the named buses, then ``on_batch()`` once per
+    wake-up when all that waited has been taken, until ``stop()``.
 
     Buses with a file descriptor (socketcan, unix) share one thread, which drains every ready bus per wake-up;
-    python-can's in-process ``virtual`` bus has none and gets a notifier thread of its own. An exception out of
+    python-can's in-process ``virtual`` bus has none and gets a receive thread of its own. An exception out of
     a receive goes to ``on_error`` and the thread carries on.
     """
 
     def __init__(self, buses: Mapping[str, can.BusABC], on_message: Callable[[str, can.Message], None],
-                 on_error: Callable[[Exception], None]) -> None:
-        self._on_message, self._on_error = on_message, on_error
+                 on_error: Callable[[Exception], None], on_batch: Callable[[], None] = lambda: None) -> None:
+        self._on_message, self._on_error, self._on_batch = on_message, on_error, on_batch
         self._selectable: dict[int, tuple[str, can.BusABC]] = {}
-        self._notifiers: list[can.Notifier] = []
+        self._threads: list[threading.Thread] = []
         for name, bus in buses.items():
             try:
                 self._selectable[bus.fileno()] = (name, bus)
             except NotImplementedError:
-                self._notifiers.append(can.Notifier(bus, [lambda msg, n=name: on_message(n, msg)],
-                                                    timeout=NOTIFIER_TIMEOUT))
-        self._stopped = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="can receive", daemon=True)
+                self._threads.append(threading.Thread(target=self._receive, args=(name, bus), daemon=True,
+                                                      name=f"can receive {name}"))
         if self._selectable:
-            self._thread.start()
+            self._threads.append(threading.Thread(target=self._run, name="can receive", daemon=True))
+        self._stopped = threading.Event()
+        for thread in self._threads:
+            thread.start()
 
     def _run(self) -> None:
         descriptors = list(self._selectable)
         while not self._stopped.is_set():
             try:
                 ready, _, _ = select.select(descriptors, [], [], NOTIFIER_TIMEOUT)
-                for fd in ready:
-                    name, bus = self._selectable[fd]
-                    for msg in drain(bus):
-                        self._deliver(name, msg)
+                taken = 0
+                while ready and taken < MAX_BATCH:
+                    still = []
+                    for fd in ready:
+                        name, bus = self._selectable[fd]
+                        frames = drain(bus)
+                        taken += len(frames)
+                        for msg in frames:
+                            self._deliver(name, msg)
+                        if len(frames) == MAX_DRAIN:
+                            still.append(fd)
+                    ready = still
+                if taken:
+                    self._batch_done()
             except Exception as exc:  # noqa: BLE001 - receiving must go on (or end with stop())
                 if self._stopped.is_set():
                     return
                 self._report(exc)
                 self._stopped.wait(NOTIFIER_TIMEOUT)
+
+    def _receive(self, name: str, bus: can.BusABC) -> None:
+        """One bus without a descriptor: wait for a frame, then take all that waits behind it."""
+        while not self._stopped.is_set():
+            try:
+                first = bus.recv(NOTIFIER_TIMEOUT)
+                if first is None:
+                    continue
+                self._deliver(name, first)
+                taken = 1
+                while taken < MAX_BATCH and (frames := drain(bus)):
+                    taken += len(frames)
+                    for msg in frames:
+                        self._deliver(name, msg)
+                self._batch_done()
+            except Exception as exc:  # noqa: BLE001
+                if self._stopped.is_set():
+                    return
+                self._report(exc)
+                self._stopped.wait(NOTIFIER_TIMEOUT)
+
+    def _batch_done(self) -> None:
+        try:
+            self._on_batch()
+        except Exception as exc:  # noqa: BLE001
+            self._report(exc)
 
     def _deliver(self, name: str, msg: can.Message) -> None:
         """One frame to ``on_message``; what it raises is reported, and the frames after it still go."""
@@ -194,13 +237,13 @@ class BusListener:
     def stop(self) -> None:
         """Stop receiving (before the buses are shut down)."""
         self._stopped.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(2 * NOTIFIER_TIMEOUT + 1.0)
-        for notifier in self._notifiers:
-            notifier.stop()
+        for thread in self._threads:
+            if thread.is_alive() and threading.current_thread() is not thread:
+                thread.join(2 * NOTIFIER_TIMEOUT + 1.0)
 
 
 def listen(buses: Mapping[str, can.BusABC], on_message: Callable[[str, can.Message], None],
-           on_error: Callable[[Exception], None]) -> BusListener:
-    """Start receiving from ``buses`` (name -> bus): ``on_message(name, msg)`` per frame."""
-    return BusListener(buses, on_message, on_error)
+           on_error: Callable[[Exception], None], on_batch: Callable[[], None] = lambda: None) -> BusListener:
+    """Start receiving from ``buses`` (name -> bus): ``on_message(name, msg)`` per frame, ``on_batch()`` after each
+    wake-up's frames."""
+    return BusListener(buses, on_message, on_error, on_batch)

@@ -62,6 +62,7 @@ class DriveFeedback:
     axis_state: int = 0
     axis_error: int = 0
     heartbeat_stamp: float = float("nan")   # s, timestamp of the drive's last heartbeat
+    latched_error: int = 0             # every axis error bit a heartbeat reported since ``clear_latched_errors``
     fresh: bool = False
     rebaselined: bool = False          # position re-baselined since the last sample
     jump_position: float = float("nan")     # rad, newest frame that jumped from the accepted position
@@ -115,6 +116,7 @@ class FeedbackTracker:
                               else [plausibility_factor * float(v) for v in velocity_limits])
         self._period = feedback_period
         self._margin = position_margin
+        self._latch_after = float("-inf")
 
     def ingest(self, can_id: int, data: bytes, stamp: float, *, is_extended: bool = False,
                is_remote: bool = False, is_error_frame: bool = False) -> bool:
@@ -154,6 +156,8 @@ class FeedbackTracker:
             elif isinstance(decoded, Heartbeat):
                 state.axis_state, state.axis_error = decoded.axis_state, decoded.axis_error
                 state.heartbeat_stamp = stamp
+                if stamp > self._latch_after:
+                    state.latched_error |= decoded.axis_error
             else:
                 self._health.ignored += 1
             return False
@@ -220,6 +224,20 @@ class FeedbackTracker:
         with self._lock:
             return [(d.joint, s.axis_state, s.axis_error, s.heartbeat_stamp)
                     for d, s in zip(self.drives, self._state, strict=True)]
+
+    def latched_errors(self) -> list[int]:
+        """Per drive, every axis error bit its heartbeats reported since ``clear_latched_errors``: a drive's next
+        heartbeat cannot hide an error that one before it carried."""
+        with self._lock:
+            return [s.latched_error for s in self._state]
+
+    def clear_latched_errors(self, after: float) -> None:
+        """Forget the latched errors; heartbeats stamped up to ``after`` (s; one already on its way when the drive
+        took Clear_Errors still carries the old error) latch nothing."""
+        with self._lock:
+            self._latch_after = after
+            for s in self._state:
+                s.latched_error = 0
 
     def health(self) -> BusHealth:
         with self._lock:

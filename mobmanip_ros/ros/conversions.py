@@ -135,3 +135,30 @@ def ordered(msg_names, values, wanted: tuple[str, ...]) -> np.ndarray | None:
         return None
     permutation = _permutation(tuple(msg_names), wanted)
     return None if permutation is None else np.asarray(values, dtype=float)[permutation]
+
+
+def checked_reference(msg, names: tuple[str, ...], now: float, max_age: float
+                      ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], float, float]:
+    """A one-point JointTrajectory reference as ((positions, velocities, accelerations) in ``names``' order, its
+    stamp s, its point's time_from_start s); ``ValueError`` with the reason when it cannot be trusted: not one
+    point, duplicate or missing joints, non-finite values, no stamp (its age is taken from it), stamped more than
+    ``max_age`` ahead of ``now`` (the node's clock), or a point for an instant further than ``max_age`` from it."""
+    if len(msg.points) != 1:
+        raise ValueError(f"{len(msg.points)} points (need 1)")
+    if len(set(msg.joint_names)) != len(msg.joint_names):
+        raise ValueError("duplicate joint names")
+    point = msg.points[0]
+    arrays = tuple(ordered(msg.joint_names, values, names)
+                   for values in (point.positions, point.velocities, point.accelerations))
+    if any(a is None or not np.isfinite(a).all() for a in arrays):
+        raise ValueError("missing joints or non-finite values")
+    stamp = seconds_from_stamp(msg.header.stamp)
+    if stamp <= 0:
+        raise ValueError("no header stamp (it is what the reference's age is taken from)")
+    if stamp - now > max_age:
+        raise ValueError(f"stamped {stamp - now:.3f} s in the future: the planner's clock and this one disagree")
+    lead = seconds_from_duration(point.time_from_start)
+    if abs(lead) > max_age:
+        raise ValueError(f"time_from_start {lead:.3f} s: a point for an instant further than max_reference_age "
+                         f"({max_age} s) from its stamp")
+    return arrays, stamp, lead

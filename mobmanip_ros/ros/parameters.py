@@ -186,9 +186,12 @@ CAN_SPECS = [REALTIME_SPEC,
 
 
 def on_tunable_change(node: Node, specs: list[ParameterSpec], values: dict[str, Any],
-                      apply: Callable[[dict[str, Any]], None]) -> None:
+                      apply: Callable[[dict[str, Any]], None],
+                      foreign_allowed: Callable[[], bool] = lambda: True) -> None:
     """Accept run-time changes of ``specs``' tunable parameters: checked per row, then ``apply(changes)``
-    (which raises ``ValueError`` to refuse); ``values`` (the node's ``declare`` dict) follows accepted ones."""
+    (which raises ``ValueError`` to refuse); ``values`` (the node's ``declare`` dict) follows accepted ones.
+    A parameter not in ``specs`` (rclpy's own: ``use_sim_time``, which would switch the clock every age is
+    judged by) is refused unless ``foreign_allowed()`` (a controller: only while it drives nothing)."""
     rows = {spec.name: spec for spec in specs}
 
     def check(parameters: list[Parameter]) -> SetParametersResult:
@@ -197,7 +200,10 @@ def on_tunable_change(node: Node, specs: list[ParameterSpec], values: dict[str, 
             for parameter in parameters:
                 spec = rows.get(parameter.name)
                 if spec is None:
-                    continue            # rclpy's own (use_sim_time): not ours to judge
+                    if not foreign_allowed():
+                        raise ValueError(f"{parameter.name} is not this node's to change while it is active "
+                                         "(deactivate it first)")
+                    continue            # rclpy's own (use_sim_time), while that is safe
                 if not spec.tunable:
                     raise ValueError(f"{parameter.name} is set at start only")
                 value = list(parameter.value) if spec.is_list else parameter.value
