@@ -29,6 +29,9 @@
 /**/arm_joint_state:
   ros__parameters:
     realtime_priority: 45
+/**/platform_guard:
+  ros__parameters:
+    realtime_priority: 55        # above the controller: it must run when the controller cannot
 /**/task_arbitration:
   ros__parameters:
     realtime_priority: 0         # the outer loop: under the normal scheduler (see the comment above)

@@ -48,6 +48,14 @@ launch:
     - {name: wheel_bus_channel, value: $(var wheel_bus)}
     - {name: arm_bus_channel, value: $(var arm_bus)}
     - {from: $(var params_file)}
+- node:
+    pkg: mobmanip_ros
+    exec: platform_guard
+    namespace: $(var namespace)
+    param:
+    - {name: can_interface, value: socketcan}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
+    - {from: $(var params_file)}
 # All ten joints for robot_state_publisher: joint_state_publisher merges the arm's joint_states and the
 # wheels' wheel_states onto robot/joint_states (in a namespace of its own, so its output is not one of its
 # sources), and robot_state_publisher reads that.

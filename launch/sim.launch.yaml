@@ -53,6 +53,13 @@ launch:
     - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
     - {name: wheel_bus_channel, value: $(var wheel_bus)}
     - {name: arm_bus_channel, value: $(var arm_bus)}
+- node:
+    pkg: mobmanip_ros
+    exec: platform_guard
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/stack.yaml}
+    - {name: wheel_bus_channel, value: $(var wheel_bus)}
 # All ten joints for robot_state_publisher: joint_state_publisher merges the arm's joint_states and the
 # wheels' wheel_states onto robot/joint_states (in a namespace of its own, so its output is not one of its
 # sources), and robot_state_publisher reads that.

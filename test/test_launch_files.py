@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mobmanip_ros.nodes import fake_hardware, hybrid_controller, task_arbitration, wheel_odometry
+from mobmanip_ros.nodes import fake_hardware, hybrid_controller, platform_guard, task_arbitration, wheel_odometry
 from mobmanip_ros.ros import topics
 from mobmanip_ros.ros.activation import MANAGED as MANAGED_NODES
 from mobmanip_ros.ros.can_feedback_node import FEEDBACK_SPECS
@@ -33,7 +33,7 @@ MANAGED = [INITIAL_STATE_SPEC]
 DECLARED = {"fake_hardware": fake_hardware.SPECS + MANAGED, "hybrid_controller": hybrid_controller.SPECS + MANAGED,
             "task_arbitration": task_arbitration.SPECS, "wheel_odometry": CAN_SPECS + FEEDBACK_SPECS
             + wheel_odometry.SPECS + MANAGED, "arm_joint_state": CAN_SPECS + FEEDBACK_SPECS + MANAGED,
-            "activate": []}
+            "platform_guard": platform_guard.SPECS, "activate": []}
 STACK_TOPICS = {v for k, v in vars(topics).items() if k.isupper() and isinstance(v, str)}
 
 
@@ -178,3 +178,9 @@ def test_robot_state_publisher_gets_all_ten_joints(path: Path, namespace: str) -
     assert topics.resolved(remap["to"], namespace) == output
     [description] = [r for r in merger["remap"] if r["from"] == "robot_description"]
     assert expand(description["to"], args) == topics.resolved("robot_description", namespace)
+
+
+def test_the_one_process_composition_is_the_process_stack_but_its_process_only_nodes() -> None:
+    from mobmanip_ros.nodes.sim import STACK as COMPOSED
+    from mobmanip_ros.ros.launcher import PROCESS_ONLY, STACK
+    assert [node.NODE_NAME for node in COMPOSED] == [n for n in STACK if n not in PROCESS_ONLY]

@@ -21,7 +21,8 @@ from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.resources import config_file
 
 STACK = (FakeHardware, WheelOdometry, ArmJointState, TaskArbitration, HybridControllerNode)
-"""The nodes ``sim`` composes, in start order."""
+"""The nodes ``sim --one-process`` composes, in start order: ``ros.launcher.STACK`` but its ``PROCESS_ONLY``
+(test_launch_files.py checks the two agree)."""
 
 
 ONE_PROCESS = "--one-process"

@@ -26,8 +26,12 @@ from dataclasses import dataclass, field
 from mobmanip_ros.resources import config_file
 
 PR_SET_PDEATHSIG = 1
-STACK = ("fake_hardware", "wheel_odometry", "arm_joint_state", "task_arbitration", "hybrid_controller")
+STACK = ("fake_hardware", "wheel_odometry", "arm_joint_state", "task_arbitration", "hybrid_controller",
+         "platform_guard")
 """The simulated robot's nodes, in start order."""
+PROCESS_ONLY = ("platform_guard",)
+"""Nodes that run only as processes of their own: the guard must outlive the controller's process (in one
+process it would die and stall with it), so the one-process composition (``nodes.sim``) has no guard."""
 NODE_CONFIGS = {"fake_hardware": "fake_hardware.yaml", "task_arbitration": "task_arbitration.yaml",
                 "hybrid_controller": "hybrid_controller.yaml"}
 """The package's own params file of each node that has one."""

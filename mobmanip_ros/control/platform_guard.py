@@ -1,0 +1,112 @@
+"""A platform stop that needs no live controller (docs/safety.md, "When the controller stalls or dies").
+
+ODrive firmware 0.6 can do one thing when its watchdog expires: disarm (IDLE, WATCHDOG_TIMER_EXPIRED), and an
+unpowered hub motor coasts: 0.31-0.56 m from 0.4 m/s when the controller stalled or was killed. The guard is a
+second, minimal host on the wheel bus. It watches the host's commands to the wheel drives and the drives'
+own feedback; when the wheels are armed (their heartbeats say CLOSED_LOOP_CONTROL) and no host command has
+reached them for ``silence`` s, it takes them over before their watchdog idles them: velocity control (the
+drive's own loop, on its own encoder), then a ramp from the measured rates to rest at ``deceleration``, fed
+every period, then IDLE. A live controller brakes by itself well before (its state goes stale after
+max_state_age, 0.05 s, below the default silence), so the guard acts only when the controller cannot.
+
+The controller sees the guard's Set_Controller_Mode frames on the bus and latches a fault (a second host
+commanded its drives): activate, with its Clear_Errors, is the explicit way back, and the guard stands down
+when it sees a Clear_Errors. The arm is left to its drives' watchdog: it idles them onto their brakes.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mobmanip_ros.hardware.drives import DriveSpec
+from mobmanip_ros.hardware.protocol import (
+    AxisState,
+    AxisStateRequest,
+    CanSimpleCodec,
+    ControlMode,
+    EncoderEstimate,
+    Heartbeat,
+    MessageId,
+    split_arbitration_id,
+)
+
+HOST_COMMANDS = frozenset((MessageId.SET_INPUT_TORQUE, MessageId.SET_INPUT_VEL, MessageId.SET_AXIS_STATE,
+                           MessageId.SET_CONTROLLER_MODE, MessageId.CLEAR_ERRORS))
+"""What counts as the host commanding the wheels (and feeds their watchdog)."""
+SETTLE = 0.2
+"""s the wheels are held at zero speed after the ramp, before IDLE."""
+WATCHING, STOPPING, STOPPED = "watching", "stopping", "stopped"
+
+
+class PlatformGuard:
+    """The guard of the wheel drives ``drives``; times are s on the clock the feedback is stamped with."""
+
+    def __init__(self, drives: Sequence[DriveSpec], silence: float, deceleration: float,
+                 codec: CanSimpleCodec | None = None) -> None:
+        if not (silence > 0 and deceleration > 0):
+            raise ValueError("silence and deceleration must be > 0")
+        self.drives, self.silence, self.deceleration = tuple(drives), silence, deceleration
+        self.codec = codec or CanSimpleCodec()
+        self._index = {d.node_id: i for i, d in enumerate(self.drives)}
+        self._armed = np.zeros(len(self.drives), bool)
+        self._encoder: list[bytes | None] = [None] * len(self.drives)   # the newest estimate, decoded when needed
+        self._last_command: float | None = None     # none seen yet: nothing to guard
+        self.state = WATCHING
+        self.takeovers = 0
+        self._ramp_start, self._ramp_rate = 0.0, np.zeros(len(self.drives))
+
+    def ingest(self, can_id: int, data: bytes, stamp: float) -> None:
+        """One frame seen on the wheel bus (never its own). Cheap: most frames are only noted, not decoded (the
+        guard sees every period's commands and feedback)."""
+        node_id, message_id = split_arbitration_id(can_id)
+        i = self._index.get(node_id)
+        if i is None:
+            return
+        if message_id == MessageId.GET_ENCODER_ESTIMATES:
+            self._encoder[i] = data
+        elif message_id in HOST_COMMANDS:
+            self._last_command = stamp if self._last_command is None else max(self._last_command, stamp)
+            if message_id == MessageId.SET_AXIS_STATE:
+                request = self.codec.decode(can_id, data)
+                if isinstance(request, AxisStateRequest) and request.state == AxisState.IDLE:
+                    self._armed[i] = False   # the host idled it (a shutdown): nothing left to guard
+            elif message_id == MessageId.CLEAR_ERRORS and self.state == STOPPED:
+                self.state = WATCHING        # the controller's explicit recovery (activate)
+        elif message_id == MessageId.HEARTBEAT:
+            heartbeat = self.codec.decode(can_id, data)
+            if isinstance(heartbeat, Heartbeat):
+                self._armed[i] = heartbeat.axis_state == AxisState.CLOSED_LOOP_CONTROL
+
+    def _rates(self) -> np.ndarray:
+        """rad/s per wheel, from its newest encoder estimate (0 where none came)."""
+        rates = np.zeros(len(self.drives))
+        for i, (drive, data) in enumerate(zip(self.drives, self._encoder, strict=True)):
+            estimate = None if data is None else self.codec.decode(drive.node_id << 5 | MessageId.GET_ENCODER_ESTIMATES,
+                                                                   data)
+            if isinstance(estimate, EncoderEstimate):
+                rates[i] = drive.joint_velocity(estimate.velocity)
+        return rates
+
+    def tick(self, now: float) -> list[tuple[int, bytes]]:
+        """The frames to send this period (none while a host commands the wheels)."""
+        if self.state == WATCHING:
+            if self._last_command is None or not (self._armed.any() and now - self._last_command > self.silence):
+                return []
+            self.state, self.takeovers = STOPPING, self.takeovers + 1
+            self._ramp_start, self._ramp_rate = now, self._rates()
+            frames = [self.codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL) for d in self.drives]
+            return frames + self._setpoints(now)
+        if self.state == STOPPING:
+            if now - self._ramp_start > float(np.abs(self._ramp_rate).max(initial=0.0)) / self.deceleration + SETTLE:
+                self.state = STOPPED
+                self._armed[:] = False
+                return [self.codec.encode_axis_state(d.node_id, AxisState.IDLE) for d in self.drives]
+            return self._setpoints(now)
+        return []
+
+    def _setpoints(self, now: float) -> list[tuple[int, bytes]]:
+        """The ramp's velocity setpoints now: each wheel from its rate at the takeover to rest."""
+        left = np.maximum(np.abs(self._ramp_rate) - self.deceleration * (now - self._ramp_start), 0.0)
+        return [self.codec.encode_velocity(d.node_id, d.motor_turns(float(v)))
+                for d, v in zip(self.drives, np.sign(self._ramp_rate) * left, strict=True)]
