@@ -44,13 +44,14 @@ from mobmanip_ros.hardware.bus import TIMESTAMP_PRESERVING_INTERFACES, drain, op
 from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
-from mobmanip_ros.hardware.protocol import CanSimpleCodec, ControlMode, MessageId
+from mobmanip_ros.hardware.protocol import CanSimpleCodec, MessageId
 from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 from mobmanip_ros.ros.periodic import PeriodicThread
 from mobmanip_ros.sim.disturbances import SlipSchedule
+from mobmanip_ros.sim.fake_drives import applied_torques, feedback_frames, step_plant
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 from mobmanip_ros.sim.true_robot import true_robot
 
@@ -207,25 +208,7 @@ class FakeHardware(ManagedNode):
 
     def applied_torques(self) -> np.ndarray:
         """Joint torques the powered axes apply now, within the actuators' limits."""
-        s = self.plant.state
-        velocity = np.concatenate([s.wheel_rate, s.q_dot])
-        tau = np.array([a.joint_torque(v) for a, v in zip(self._axes, velocity, strict=True)])
-        return np.clip(tau, -self._effort_limit, self._effort_limit)
-
-    def _velocity_loops(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(gain, target) of the axes whose velocity loop the plant integrates implicitly (a real drive closes it
-        at kHz, far inside one of these steps, where an explicit loop on a wheel's spin inertia would oscillate).
-        An axis whose loop would exceed its effort limit applies the clipped torque of ``tau`` instead."""
-        gain, target = np.zeros(10), np.zeros(10)
-        for i, axis in enumerate(self._axes):
-            if (axis.powered and axis.control_mode == ControlMode.VELOCITY_CONTROL
-                    and abs(axis.joint_torque(self._velocity_now(i))) < self._effort_limit[i]):
-                gain[i], target[i] = axis.velocity_gain, axis.drive.joint_velocity(axis.velocity_setpoint)
-        return gain, target
-
-    def _velocity_now(self, i: int) -> float:
-        s = self.plant.state
-        return float(s.wheel_rate[i] if i < 4 else s.q_dot[i - 4])
+        return applied_torques(self._axes, self.plant, self._effort_limit)
 
     def _advance(self, until: float) -> None:
         """Integrate the plant up to ``until`` (monotonic) under the torques applied since the last advance (lock
@@ -235,11 +218,8 @@ class FakeHardware(ManagedNode):
             return
         self._last_advance = until
         self._state_stamp = _wall_time(until)
-        braked = np.array([not a.powered for a in self._emulators["arm"].axes])
         self._slip_now = self.slip.at(self.plant.state.time)
-        tau = self.applied_torques()
-        loop = self._velocity_loops(tau)
-        self.plant.step(np.where(loop[0] > 0, 0.0, tau), dt, self._slip_now, braked, loop)
+        tau = step_plant(self._axes, self.plant, self._effort_limit, dt, self._slip_now)
         self._torque_integral += tau * dt
         self._torque_time += dt
 
@@ -306,19 +286,9 @@ class FakeHardware(ManagedNode):
         heartbeat = now >= self._next_heartbeat
         if heartbeat:
             self._next_heartbeat = now + self._heartbeat_period
-        encoders, others = [], []
-        for i, (drive, axis) in enumerate(zip(self._drives, self._axes, strict=True)):
-            current = self._sensing[i].current_from_torque(tau[i]) if axis.powered else 0.0
-            measured = current + (current_noise[i] if isinstance(current_noise, np.ndarray) else 0.0)
-            encoders.append((drive, self._codec.encode_encoder_estimate(drive.node_id, drive.motor_turns(position[i]),
-                                                                        drive.motor_turns(velocity[i]))))
-            others.append((drive, self._codec.encode_iq(drive.node_id, current, measured)))
-            if heartbeat:
-                others.append((drive, self._codec.encode_heartbeat(drive.node_id, axis.error, axis.state,
-                                                                   axis.procedure_result)))
-        # The arm's encoder estimates first: they complete the controller's sample, the rest can follow.
-        encoders.sort(key=lambda item: item[0].bus != "arm")
-        for drive, (can_id, data) in encoders + others:
+        frames = feedback_frames(self._codec, self._drives, self._sensing, self._axes, position, velocity, tau,
+                                 heartbeat, current_noise if isinstance(current_noise, np.ndarray) else None)
+        for drive, can_id, data in frames:
             if p["drop_probability"] > 0 and self._rng.random() < p["drop_probability"]:
                 continue
             self._sequence += 1

@@ -1,0 +1,438 @@
+"""The controller's supervisor in simulated time: no ROS graph, no sleeps (issue 20).
+
+The deployed stack (config/hybrid_controller.yaml, built by ``control.stack`` as the node builds it), the
+``Supervisor`` and the ``DriveSet`` run against the fake robot's own drive emulators and plant
+(``sim.fake_drives``) on a simulated clock. Each scenario is judged against an independent reference: the same
+run without the event. In the first 10 periods after the event, every arm joint's applied torque stays within
+25 N m of that run's (the gravity difference of the two poses added), and the TCP and the platform stay within
+their speed limits (0.25 and 0.4 m/s: ISO 10218's reduced speed, robot.yaml's platform limit) or the reference
+run's speed, whichever is higher.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import can
+import numpy as np
+import pytest
+import yaml
+
+from mobmanip_ros.control.platform_guard import STOPPED, PlatformGuard
+from mobmanip_ros.control.stack import stack_from_parameters
+from mobmanip_ros.control.supervisor import ACTIVE, BRAKE, FAULT, HOLD, Supervisor, SupervisorSettings, TimedReference
+from mobmanip_ros.core.controllers import ActuatorReference
+from mobmanip_ros.core.models import nominal_arm
+from mobmanip_ros.hardware.drive_set import DriveSet
+from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros.parameters import flattened
+from mobmanip_ros.sim.closed_loop import fake_hardware_plant
+from mobmanip_ros.sim.fake_drives import FakeDrives
+from mobmanip_ros.sim.plant import MobileManipulatorPlant
+
+RATE = 250.0
+DT = 1.0 / RATE
+EVENT = 1.0
+"""s: every event starts here, mid-motion."""
+MARGIN = 25.0
+"""N m: the bound on an arm joint's torque change over the first 10 periods after an event."""
+TCP_SPEED_LIMIT, PLATFORM_SPEED_LIMIT = 0.25, 0.4
+POSES = {"home": None, "reach": np.array([0.3, -1.2, 1.4, -1.6, -1.57, 0.4])}
+ARM_MOVE = np.array([0.35, -0.25, 0.3, 0.25, 0.2, 0.3])
+"""rad over MOVE_TIME: the arm's part of the scenario's motion."""
+WHEEL_MOVE = 6.0
+"""rad of every wheel over MOVE_TIME: 0.25 m forward, at most 0.19 m/s."""
+MOVE_TIME = 2.6
+CRUISE = 0.4 / 0.0825
+"""rad/s of every wheel: the platform at 0.4 m/s (robot.yaml's wheel radius)."""
+GUARD_SILENCE = 0.085
+"""s: platform_guard's default."""
+
+
+def deployed_parameters() -> dict:
+    """config/hybrid_controller.yaml's parameters, as the node reads them."""
+    section = yaml.safe_load(config_file("hybrid_controller.yaml").read_text())["/**/hybrid_controller"]
+    return flattened(section["ros__parameters"])
+
+
+def move(start: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The scenario's reference at ``t``: a cosine move of the arm and the wheels from ``start`` (10)."""
+    delta = np.concatenate([np.full(4, WHEEL_MOVE), ARM_MOVE])
+    s, w = min(max(t / MOVE_TIME, 0.0), 1.0), np.pi / MOVE_TIME
+    moving = float(s < 1.0)
+    return (start + delta * 0.5 * (1 - np.cos(np.pi * s)), delta * 0.5 * w * np.sin(np.pi * s) * moving,
+            delta * 0.5 * w * w * np.cos(np.pi * s) * moving)
+
+
+@dataclass
+class Trace:
+    time: list[float] = field(default_factory=list)
+    torque: list[np.ndarray] = field(default_factory=list)      # applied by the drives over the period before
+    q: list[np.ndarray] = field(default_factory=list)
+    tcp: list[np.ndarray] = field(default_factory=list)
+    base: list[np.ndarray] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in vars(self).items()}
+
+
+class Rig:
+    """Plant, drives and controller on one simulated clock. ``one_by_one`` runs a cycle per completed arm sample
+    of a backlog (how the node's receive thread ran before the fix), else one per delivery, on the newest."""
+
+    def __init__(self, robot, layout, posture: np.ndarray | None, settings: SupervisorSettings | None = None,
+                 one_by_one: bool = False, profile=move, guard: bool = False) -> None:
+        home = robot.arm.home_posture if posture is None else posture
+        plant = MobileManipulatorPlant(robot, fake_hardware_plant(), np.zeros(3), home, max_step=DT)
+        self.fake = FakeDrives(layout, plant, robot.effort_limits)
+        self.failures: dict[str, Exception] = {}
+        self.drives = DriveSet(layout, robot, {"wheels": "can0", "arm": "can1"}, self._send, DT)
+        self.stack = stack_from_parameters(robot, deployed_parameters())
+        self.logs: list[tuple[str, str]] = []
+        self.supervisor = Supervisor(self.stack, self.drives, settings or SupervisorSettings(),
+                                     lambda level, text: self.logs.append((level, text)))
+        self.one_by_one, self.profile = one_by_one, profile
+        self.guard = PlatformGuard(layout.on_bus("wheels"), GUARD_SILENCE, 12.0) if guard else None
+        self.start = np.concatenate([np.zeros(4), home])
+        self.waiting: list[tuple[str, int, bytes, float]] = []
+        self.trace = Trace()
+        self.t = 0.0
+        self.supervisor.activate(self.t)
+
+    def _send(self, bus: str, frames: list[tuple[int, bytes]]) -> None:
+        if bus in self.failures:
+            raise self.failures[bus]
+        self.fake.send(bus, frames)
+        if self.guard is not None and bus == "wheels":
+            for can_id, data in frames:
+                self.guard.ingest(can_id, data, self.t)
+
+    def period(self, controller_runs: bool = True, feedback: bool = True, reference: bool = True,
+               moving: bool = True) -> None:
+        """One control period: the plant and drives advance, their feedback goes out, and (unless stalled) the
+        controller takes what waits, with the planner's newest reference."""
+        self.t += DT
+        torque = self.fake.advance(self.t)
+        if feedback:
+            self.waiting += [(bus, can_id, data, self.t) for bus, can_id, data in self.fake.feedback(torque)]
+        if self.guard is not None:
+            self._guard_period()
+        if controller_runs:
+            if reference:
+                t = self.t - 0.5 if moving else 0.0
+                self.supervisor.set_reference(TimedReference(ActuatorReference(*self.profile(self.start, max(t, 0.0))),
+                                                             self.t, self.t, self.t + DT))
+            for bus, can_id, data, stamp in self.waiting:
+                if self.drives.ingest(bus, can_id, data, stamp) and self.one_by_one and bus == "arm":
+                    self.supervisor.cycle(self.t)
+            if not self.one_by_one or not self.waiting:
+                self.supervisor.cycle(self.t)
+            self.waiting = []
+        plant = self.fake.plant
+        for name, value in (("time", self.t), ("torque", torque), ("q", plant.state.q.copy()),
+                            ("tcp", plant.tcp_position()), ("base", plant.state.base_pose.copy()),
+                            ("mode", self.supervisor.mode)):
+            getattr(self.trace, name).append(value)
+
+    def _guard_period(self) -> None:
+        """The guard, another host on the wheel bus: it sees the drives' frames, and the controller its frames."""
+        for bus, can_id, data, stamp in self.waiting:
+            if bus == "wheels" and stamp == self.t:
+                self.guard.ingest(can_id, data, stamp)
+        frames = self.guard.tick(self.t)
+        self.fake.send("wheels", frames)
+        self.waiting += [("wheels", can_id, data, self.t) for can_id, data in frames]
+
+    def run_until(self, t_end: float, **kwargs) -> None:
+        while self.t < t_end - 1e-9:
+            self.period(**kwargs)
+
+
+def armed(rig: Rig) -> Rig:
+    """The rig tracking, its reference still at the start pose (the move begins at 0.5 s)."""
+    rig.run_until(0.3)
+    assert rig.supervisor.mode == ACTIVE, rig.logs
+    return rig
+
+
+def stalled_run(robot, layout, posture, stall: float, **rig_options) -> dict[str, np.ndarray]:
+    rig = armed(Rig(robot, layout, posture, **rig_options))
+    rig.run_until(EVENT)
+    rig.run_until(EVENT + stall, controller_runs=False)
+    rig.run_until(EVENT + stall + 0.5)
+    return rig.trace.arrays() | {"rig": rig}
+
+
+def speeds(trace: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """TCP and platform speed (m/s) per period, by finite differences of the true poses."""
+    return (np.linalg.norm(np.diff(trace["tcp"], axis=0), axis=1) / DT,
+            np.linalg.norm(np.diff(trace["base"][:, :2], axis=0), axis=1) / DT)
+
+
+def first_periods_after(trace: dict, t: float, n: int = 10) -> slice:
+    start = int(np.searchsorted(trace["time"], t - 1e-9))
+    return slice(start, start + n)
+
+
+def torque_excess(event: dict, nominal: dict, window: slice) -> float:
+    """N m by which the arm's applied torque leaves the reference run's, beyond MARGIN plus gravity's change."""
+    arm = nominal_arm_cache()
+    gravity_change = np.array([np.abs(arm.gravity(a) - arm.gravity(b)) for a, b in
+                               zip(event["q"][window], nominal["q"][window], strict=True)])
+    deviation = np.abs(event["torque"][window, 4:] - nominal["torque"][window, 4:])
+    return float((deviation - gravity_change - MARGIN).max())
+
+
+_ARM = {}
+
+
+def nominal_arm_cache():
+    return _ARM["arm"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _arm_model(robot_config):
+    _ARM["arm"] = nominal_arm(robot_config)
+
+
+@pytest.fixture(scope="module")
+def nominal_runs(robot_config, robot_layout) -> dict[str, dict]:
+    """Per pose, the scenario without any event."""
+    runs = {}
+    for name, posture in POSES.items():
+        rig = armed(Rig(robot_config, robot_layout, posture))
+        rig.run_until(EVENT + 1.5)
+        runs[name] = rig.trace.arrays()
+    return runs
+
+
+def assert_within_speed_limits(event: dict, nominal: dict) -> None:
+    tcp, base = speeds(event)
+    tcp_ref, base_ref = speeds(nominal)
+    n = min(tcp.size, tcp_ref.size)
+    assert tcp[:n].max() <= max(TCP_SPEED_LIMIT, tcp_ref[:n].max()) + 1e-6, tcp[:n].max()
+    assert base[:n].max() <= max(PLATFORM_SPEED_LIMIT, base_ref[:n].max()) + 1e-6, base[:n].max()
+
+
+def test_the_scenario_moves_the_arm_and_the_platform_within_their_limits(nominal_runs) -> None:
+    for run in nominal_runs.values():
+        tcp, base = speeds(run)
+        assert 0.05 < tcp.max() < TCP_SPEED_LIMIT and 0.05 < base.max() < PLATFORM_SPEED_LIMIT, (tcp.max(), base.max())
+        assert set(run["mode"][int(0.3 / DT):]) == {ACTIVE}
+
+
+@pytest.mark.parametrize("pose", POSES)
+@pytest.mark.parametrize("stall", [0.010, 0.030, 0.040, 0.060])
+def test_a_stall_shorter_than_the_state_age_is_bumpless(robot_config, robot_layout, nominal_runs, pose, stall) -> None:
+    """A stall of the controller (GC, page fault, RT throttling) that the drives' watchdog outlasts: the law acts
+    once, on the newest sample, with dt from the samples' instants; after a gap beyond max_sample_gap it holds
+    and resumes from the measured state. Before: 64-86 N m kicks at 30-40 ms on the process stack."""
+    event = stalled_run(robot_config, robot_layout, POSES[pose], stall)
+    window = first_periods_after(event, EVENT + stall)
+    assert torque_excess(event, nominal_runs[pose], window) <= 0.0
+    assert_within_speed_limits(event, nominal_runs[pose])
+    supervisor = event["rig"].supervisor
+    assert supervisor.mode == ACTIVE, supervisor.reason                # tracking again within 0.5 s
+    late = stall > SupervisorSettings().max_sample_gap
+    assert (HOLD in event["mode"][window]) == late
+    assert supervisor.counters.late_samples == (1 if late else 0)
+
+
+def test_the_stall_kick_came_from_running_the_backlog(robot_config, robot_layout, nominal_runs) -> None:
+    """The mechanism the fix removes: a cycle per queued sample, as the node's receive thread ran them, and a late
+    hold only for samples older than max_state_age allows. The same 60 ms stall then kicks the arm beyond the
+    bound (here 27-43 N m on shoulder_lift; the node's own 30-40 ms kicks also had a limiter stepped on the
+    wall-clock time between those cycles, which this supervisor no longer has)."""
+    old = SupervisorSettings(max_sample_gap=0.049)
+    event = stalled_run(robot_config, robot_layout, POSES["home"], 0.060, settings=old, one_by_one=True)
+    window = first_periods_after(event, EVENT + 0.060)
+    assert torque_excess(event, nominal_runs["home"], window) > 0.0
+
+
+@pytest.mark.parametrize("pose", POSES)
+@pytest.mark.parametrize("stall", [0.100, 0.300, 1.0])
+def test_a_stall_the_drives_watchdog_outlasts_ends_in_a_latched_fault(robot_config, robot_layout, pose,
+                                                                      stall) -> None:
+    """The drives' watchdog (100 ms) idles every axis with WATCHDOG_TIMER_EXPIRED: once the controller runs again
+    it sees the errors, latches a fault and commands nothing more; the arm is on its brakes."""
+    event = stalled_run(robot_config, robot_layout, POSES[pose], stall)
+    rig = event["rig"]
+    assert rig.supervisor.mode == FAULT
+    assert all(a.error & AXIS_ERROR_WATCHDOG_TIMER_EXPIRED for a in rig.fake.axes)
+    assert not any(rig.fake.armed()) and not any(rig.drives.armed.values())
+    assert "axis error" in rig.supervisor.reason
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_feedback_cut_brakes_and_restored_feedback_rearms_after_the_debounce(robot_config, robot_layout, pose) -> None:
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    rig.run_until(EVENT + 0.08, feedback=False)
+    assert rig.supervisor.mode == BRAKE and "stale" in rig.supervisor.reason
+    assert not rig.drives.armed["arm"]                    # on its brakes at once: its state is not fresh
+    rig.run_until(EVENT + 0.08 + 0.5)
+    assert rig.supervisor.mode == ACTIVE
+    trace = rig.trace.arrays()
+    rearmed = int(np.argmax((trace["time"] > EVENT + 0.08) & (trace["mode"] == ACTIVE)))
+    assert trace["time"][rearmed] - (EVENT + 0.08) >= rig.supervisor.settings.rearm_periods * DT - 1e-9
+
+
+@pytest.mark.parametrize("error", [can.CanError("bus off"), TypeError("peer's filter 'x'"), OSError(105, "ENOBUFS")],
+                         ids=["CanError", "TypeError", "OSError"])
+@pytest.mark.parametrize("pose", POSES)
+def test_send_failures_of_every_kind_latch_a_fault_and_the_other_bus_still_brakes(robot_config, robot_layout,
+                                                                                  error, pose) -> None:
+    """Before: only can.CanError was caught; a TypeError out of a peer's bad filters file ended the process."""
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    rig.failures["arm"] = error
+    settings = rig.supervisor.settings
+    rig.run_until(EVENT + (settings.max_failed_send_periods + 1) * DT)
+    assert rig.supervisor.mode == FAULT and type(error).__name__ in rig.supervisor.reason
+    assert rig.drives.send_errors[type(error).__name__] >= settings.max_failed_send_periods
+    wheels = rig.fake.emulators["wheels"].axes
+    assert all(a.control_mode == 2 for a in wheels) or not any(a.powered for a in wheels)   # ramped, or done
+    rig.run_until(EVENT + 2.0)
+    assert not any(a.powered for a in wheels)
+    assert np.abs(rig.fake.plant.state.wheel_rate).max() < 0.05
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_an_error_in_one_heartbeat_is_not_hidden_by_the_next(robot_config, robot_layout, pose) -> None:
+    """A heartbeat carrying an axis error, followed at once by the drive's own clean one (the spoof of the last
+    session's flaky test): the error is latched until Clear_Errors."""
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    codec, stamp = rig.drives.codec, rig.t
+    node = robot_layout.on_bus("arm")[2].node_id
+    for error in (0x800, 0):
+        can_id, data = codec.encode_heartbeat(node, error, AxisState.CLOSED_LOOP_CONTROL, 0)
+        rig.drives.ingest("arm", can_id, data, stamp)
+    rig.period()
+    assert rig.supervisor.mode == FAULT and "0x800" in rig.supervisor.reason
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_a_drive_reboot_is_a_fault(robot_config, robot_layout, pose) -> None:
+    """A drive that reboots comes back IDLE with its encoder at zero: its position jumps (re-baselined after five
+    consistent frames) and it left closed loop while armed."""
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    axis = rig.fake.emulators["arm"].axes[1]
+    axis.disarm()
+    rig.fake.encoder_offsets[5] = -rig.fake.plant.state.q[1]
+    rig.run_until(EVENT + 0.4)
+    assert rig.supervisor.mode == FAULT
+    assert "shoulder_lift_joint" in rig.supervisor.reason
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_a_reference_gap_holds_bumplessly_and_tracking_resumes(robot_config, robot_layout, nominal_runs, pose) -> None:
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    rig.run_until(EVENT + 0.2, reference=False)
+    trace = rig.trace.arrays()
+    assert HOLD in trace["mode"]
+    age = rig.supervisor.settings.max_reference_age
+    window = first_periods_after(trace, EVENT + age)
+    assert torque_excess(trace, nominal_runs[pose], window) <= 0.0
+    rig.run_until(EVENT + 0.5)
+    assert rig.supervisor.mode == ACTIVE
+
+
+def test_a_reference_from_the_future_is_not_fresh(robot_config, robot_layout) -> None:
+    """Stamped or arriving further ahead than max_reference_age (a clock step): the arm holds."""
+    rig = armed(Rig(robot_config, robot_layout, None))
+    ahead = 2 * rig.supervisor.settings.max_reference_age
+    rig.run_until(EVENT)
+    for _ in range(20):
+        rig.period(reference=False)
+        rig.supervisor.set_reference(TimedReference(ActuatorReference(*move(rig.start, 0.0)), rig.t + ahead,
+                                                    rig.t, rig.t + ahead))
+    assert rig.supervisor.mode == HOLD
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_estop_mid_motion_disarms_every_drive_until_cleared_and_activated(robot_config, robot_layout, pose) -> None:
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    assert not rig.supervisor.estop(rig.t)
+    rig.run_until(EVENT + 0.3)
+    assert rig.supervisor.mode == BRAKE and not any(rig.fake.armed())
+    with pytest.raises(ValueError, match="clear_estop"):
+        rig.supervisor.activate(rig.t)
+    assert not rig.supervisor.clear_estop(rig.t)
+    rig.run_until(EVENT + 0.6)
+    rig.supervisor.activate(rig.t)
+    rig.run_until(EVENT + 1.0)
+    assert rig.supervisor.mode == ACTIVE
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_deactivate_mid_motion_stops_then_activate_tracks_again(robot_config, robot_layout, pose) -> None:
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    rig.supervisor.deactivate(rig.t)
+    rig.run_until(EVENT + 1.5)
+    assert rig.supervisor.mode == BRAKE and not any(rig.drives.armed.values())
+    assert np.abs(rig.fake.plant.state.wheel_rate).max() < 0.05
+    rig.supervisor.activate(rig.t)
+    rig.run_until(EVENT + 2.0)
+    assert rig.supervisor.mode == ACTIVE
+
+
+def test_settings_refuse_a_sample_gap_beyond_the_state_age() -> None:
+    with pytest.raises(ValueError, match="max_sample_gap"):
+        replace(SupervisorSettings(), max_sample_gap=0.06)
+
+
+def cruise(start: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every wheel up to CRUISE at 4 rad/s^2, then on at it; the arm still."""
+    ramp = CRUISE / 4.0
+    if t < ramp:
+        w, dw, a = 2.0 * t * t, 4.0 * t, 4.0
+    else:
+        w, dw, a = 2.0 * ramp * ramp + CRUISE * (t - ramp), CRUISE, 0.0
+    return (start + np.concatenate([np.full(4, w), np.zeros(6)]), np.concatenate([np.full(4, dw), np.zeros(6)]),
+            np.concatenate([np.full(4, a), np.zeros(6)]))
+
+
+def travel_after(rig: Rig, t0: float) -> float:
+    trace = rig.trace.arrays()
+    at = int(np.searchsorted(trace["time"], t0 - 1e-9))
+    return float(np.linalg.norm(trace["base"][-1, :2] - trace["base"][at, :2]))
+
+
+@pytest.mark.parametrize("guard", [False, True], ids=["drives alone", "with platform_guard"])
+def test_a_dead_controller_leaves_the_platform_to_the_guard(robot_config, robot_layout, guard) -> None:
+    """The controller stops for good at 0.4 m/s (SIGKILL). Alone, the drives' watchdog idles the wheels and the
+    platform coasts on; the guard ramps them to rest within 0.15 m (the issue's goal) and idles them."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=cruise, guard=guard))
+    rig.run_until(0.5 + 2.5)
+    speed = speeds(rig.trace.arrays())[1][-1]
+    assert speed == pytest.approx(0.4, abs=0.02), speed
+    killed = rig.t
+    rig.run_until(killed + 3.0, controller_runs=False)
+    distance = travel_after(rig, killed)
+    assert np.abs(rig.fake.plant.state.wheel_rate).max() < 0.05 or not guard
+    if guard:
+        assert distance < 0.15, distance
+        assert rig.guard.state == STOPPED and not any(rig.fake.armed())
+    else:
+        assert distance > 0.25, distance        # the defect: measured 0.56 m on the process stack
+
+
+def test_after_the_guard_took_over_the_controller_faults_until_activated(robot_config, robot_layout) -> None:
+    """A 1 s stall: the guard stops the platform; the controller, running again, sees that another host set its
+    wheels' control mode and latches a fault; activate (Clear_Errors) is the way back, and the guard watches."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=cruise, guard=True))
+    rig.run_until(3.0)
+    stalled = rig.t
+    rig.run_until(stalled + 1.0, controller_runs=False)
+    assert travel_after(rig, stalled) < 0.15
+    rig.run_until(stalled + 1.2)
+    assert rig.supervisor.mode == FAULT and "another host" in rig.supervisor.reason
+    rig.supervisor.activate(rig.t)
+    rig.run_until(stalled + 1.8)
+    assert rig.guard.state == "watching" and rig.supervisor.mode == ACTIVE, rig.supervisor.reason
