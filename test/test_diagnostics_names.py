@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from harness import sim_graph
 
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros.launcher import STACK
+from mobmanip_ros.ros.launcher import PROCESS_ONLY, STACK
 
 ANALYZERS = yaml.safe_load(config_file("diagnostic_aggregator.yaml").read_text())["analyzers"]["ros__parameters"]
 NOT_IN_THE_SIM = {"recording"}           # bag_recorder's group: no recorder runs in this graph
@@ -38,7 +38,7 @@ def test_every_status_of_the_stack_is_named_by_node_and_task_and_has_one_group()
         statuses = {s.name: s for _, a in g.probe.messages["/diagnostics"] for s in a.status}
     pattern = re.compile(rf"^({'|'.join(STACK)}): \S.*$")
     assert all(pattern.match(name) for name in statuses), sorted(statuses)
-    assert {name.split(":")[0] for name in statuses} == set(STACK), "every node reports"
+    assert {name.split(":")[0] for name in statuses} == set(STACK) - set(PROCESS_ONLY), "every node reports"
     matched = {name: groups(name) for name in statuses}
     assert {n: m for n, m in matched.items() if len(m) != 1} == {}
     used = {m[0] for m in matched.values()}

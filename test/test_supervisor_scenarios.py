@@ -436,3 +436,15 @@ def test_after_the_guard_took_over_the_controller_faults_until_activated(robot_c
     rig.supervisor.activate(rig.t)
     rig.run_until(stalled + 1.8)
     assert rig.guard.state == "watching" and rig.supervisor.mode == ACTIVE, rig.supervisor.reason
+
+
+def test_a_whole_machine_stall_is_not_taken_for_a_dead_controller(robot_config, robot_layout) -> None:
+    """Controller and drives' feedback both silent for 90 ms (the fake's process stalled too: the whole machine,
+    seen on this one): the guard does not take over, and the controller, heard again, tracks on."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=cruise, guard=True))
+    rig.run_until(3.0)
+    stalled = rig.t
+    rig.run_until(stalled + 0.09, controller_runs=False, feedback=False)
+    rig.run_until(stalled + 0.5)
+    assert rig.guard.takeovers == 0 and rig.guard.state == "watching"
+    assert rig.supervisor.mode == ACTIVE, rig.supervisor.reason

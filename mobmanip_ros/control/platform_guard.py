@@ -36,6 +36,10 @@ HOST_COMMANDS = frozenset((MessageId.SET_INPUT_TORQUE, MessageId.SET_INPUT_VEL, 
 """What counts as the host commanding the wheels (and feeds their watchdog)."""
 SETTLE = 0.2
 """s the wheels are held at zero speed after the ramp, before IDLE."""
+FEEDBACK_GAP = 0.02
+"""s between two of the drives' encoder frames beyond which their feedback had stopped: the guard acts only
+while the drives are heard (then a silent host is the host's fault) and gives the host ``silence`` from the
+feedback's return (a whole computer that stalled, the drives' fake included, is not a dead controller)."""
 WATCHING, STOPPING, STOPPED = "watching", "stopping", "stopped"
 
 
@@ -52,6 +56,8 @@ class PlatformGuard:
         self._armed = np.zeros(len(self.drives), bool)
         self._encoder: list[bytes | None] = [None] * len(self.drives)   # the newest estimate, decoded when needed
         self._last_command: float | None = None     # none seen yet: nothing to guard
+        self._last_feedback = float("-inf")           # the newest encoder frame's stamp
+        self._feedback_since = float("-inf")          # when the drives' feedback last resumed after a gap
         self.state = WATCHING
         self.takeovers = 0
         self._ramp_start, self._ramp_rate = 0.0, np.zeros(len(self.drives))
@@ -65,6 +71,9 @@ class PlatformGuard:
             return
         if message_id == MessageId.GET_ENCODER_ESTIMATES:
             self._encoder[i] = data
+            if stamp - self._last_feedback > FEEDBACK_GAP:
+                self._feedback_since = stamp
+            self._last_feedback = max(self._last_feedback, stamp)
         elif message_id in HOST_COMMANDS:
             self._last_command = stamp if self._last_command is None else max(self._last_command, stamp)
             if message_id == MessageId.SET_AXIS_STATE:
@@ -77,6 +86,13 @@ class PlatformGuard:
             heartbeat = self.codec.decode(can_id, data)
             if isinstance(heartbeat, Heartbeat):
                 self._armed[i] = heartbeat.axis_state == AxisState.CLOSED_LOOP_CONTROL
+
+    def _host_silent(self, now: float) -> bool:
+        """Armed wheels, the drives heard, and no host command for ``silence`` (counted from the drives'
+        feedback's return after a gap at the latest)."""
+        if self._last_command is None or not self._armed.any() or now - self._last_feedback > FEEDBACK_GAP:
+            return False
+        return now - max(self._last_command, self._feedback_since) > self.silence
 
     def _rates(self) -> np.ndarray:
         """rad/s per wheel, from its newest encoder estimate (0 where none came)."""
@@ -91,7 +107,7 @@ class PlatformGuard:
     def tick(self, now: float) -> list[tuple[int, bytes]]:
         """The frames to send this period (none while a host commands the wheels)."""
         if self.state == WATCHING:
-            if self._last_command is None or not (self._armed.any() and now - self._last_command > self.silence):
+            if not self._host_silent(now):
                 return []
             self.state, self.takeovers = STOPPING, self.takeovers + 1
             self._ramp_start, self._ramp_rate = now, self._rates()
