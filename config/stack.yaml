@@ -31,7 +31,7 @@
     realtime_priority: 45
 /**/platform_guard:
   ros__parameters:
-    realtime_priority: 55        # above the controller: it must run when the controller cannot
+    realtime_priority: 0         # normal scheduler here: see docs/safety.md (on the robot: 55, above the controller)
 /**/task_arbitration:
   ros__parameters:
     realtime_priority: 0         # the outer loop: under the normal scheduler (see the comment above)

@@ -45,7 +45,7 @@ WHEEL_MOVE = 6.0
 MOVE_TIME = 2.6
 CRUISE = 0.4 / 0.0825
 """rad/s of every wheel: the platform at 0.4 m/s (robot.yaml's wheel radius)."""
-GUARD_SILENCE = 0.085
+GUARD_SILENCE = 0.06
 """s: platform_guard's default."""
 
 

@@ -24,7 +24,7 @@ from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, d
 from mobmanip_ros.ros.periodic import PeriodicThread
 
 SPECS = [spec for spec in CAN_SPECS if spec.name != "arm_bus_channel"] + [
-    ParameterSpec("silence", 0.085, "s without a host command to the armed wheels before the guard stops them: "
+    ParameterSpec("silence", 0.06, "s without a host command to the armed wheels before the guard stops them: "
                   "above the controller's max_state_age (it brakes by itself first), below the drives' "
                   "command_timeout (they would idle and coast)", 0.005, 10.0),
     ParameterSpec("deceleration", 12.0, "wheel deceleration of the guard's stop (rad/s^2; 1 m/s^2 at the rim)",

@@ -1,0 +1,133 @@
+"""``bench_stall``: the process stack's answer to a stalled or killed controller, measured from outside.
+
+The stack runs as ``sim`` runs it (every node its own process at 250 Hz); a 1.5 m goal sets the platform
+moving, and once it drives at ``--trigger-speed`` the hybrid_controller process is stopped (SIGSTOP for each of
+``--stalls`` ms, then SIGCONT) or killed (``--kill``). Per case it prints:
+
+* the kick: per arm joint, the largest change of the commanded torque (/effort_command) over the first 10
+  periods after the stall against the last command before it, N m;
+* the coast: how far the platform travels (ground truth) from the signal until it rests, m;
+* the controller's mode afterwards.
+
+``--startups N`` instead starts the stack N times with no goal and prints, per start, how far the arm sits
+from its initial posture (robot.yaml's home) 2 s after the controller first tracks, in mrad.
+
+One stack at a time: it runs under SCHED_FIFO and starves everything else on the machine.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import time
+from contextlib import ExitStack
+
+import numpy as np
+import pinocchio as pin
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros import conversions, diagnostics, topics
+from mobmanip_ros.tools.bench_realtime import START_TIMEOUT, TRUTH_TCP, Extras, start
+
+TRUTH_ODOM = "/fake_hardware/ground_truth/odom"
+GOAL_OFFSET = np.array([1.5, 0.0, 0.0])
+"""m: the mission's first goal, ahead of the TCP."""
+AFTER_PERIODS = 10
+
+
+def controller_mode(g) -> str:
+    status = next((s for _, arr in reversed(g.probe.messages["/diagnostics"][-30:]) for s in arr.status
+                   if s.name == "hybrid_controller: control loop"), None)
+    return "none" if status is None else f"{diagnostics.value(status, 'mode')}: {status.message[:90]}"
+
+
+def latest_wall(g, topic: str):
+    messages = g.probe.messages_wall[topic]
+    return messages[-1][1] if messages else None
+
+
+def platform_speed(msg: Odometry) -> float:
+    return float(np.hypot(msg.twist.twist.linear.x, msg.twist.twist.linear.y))
+
+
+def run_case(stall: float | None, trigger_speed: float) -> dict:
+    """One stack: drive, then stop the controller for ``stall`` s (None: kill it); the figures."""
+    with ExitStack() as stack:
+        g, pids, _, _ = start(stack, "processes", 250.0, Extras())
+        for topic, kind in (("/diagnostics", DiagnosticArray), (TRUTH_TCP, PoseStamped)):
+            g.probe.record(topic, kind)
+        for topic, kind in ((TRUTH_ODOM, Odometry), ("/effort_command", JointState)):
+            g.probe.record_wall(topic, kind)
+        g.wait_for(lambda: controller_mode(g).startswith("active") and g.probe.latest(TRUTH_TCP) is not None,
+                   START_TIMEOUT, "the controller tracking (it says: " + controller_mode(g) + ")")
+        time.sleep(1.0)
+        tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
+        publisher = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
+        g.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0, "the planner subscribed to the goal")
+        time.sleep(0.3)
+        publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
+                                                   pin.SE3(tcp.rotation, tcp.translation + GOAL_OFFSET)))
+        g.wait_for(lambda: (m := latest_wall(g, TRUTH_ODOM)) is not None and platform_speed(m) >= trigger_speed,
+                   20.0, f"the platform at {trigger_speed} m/s (controller {controller_mode(g)})")
+        pid = pids["hybrid_controller"]
+        signalled = time.time()
+        at = latest_wall(g, TRUTH_ODOM)
+        if stall is None:
+            os.kill(pid, signal.SIGKILL)
+        else:
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(stall)
+            os.kill(pid, signal.SIGCONT)
+        resumed = time.time()
+        time.sleep(3.0)
+        odom = [(t, m) for t, m in g.probe.messages_wall[TRUTH_ODOM] if t >= signalled]
+        rest = next((m for t, m in odom if t > resumed and platform_speed(m) < 0.01), odom[-1][1])
+        start_xy = np.array([at.pose.pose.position.x, at.pose.pose.position.y])
+        rest_xy = np.array([rest.pose.pose.position.x, rest.pose.pose.position.y])
+        efforts = g.probe.messages_wall["/effort_command"]
+        before = [np.array(m.effort) for t, m in efforts if t < signalled]
+        after = [np.array(m.effort) for t, m in efforts if t > resumed][:AFTER_PERIODS]
+        kick = (np.abs(np.array(after) - before[-1]).max(axis=0)[4:] if after and before else np.full(6, np.nan))
+        return {"speed": platform_speed(at), "coast_m": float(np.linalg.norm(rest_xy - start_xy)),
+                "kick": kick, "mode": controller_mode(g) if stall is not None else "killed"}
+
+
+def startup_offset(settle: float = 2.0) -> float:
+    """mrad: the arm's largest joint offset from robot.yaml's home posture ``settle`` s after the controller
+    first tracks, with no goal sent."""
+    with ExitStack() as stack:
+        g, _, _, _ = start(stack, "processes", 250.0, Extras())
+        g.probe.record("/diagnostics", DiagnosticArray)
+        g.probe.record("/joint_states", JointState)
+        g.wait_for(lambda: controller_mode(g).startswith("active"), START_TIMEOUT, "the controller tracking")
+        time.sleep(settle)
+        home = np.array(load_robot_config(config_file("robot.yaml")).arm.home_posture)
+        return 1e3 * float(np.abs(np.array(g.probe.latest("/joint_states").position) - home).max())
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--stalls", type=float, nargs="*", default=[30.0, 40.0], help="SIGSTOP durations, ms")
+    parser.add_argument("--kill", action="store_true", help="also a case that SIGKILLs the controller")
+    parser.add_argument("--trigger-speed", type=float, default=0.3, help="platform speed (m/s) at the signal")
+    parser.add_argument("--startups", type=int, default=0, help="instead: N start-ups, the arm's offset after 2 s")
+    args = parser.parse_args(argv)
+    if args.startups:
+        offsets = [startup_offset() for _ in range(args.startups)]
+        print("start-up offsets from home, mrad: " + " ".join(f"{x:.1f}" for x in offsets))
+        return
+    cases = [(f"SIGSTOP {ms:.0f} ms", ms / 1e3) for ms in args.stalls] + ([("SIGKILL", None)] if args.kill else [])
+    print(f"{'case':16s} {'speed m/s':>9s} {'coast m':>8s}  kick per arm joint over {AFTER_PERIODS} periods (N m)")
+    for name, stall in cases:
+        r = run_case(stall, args.trigger_speed)
+        print(f"{name:16s} {r['speed']:9.3f} {r['coast_m']:8.3f}  {np.array2string(r['kick'], precision=1)}  "
+              f"{r['mode']}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
