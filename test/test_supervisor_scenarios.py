@@ -448,3 +448,38 @@ def test_a_whole_machine_stall_is_not_taken_for_a_dead_controller(robot_config, 
     rig.run_until(stalled + 0.5)
     assert rig.guard.takeovers == 0 and rig.guard.state == "watching"
     assert rig.supervisor.mode == ACTIVE, rig.supervisor.reason
+
+
+def test_an_emergency_stop_is_not_taken_for_a_dead_controller(robot_config, robot_layout) -> None:
+    """After ~/estop the controller commands nothing more (every drive disarmed): the guard saw the Estop
+    frames and takes nothing over (before: it did after about 40 % of Estops, until the next heartbeat)."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=cruise, guard=True))
+    rig.run_until(3.0)
+    assert not rig.supervisor.estop(rig.t)
+    rig.run_until(rig.t + 0.5)
+    assert rig.guard.takeovers == 0 and rig.guard.state == "watching"
+
+
+def test_activate_during_the_guards_ramp_hands_the_wheels_back_without_idling_them(robot_config,
+                                                                                   robot_layout) -> None:
+    """The guard is still ramping when activate clears the drives' errors and re-arms: it stands down at once
+    (before: it went on and idled the wheels the controller had armed, then stayed off)."""
+    rig = Rig(robot_config, robot_layout, None, profile=cruise, guard=True)
+    rig.guard.deceleration = 3.0                   # a slow ramp: still running when the controller comes back
+    armed(rig)
+    rig.run_until(3.0)
+    rig.run_until(3.3, controller_runs=False)
+    rig.run_until(3.35)                            # back: it sees the guard's frames and faults
+    assert rig.guard.state == "stopping" and rig.supervisor.mode == FAULT
+    rig.supervisor.deactivate(rig.t)
+    rig.supervisor.disarm_all()
+    rig.supervisor.activate(rig.t)
+    rig.run_until(3.95)
+    assert rig.guard.state == "watching" and rig.supervisor.mode == ACTIVE, rig.supervisor.reason
+    assert all(a.powered for a in rig.fake.emulators["wheels"].axes)
+
+
+def test_a_params_file_with_gains_beyond_the_actuators_is_refused_at_start(robot_config) -> None:
+    """As at run time (before: a params file's hold.kp 1e5 built, and then refused every later change)."""
+    with pytest.raises(ValueError, match="hold.kp"):
+        stack_from_parameters(robot_config, {**deployed_parameters(), "hold.kp": [0.0] * 4 + [1e5] * 6})

@@ -57,7 +57,7 @@ def test_accepted_gains_reach_the_running_law(tracking) -> None:
     ({"hold.kp": [1.0, 2.0]}, "a list of 10"),                 # wrong length
     ({"law": "pid"}, ""),                                      # start-only: read-only
     # Issue 20: accepted before, each kicked the arm or made the hold unstable at 250 Hz.
-    ({"smc.integral_gain": 1e5}, "ring"),                     # over (K0/Phi + kp)^2 (sim.yaml: 900)
+    ({"smc.integral_gain": 1e5}, "ring"),                     # over 4 (K0/Phi + kp)^2 (sim.yaml: 3600)
     ({"hold.kp": [0.0] * 4 + [1e5] * 6}, "effort limit"),      # 1e5 N m/rad: 1000 N m at 10 mrad
     ({"use_sim_time": True}, "not this node's"),               # would switch the clock every age is judged by
 ])

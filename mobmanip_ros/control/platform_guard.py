@@ -11,7 +11,9 @@ max_state_age, 0.05 s, below the default silence), so the guard acts only when t
 
 The controller sees the guard's Set_Controller_Mode frames on the bus and latches a fault (a second host
 commanded its drives): activate, with its Clear_Errors, is the explicit way back, and the guard stands down
-when it sees a Clear_Errors. The arm is left to its drives' watchdog: it idles them onto their brakes.
+when it sees a Clear_Errors or a closed-loop request, without idling what the host arms. Whether a wheel is
+armed comes from the host's own requests (closed loop, IDLE, Estop) and from heartbeats once a request has
+settled. The arm is left to its drives' watchdog: it idles them onto their brakes.
 """
 from __future__ import annotations
 
@@ -32,10 +34,12 @@ from mobmanip_ros.hardware.protocol import (
 )
 
 HOST_COMMANDS = frozenset((MessageId.SET_INPUT_TORQUE, MessageId.SET_INPUT_VEL, MessageId.SET_AXIS_STATE,
-                           MessageId.SET_CONTROLLER_MODE, MessageId.CLEAR_ERRORS))
+                           MessageId.SET_CONTROLLER_MODE, MessageId.CLEAR_ERRORS, MessageId.ESTOP))
 """What counts as the host commanding the wheels (and feeds their watchdog)."""
 SETTLE = 0.2
 """s the wheels are held at zero speed after the ramp, before IDLE."""
+HEARTBEAT_SETTLE = 0.15
+"""s after a host's axis-state request before a heartbeat speaks for the drive (1.5 heartbeat periods)."""
 FEEDBACK_GAP = 0.02
 """s between two of the drives' encoder frames beyond which their feedback had stopped: the guard acts only
 while the drives are heard (then a silent host is the host's fault) and gives the host ``silence`` from the
@@ -54,6 +58,7 @@ class PlatformGuard:
         self.codec = codec or CanSimpleCodec()
         self._index = {d.node_id: i for i, d in enumerate(self.drives)}
         self._armed = np.zeros(len(self.drives), bool)
+        self._requested_at = np.full(len(self.drives), float("-inf"))   # the host's last axis-state request
         self._encoder: list[bytes | None] = [None] * len(self.drives)   # the newest estimate, decoded when needed
         self._last_command: float | None = None     # none seen yet: nothing to guard
         self._last_feedback = float("-inf")           # the newest encoder frame's stamp
@@ -62,30 +67,50 @@ class PlatformGuard:
         self.takeovers = 0
         self._ramp_start, self._ramp_rate = 0.0, np.zeros(len(self.drives))
 
-    def ingest(self, can_id: int, data: bytes, stamp: float) -> None:
-        """One frame seen on the wheel bus (never its own). Cheap: most frames are only noted, not decoded (the
-        guard sees every period's commands and feedback)."""
+    def ingest(self, can_id: int, data: bytes, arrival: float, *, is_extended: bool = False, is_remote: bool = False,
+               is_error_frame: bool = False) -> None:
+        """One frame seen on the wheel bus (never its own), taken at ``arrival`` (the guard's own clock: a stall of
+        the guard's computer shows as a gap in the drives' feedback, whatever the frames' stamps say). Cheap: most
+        frames are only noted, not decoded (the guard sees every period's commands and feedback)."""
+        if is_extended or is_remote or is_error_frame:
+            return
         node_id, message_id = split_arbitration_id(can_id)
         i = self._index.get(node_id)
         if i is None:
             return
         if message_id == MessageId.GET_ENCODER_ESTIMATES:
             self._encoder[i] = data
-            if stamp - self._last_feedback > FEEDBACK_GAP:
-                self._feedback_since = stamp
-            self._last_feedback = max(self._last_feedback, stamp)
-        elif message_id in HOST_COMMANDS:
-            self._last_command = stamp if self._last_command is None else max(self._last_command, stamp)
-            if message_id == MessageId.SET_AXIS_STATE:
-                request = self.codec.decode(can_id, data)
-                if isinstance(request, AxisStateRequest) and request.state == AxisState.IDLE:
-                    self._armed[i] = False   # the host idled it (a shutdown): nothing left to guard
-            elif message_id == MessageId.CLEAR_ERRORS and self.state == STOPPED:
-                self.state = WATCHING        # the controller's explicit recovery (activate)
+            if arrival - self._last_feedback > FEEDBACK_GAP:
+                self._feedback_since = arrival
+            self._last_feedback = arrival
         elif message_id == MessageId.HEARTBEAT:
-            heartbeat = self.codec.decode(can_id, data)
-            if isinstance(heartbeat, Heartbeat):
-                self._armed[i] = heartbeat.axis_state == AxisState.CLOSED_LOOP_CONTROL
+            self._take_heartbeat(i, can_id, data, arrival)
+        elif message_id in HOST_COMMANDS:
+            self._take_command(i, message_id, can_id, data, arrival)
+
+    def _take_command(self, i: int, message_id: int, can_id: int, data: bytes, arrival: float) -> None:
+        """A host's command to wheel ``i``: it feeds the silence; its axis-state requests and Estop say whether
+        the wheel is armed; Clear_Errors or a closed-loop request (activate) stands a guard that took over
+        down, without idling what the host arms."""
+        self._last_command = arrival
+        if message_id == MessageId.ESTOP:
+            self._armed[i], self._requested_at[i] = False, arrival
+        elif message_id == MessageId.SET_AXIS_STATE:
+            request = self.codec.decode(can_id, data)
+            if isinstance(request, AxisStateRequest):
+                self._armed[i] = request.state == AxisState.CLOSED_LOOP_CONTROL
+                self._requested_at[i] = arrival
+                if self._armed[i] and self.state != WATCHING:
+                    self.state = WATCHING
+        elif message_id == MessageId.CLEAR_ERRORS and self.state != WATCHING:
+            self.state = WATCHING
+
+    def _take_heartbeat(self, i: int, can_id: int, data: bytes, arrival: float) -> None:
+        """A heartbeat says whether wheel ``i`` is armed, once the host's last axis-state request has settled
+        (one already on its way says what the drive was before)."""
+        heartbeat = self.codec.decode(can_id, data)
+        if isinstance(heartbeat, Heartbeat) and arrival > self._requested_at[i] + HEARTBEAT_SETTLE:
+            self._armed[i] = heartbeat.axis_state == AxisState.CLOSED_LOOP_CONTROL and not heartbeat.axis_error
 
     def _host_silent(self, now: float) -> bool:
         """Armed wheels, the drives heard, and no host command for ``silence`` (counted from the drives'
@@ -105,20 +130,20 @@ class PlatformGuard:
         return rates
 
     def tick(self, now: float) -> list[tuple[int, bytes]]:
-        """The frames to send this period (none while a host commands the wheels)."""
+        """The frames to send this period (none while a host commands the wheels). While stopping, every period
+        sends the mode switch again with the setpoints: one lost frame cannot leave a wheel in torque mode."""
         if self.state == WATCHING:
             if not self._host_silent(now):
                 return []
             self.state, self.takeovers = STOPPING, self.takeovers + 1
             self._ramp_start, self._ramp_rate = now, self._rates()
-            frames = [self.codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL) for d in self.drives]
-            return frames + self._setpoints(now)
         if self.state == STOPPING:
             if now - self._ramp_start > float(np.abs(self._ramp_rate).max(initial=0.0)) / self.deceleration + SETTLE:
                 self.state = STOPPED
                 self._armed[:] = False
                 return [self.codec.encode_axis_state(d.node_id, AxisState.IDLE) for d in self.drives]
-            return self._setpoints(now)
+            modes = [self.codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL) for d in self.drives]
+            return modes + self._setpoints(now)
         return []
 
     def _setpoints(self, now: float) -> list[tuple[int, bytes]]:

@@ -81,11 +81,19 @@ def sampling_problem(settings: ControllerSettings, dt: float) -> str | None:
     return None
 
 
+def longest_stable_dt(settings: ControllerSettings) -> float:
+    """s: the longest period the sampled sliding-mode law of ``settings`` stays stable at, 0.9 / (K0/Phi + kp)
+    (its boundary-layer rate gain times dt must stay below 1); unbounded for the PID."""
+    g = settings.sliding
+    return float("inf") if settings.mode == "pid" else 0.9 / (g.k0 / g.boundary_layer + g.kp)
+
+
 def gain_problem(settings: ControllerSettings, hold_kp: NDArray, hold_kd: NDArray, effort_limits: NDArray
                  ) -> str | None:
     """Why a set of gains is beyond what the actuators allow, or None: a stiffness over the effort limit per
     ``HOLD_ERROR_SPAN``, a damping over it per ``HOLD_RATE_SPAN`` (hold and PID), or a surface integral gain
-    k_I over (K0/Phi + kp)^2, which leaves the PI on s less than half damped (zeta < 0.5)."""
+    k_I over 4 (K0/Phi + kp)^2, which leaves the PI on s, s'' + (K0/Phi + kp) s' + k_I s = 0, with a damping
+    ratio below 0.25 (the PSO's tuned hybrid has 0.43)."""
     pid = settings.pid
     for name, gains, span in (("hold.kp", hold_kp, HOLD_ERROR_SPAN), ("hold.kd", hold_kd, HOLD_RATE_SPAN),
                               ("pid.kp", pid.kp, HOLD_ERROR_SPAN), ("pid.kd", pid.kd, HOLD_RATE_SPAN)):
@@ -96,9 +104,9 @@ def gain_problem(settings: ControllerSettings, hold_kp: NDArray, hold_kd: NDArra
                     f"({effort_limits[i]} N m) for {span} of error: at most {effort_limits[i] / span:g}")
     g = settings.sliding
     rate_gain = g.k0 / g.boundary_layer + g.kp
-    if settings.mode != "pid" and g.integral_gain > rate_gain ** 2:
-        return (f"smc.integral_gain {g.integral_gain} is above (k0/boundary_layer + kp)^2 = {rate_gain ** 2:.4g} 1/s^2:"
-                " the surface integral would ring (less than half damped)")
+    if settings.mode != "pid" and g.integral_gain > 4.0 * rate_gain ** 2:
+        return (f"smc.integral_gain {g.integral_gain} is above 4 (k0/boundary_layer + kp)^2 = "
+                f"{4.0 * rate_gain ** 2:.4g} 1/s^2: the surface integral would ring (damping ratio below 0.25)")
     return None
 
 
@@ -107,7 +115,7 @@ class ControlStack:
     the arm's joints)."""
 
     def __init__(self, robot: RobotConfig, combined: CombinedDynamics, controller: Controller,
-                 options: StackOptions) -> None:
+                 options: StackOptions, settings: ControllerSettings | None = None) -> None:
         self.robot, self.combined, self.controller, self.options = robot, combined, controller, options
         self.arm: ArmDynamics = combined.arm
         self.dt = 1.0 / options.rate
@@ -121,6 +129,7 @@ class ControlStack:
         self.stop_deceleration = np.concatenate([np.full(4, options.wheel_stop_deceleration),
                                                  np.full(6, options.joint_stop_deceleration)])
         self.hold_kp, self.hold_kd = np.array(options.hold_kp), np.array(options.hold_kd)
+        self.longest_dt = longest_stable_dt(settings) if settings is not None else float("inf")
 
     def start_tracking(self, position: NDArray, velocity: NDArray, fresh: bool) -> None:
         """Tracking starts at the measured state (no step): the limiter from it, the law afresh (``fresh``: a new
@@ -161,6 +170,7 @@ class ControlStack:
         if not armed:
             self.controller.reset()          # unarmed, the law holds nothing (the next arming resets it anyway)
         retune(self.controller, settings)
+        self.longest_dt = longest_stable_dt(settings)
         self.hold_kp, self.hold_kd = np.array(hold_kp, dtype=float), np.array(hold_kd, dtype=float)
 
 
@@ -172,10 +182,14 @@ def build_control_stack(robot: RobotConfig, settings: ControllerSettings, option
     combined = combined_dynamics(robot)
     identified = (load_identified_arm(identified_parameters, combined.arm, robot.arm.joint_names)
                   if identified_parameters and settings.mode == "hybrid" else None)
-    return ControlStack(robot, combined, build_controller(settings, combined, robot, identified), options)
+    return ControlStack(robot, combined, build_controller(settings, combined, robot, identified), options, settings)
 
 
 def stack_from_parameters(robot: RobotConfig, p: Mapping[str, Any]) -> ControlStack:
-    """The stack hybrid_controller parameters describe (a node's, or a params file's flattened section)."""
-    return build_control_stack(robot, ControllerSettings.from_parameters(p), StackOptions.from_parameters(p),
-                               str(p.get("identified_parameters", "")))
+    """The stack hybrid_controller parameters describe (a node's, or a params file's flattened section);
+    ``ValueError`` for gains beyond what the actuators allow (``gain_problem``), as at run time."""
+    settings, options = ControllerSettings.from_parameters(p), StackOptions.from_parameters(p)
+    problem = gain_problem(settings, np.array(options.hold_kp), np.array(options.hold_kd), robot.effort_limits)
+    if problem:
+        raise ValueError(problem)
+    return build_control_stack(robot, settings, options, str(p.get("identified_parameters", "")))

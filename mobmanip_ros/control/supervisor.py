@@ -146,8 +146,9 @@ class Supervisor:
         if self._failed_send_periods >= s.max_failed_send_periods:
             self.faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self.drives.last_send_error}"
         sample = self.drives.samples["arm"]
-        new_sample = state is not None and sample.stamp != self._seen_stamp
+        new_sample = sample is not None and sample.stamp != self._seen_stamp
         dt = self._time_the_sample(sample.stamp, now) if new_sample else self.period
+        new_sample = new_sample and state is not None     # the law runs on it only with the wheels' fresh too
         mode, reason = self._wanted_mode(state is not None, self._reference_fresh(now))
         changed = mode != self.mode
         self._enter(mode, reason, now, state)
@@ -177,7 +178,8 @@ class Supervisor:
             self._late = max(gap, now - stamp)
         else:
             self._on_time += 1
-        return float(np.clip(gap, SHORTEST_DT * self.period, s.max_sample_gap)) if gap == gap else self.period
+        longest = min(s.max_sample_gap, max(self.stack.longest_dt, self.period))
+        return float(np.clip(gap, SHORTEST_DT * self.period, longest)) if gap == gap else self.period
 
     def _count_trusted_sample(self) -> None:
         """Debounce: one more trusted period per new arm sample within REARM_GAP_FACTOR max_state_age of the one
@@ -193,8 +195,9 @@ class Supervisor:
     def _wanted_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
         mode, reason = self._safe_mode(state_fresh, reference_fresh)
         if mode == ACTIVE and self._on_time < self.settings.resume_periods:
-            mode, reason = HOLD, (f"late: {self._late * 1e3:.1f} ms without a sample (the loop stalled); tracking "
-                                  f"resumes after {self.settings.resume_periods} on-time samples")
+            mode, reason = self.settings.safe_mode, (f"late: {self._late * 1e3:.1f} ms without a sample (the loop "
+                                                     f"stalled); tracking resumes after "
+                                                     f"{self.settings.resume_periods} on-time samples")
         if mode not in ARMED_MODES:
             self._good_periods = 0
         elif self.mode not in ARMED_MODES:

@@ -175,25 +175,32 @@ class BusListener:
         while not self._stopped.is_set():
             try:
                 ready, _, _ = select.select(descriptors, [], [], NOTIFIER_TIMEOUT)
-                taken = 0
-                while ready and taken < MAX_BATCH:
-                    still = []
-                    for fd in ready:
-                        name, bus = self._selectable[fd]
-                        frames = drain(bus)
-                        taken += len(frames)
-                        for msg in frames:
-                            self._deliver(name, msg)
-                        if len(frames) == MAX_DRAIN:
-                            still.append(fd)
-                    ready = still
-                if taken:
-                    self._batch_done()
+                self._take_ready(ready)
             except Exception as exc:  # noqa: BLE001 - receiving must go on (or end with stop())
                 if self._stopped.is_set():
                     return
                 self._report(exc)
                 self._stopped.wait(NOTIFIER_TIMEOUT)
+
+    def _take_ready(self, ready: list[int]) -> None:
+        """Drain the ready buses, then ``on_batch`` once if any frame came (also when a receive failed part-way:
+        what was delivered is acted on)."""
+        taken = 0
+        try:
+            while ready and taken < MAX_BATCH:
+                still = []
+                for fd in ready:
+                    name, bus = self._selectable[fd]
+                    frames = drain(bus)
+                    taken += len(frames)
+                    for msg in frames:
+                        self._deliver(name, msg)
+                    if len(frames) == MAX_DRAIN:
+                        still.append(fd)
+                ready = still
+        finally:
+            if taken:
+                self._batch_done()
 
     def _receive(self, name: str, bus: can.BusABC) -> None:
         """One bus without a descriptor: wait for a frame, then take all that waits behind it."""
@@ -204,11 +211,13 @@ class BusListener:
                     continue
                 self._deliver(name, first)
                 taken = 1
-                while taken < MAX_BATCH and (frames := drain(bus)):
-                    taken += len(frames)
-                    for msg in frames:
-                        self._deliver(name, msg)
-                self._batch_done()
+                try:
+                    while taken < MAX_BATCH and (frames := drain(bus)):
+                        taken += len(frames)
+                        for msg in frames:
+                            self._deliver(name, msg)
+                finally:
+                    self._batch_done()
             except Exception as exc:  # noqa: BLE001
                 if self._stopped.is_set():
                     return

@@ -73,7 +73,8 @@ class DriveSet:
                is_remote: bool = False, is_error_frame: bool = False) -> bool:
         """One received frame; True when it completed a sample of ``bus`` (then in ``samples``). A drive whose
         position jumped and was re-baselined cannot be trusted: a fault until the next Clear_Errors."""
-        if split_arbitration_id(can_id)[1] == MessageId.SET_CONTROLLER_MODE:
+        if split_arbitration_id(can_id)[1] == MessageId.SET_CONTROLLER_MODE and not (is_extended or is_remote
+                                                                                   or is_error_frame):
             self._foreign_command(bus, can_id)
             return False
         tracker = self.trackers[bus]

@@ -33,7 +33,7 @@ SPECS = [spec for spec in CAN_SPECS if spec.name != "arm_bus_channel"] + [
     ParameterSpec("check_rate", 250.0, "rate of the guard's check and of its ramp's setpoints (Hz)", 10.0, 2000.0),
 ]
 WATCHED = (MessageId.HEARTBEAT, MessageId.GET_ENCODER_ESTIMATES, MessageId.SET_INPUT_TORQUE, MessageId.SET_INPUT_VEL,
-           MessageId.SET_AXIS_STATE, MessageId.SET_CONTROLLER_MODE, MessageId.CLEAR_ERRORS)
+           MessageId.SET_AXIS_STATE, MessageId.SET_CONTROLLER_MODE, MessageId.CLEAR_ERRORS, MessageId.ESTOP)
 """The frames the guard judges by: the drives' state and rates, and the host's commands."""
 
 
@@ -60,11 +60,12 @@ class PlatformGuardNode(Node):
 
     def _on_frame(self, _bus: str, msg: can.Message) -> None:
         with self._lock:
-            self.guard.ingest(msg.arbitration_id, bytes(msg.data), msg.timestamp)
+            self.guard.ingest(msg.arbitration_id, bytes(msg.data), time.monotonic(), is_extended=msg.is_extended_id,
+                              is_remote=msg.is_remote_frame, is_error_frame=msg.is_error_frame)
 
     def _tick(self) -> None:
         with self._lock:
-            was, frames = self.guard.state, self.guard.tick(time.time())
+            was, frames = self.guard.state, self.guard.tick(time.monotonic())
         if frames:
             send_frames(self._bus, frames)      # a failure goes to _failed; the next period tries again
         if was == WATCHING and self.guard.state == STOPPING:
