@@ -31,6 +31,11 @@
       integral_gain: 100.0       # 1/s^2: zeta = 1.5 against K0/Phi + kp = 30 1/s
     max_reference_age: 0.1       # s: the shared executor can stall a 10 ms timer for tens of ms
     max_sample_gap: 0.045        # s: likewise its receive threads (one GIL); the robot's 0.02 would hold often
+    # No start-up settling here (docs/safety.md): it needs 0.5 mrad held for 10 samples, which these soft gains
+    # reach ~1.2 s after each arming (offline, 100 Hz, 10 ms; 7 mrad of wrist_1 sag meanwhile), and the
+    # composition's planner is up before the drives arm, so the sag it prevents (a planner silent for 1.75 s
+    # after arming, issue 20) did not occur here: 0.0 mrad over the issue's one-process start-ups.
+    settle_timeout: 0.0
     # PID (excite's law): the arm's gains are half the robot's (core/controller_settings.PidGains). Offline on an
     # excitation at 100 Hz the robot's gains are stable up to 10 ms of latency and diverge at 20 ms (the wrists at
     # 10 rad/s; this composition's cycles come up to 20-30 ms apart); halved, the joints stay below 1.6 rad/s at

@@ -29,10 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from mobmanip_ros.control.braking import BrakeStop
+from mobmanip_ros.control.settling import StartupSettle
 from mobmanip_ros.control.stack import ControlStack
+from mobmanip_ros.control.timing import REARM_GAP_FACTOR, ArmingDebounce, SampleTiming
 from mobmanip_ros.core.controllers import ActuatorReference, ActuatorState, saturate
 from mobmanip_ros.core.stopping import StoppingTrajectory
-from mobmanip_ros.hardware.drive_set import ARM, WHEELS, DriveSet
+from mobmanip_ros.hardware.drive_set import DriveSet
 
 BRAKE, HOLD, ACTIVE, FAULT = "brake", "hold", "active", "fault"
 ARMED_MODES = (HOLD, ACTIVE)
@@ -41,12 +44,6 @@ ARMING = "arming"
 INACTIVE_REASON = "inactive: activate the node (lifecycle) to arm the drives"
 ESTOP_REASON = ("emergency stop (~/estop): every drive disarmed by Estop; ~/clear_estop, then activate the node, "
                 "re-arms")
-STOP_SETTLE = 0.2
-"""s the wheels are held at zero speed after their ramp ends, before they go IDLE."""
-REARM_GAP_FACTOR = 2.0
-"""A gap between samples over this many max_state_age restarts the re-arming count."""
-SHORTEST_DT = 0.25
-"""The law's dt is at least this share of a period (two samples closer than that are jitter, not time)."""
 
 Log = Callable[[str, str], None]
 """(level: info | warning | error, message)."""
@@ -54,7 +51,7 @@ Log = Callable[[str, str], None]
 
 @dataclass(frozen=True)
 class SupervisorSettings:
-    """The supervisor's parameters (hybrid_controller's of the same names; s unless said)."""
+    """The supervisor's parameters (hybrid_controller's of the same names; s and rad unless said)."""
 
     rate: float = 250.0                  # Hz
     max_state_age: float = 0.05
@@ -64,6 +61,8 @@ class SupervisorSettings:
     max_failed_send_periods: int = 5
     max_sample_gap: float = 0.02         # beyond it between two samples (or a sample's age), the loop stalled
     resume_periods: int = 5              # on-time samples after a stall before tracking resumes
+    settle_tolerance: float = 0.0005     # after a fresh arming, tracking starts with the arm this close ...
+    settle_timeout: float = 3.0          # ... or after this long (0: no settling)
 
     def __post_init__(self) -> None:
         if self.safe_mode not in SAFE_MODES:
@@ -90,13 +89,11 @@ class TimedReference:
 
 @dataclass
 class Counters:
-    """What the loop did since start (the node reports them on /diagnostics)."""
+    """What the law did since start (the node reports them on /diagnostics with ``SampleTiming``'s)."""
 
     saturated: int = 0              # actuator-periods clipped to the effort limit
     limited_periods: int = 0        # periods the reference limiter held the reference back
     largest_excess: float = 0.0     # rad, since the last report
-    late_samples: int = 0           # samples that came after a stall (the law held)
-    dropped_samples: int = 0        # arm samples superseded before a cycle took them
 
 
 class Supervisor:
@@ -110,17 +107,16 @@ class Supervisor:
         self.latch: str | None = INACTIVE_REASON      # why brake is latched (None: may arm)
         self.faults: dict[str, str] = {}
         self.counters = Counters()
+        self.timing = SampleTiming(self.period, settings.max_sample_gap, settings.resume_periods)
+        self._debounce = ArmingDebounce(settings.rearm_periods, REARM_GAP_FACTOR * settings.max_state_age)
+        self._settle = StartupSettle(settings.settle_tolerance, settings.settle_timeout)
+        self._brake = BrakeStop(stack, drives, self.period)
         self._refusal = ""
         self._reference: TimedReference | None = None
-        self._good_periods, self._trusted_stamp = 0, float("-inf")
-        self._on_time = settings.resume_periods       # samples on time since the last stall
-        self._late = 0.0                              # s: how late the last late sample was
-        self._seen_stamp = float("nan")               # the newest arm sample a cycle has taken
-        self._taken = 0                               # arm samples completed when the last cycle ran
         self._sent = np.zeros(10)                     # the torque of the law's last run
         self._failed_send_periods = 0
-        self._stop: StoppingTrajectory | None = None  # the hold's stop, or the brake's ramp
-        self._stop_started = 0.0
+        self._hold: StoppingTrajectory | None = None  # the hold's stop from the state at its entry
+        self._hold_started = 0.0
         self._last_state = (np.zeros(10), np.zeros(10))
 
     # -- inputs --------------------------------------------------------------------------------------------------
@@ -135,21 +131,19 @@ class Supervisor:
     # -- the cycle -----------------------------------------------------------------------------------------------
     def cycle(self, now: float) -> np.ndarray:
         """One period at ``now``; returns the joint torques sent (zeros when none)."""
-        s = self.settings
-        state = self.drives.state(now, s.max_state_age)
+        state = self.drives.state(now, self.settings.max_state_age)
         if state is not None:
             self._last_state = state[0], state[1]
-        self._failed_send_periods = self._failed_send_periods + 1 if self.drives.take_failed_send() else 0
-        for joint, reason in self.drives.faults().items():     # latched: a reason stays until activate
-            if reason not in self.faults.get(joint, ""):
-                self.faults[joint] = f"{self.faults[joint]}; {reason}" if joint in self.faults else reason
-        if self._failed_send_periods >= s.max_failed_send_periods:
-            self.faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self.drives.last_send_error}"
+        self._latch_drive_faults()
         sample = self.drives.samples["arm"]
-        new_sample = sample is not None and sample.stamp != self._seen_stamp
-        dt = self._time_the_sample(sample.stamp, now) if new_sample else self.period
+        new_sample = sample is not None and self.timing.is_new(sample.stamp)
+        dt = (self.timing.take(sample.stamp, self.drives.completed["arm"], now, self.stack.longest_dt)
+              if new_sample else self.period)
         new_sample = new_sample and state is not None     # the law runs on it only with the wheels' fresh too
-        mode, reason = self._wanted_mode(state is not None, self._reference_fresh(now))
+        reference_fresh = self._reference_fresh(now)
+        if new_sample:
+            self._settled(state[0], now, reference_fresh)
+        mode, reason = self._wanted_mode(state is not None, reference_fresh)
         changed = mode != self.mode
         self._enter(mode, reason, now, state)
         if mode == BRAKE:
@@ -162,49 +156,42 @@ class Supervisor:
                 return self._sent
             return self._armed_torque(state, dt)
         if not changed:
-            return self._continue_stop(now, state)
+            return self._brake.step(now, state)
         return np.zeros(10)
 
-    def _time_the_sample(self, stamp: float, now: float) -> float:
-        """The law's dt for a new arm sample, and whether the loop stalled before it (``_on_time`` restarts)."""
-        s = self.settings
-        completed = self.drives.completed["arm"]
-        self.counters.dropped_samples += max(completed - self._taken - 1, 0)
-        self._taken = completed
-        gap, self._seen_stamp = stamp - self._seen_stamp, stamp
-        if gap > s.max_sample_gap or now - stamp > s.max_sample_gap:
-            self.counters.late_samples += 1
-            self._on_time = 0
-            self._late = max(gap, now - stamp)
-        else:
-            self._on_time += 1
-        longest = min(s.max_sample_gap, max(self.stack.longest_dt, self.period))
-        return float(np.clip(gap, SHORTEST_DT * self.period, longest)) if gap == gap else self.period
+    def _latch_drive_faults(self) -> None:
+        """The drives' faults and failed sends, latched: a reason stays until activate."""
+        self._failed_send_periods = self._failed_send_periods + 1 if self.drives.take_failed_send() else 0
+        for joint, reason in self.drives.faults().items():
+            if reason not in self.faults.get(joint, ""):
+                self.faults[joint] = f"{self.faults[joint]}; {reason}" if joint in self.faults else reason
+        if self._failed_send_periods >= self.settings.max_failed_send_periods:
+            self.faults["can"] = f"{self._failed_send_periods} periods of failed sends: {self.drives.last_send_error}"
 
-    def _count_trusted_sample(self) -> None:
-        """Debounce: one more trusted period per new arm sample within REARM_GAP_FACTOR max_state_age of the one
-        before; a longer gap starts the count again."""
-        stamp = self.drives.samples["arm"].stamp
-        if stamp == self._trusted_stamp:
-            return
-        gap = stamp - self._trusted_stamp
-        self._good_periods = (self._good_periods + 1 if gap <= REARM_GAP_FACTOR * self.settings.max_state_age
-                              else 1)
-        self._trusted_stamp = stamp
+    def _settled(self, position: np.ndarray, now: float, reference_fresh: bool) -> None:
+        """The start-up settling's progress on a new sample; the end is logged."""
+        outcome = self._settle.update(position, now, reference_fresh)
+        if outcome == "timed out":
+            self._log("warning", f"settling timed out after {self.settings.settle_timeout:g} s with the arm "
+                                 f"{self._settle.error * 1e3:.2f} mrad from its armed pose: tracking from here")
+        elif outcome:
+            self._log("info", f"settled: the arm within {self._settle.error * 1e3:.2f} mrad of its armed pose")
 
     def _wanted_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
         mode, reason = self._safe_mode(state_fresh, reference_fresh)
-        if mode == ACTIVE and self._on_time < self.settings.resume_periods:
-            mode, reason = self.settings.safe_mode, (f"late: {self._late * 1e3:.1f} ms without a sample (the loop "
-                                                     f"stalled); tracking resumes after "
+        if mode == ACTIVE and self.timing.stalled:
+            mode, reason = self.settings.safe_mode, (f"late: {self.timing.late_by * 1e3:.1f} ms without a sample "
+                                                     f"(the loop stalled); tracking resumes after "
                                                      f"{self.settings.resume_periods} on-time samples")
         if mode not in ARMED_MODES:
-            self._good_periods = 0
+            self._debounce.restart()
         elif self.mode not in ARMED_MODES:
-            self._count_trusted_sample()
-            needed = self.settings.rearm_periods
-            if self._good_periods < needed:
-                return self.mode, f"{ARMING}: inputs trusted for {self._good_periods} of {needed} periods"
+            if not self._debounce.sample(self.drives.samples["arm"].stamp):
+                return self.mode, (f"{ARMING}: inputs trusted for {self._debounce.count} of "
+                                   f"{self._debounce.needed} periods")
+            self._settle.begin(self._last_state[0], self.drives.samples["arm"].stamp)
+        if mode in ARMED_MODES and self._settle.target is not None:
+            mode, reason = HOLD, self._settle.reason()
         return mode, reason
 
     def _safe_mode(self, state_fresh: bool, reference_fresh: bool) -> tuple[str, str]:
@@ -226,16 +213,10 @@ class Supervisor:
         """The period's torque in hold or active, sent; brakes instead (from the next period) if it is unusable."""
         position, velocity, stamps = state
         try:
-            if self.mode == ACTIVE:
-                r, bound = self._reference, self.settings.max_reference_age
-                wanted = r.reference.shifted(np.clip(stamps - r.instant, -bound, bound))
-                out = self.stack.track(ActuatorState(position, velocity), wanted, dt)
-                torque, clipped = out.torque, out.saturated
-                if out.reference.limited:
-                    self.counters.limited_periods += 1
-                    self.counters.largest_excess = max(self.counters.largest_excess, out.reference.excess)
+            if self.mode == ACTIVE or self._settle.target is not None:
+                torque, clipped = self._tracked(ActuatorState(position, velocity), stamps, dt)
             else:
-                target = self._stop.sample(stamps[-1] - self._stop_started)
+                target = self._hold.sample(stamps[-1] - self._hold_started)
                 torque, clipped = saturate(self.stack.hold_torque(position, velocity, target), self.stack.effort_limits)
         except ValueError as exc:
             return self._refuse(f"controller refused its input: {exc}")
@@ -246,76 +227,59 @@ class Supervisor:
         self._sent = torque
         return torque
 
+    def _tracked(self, state: ActuatorState, stamps: np.ndarray, dt: float) -> tuple[np.ndarray, int]:
+        """The law's torque on the reference (brought to each bus's sample instant), or, while settling, on the
+        armed pose at rest."""
+        if self._settle.target is not None:
+            rest = np.zeros(10)
+            wanted = ActuatorReference(self._settle.target, rest, rest)
+        else:
+            r, bound = self._reference, self.settings.max_reference_age
+            wanted = r.reference.shifted(np.clip(stamps - r.instant, -bound, bound))
+        out = self.stack.track(state, wanted, dt)
+        if out.reference.limited:
+            self.counters.limited_periods += 1
+            self.counters.largest_excess = max(self.counters.largest_excess, out.reference.excess)
+        return out.torque, out.saturated
+
     def _refuse(self, reason: str) -> np.ndarray:
-        """Zero torque now, brake from the next period, re-arm after the debounce as after stale data."""
+        """The last torque again now (bumpless: zero would drop the arm's gravity for a period), brake from the
+        next period, re-arm after the debounce as after stale data."""
         self._refusal = reason
-        self._sent = np.zeros(10)
         self.drives.send_torques(self._sent)
         return self._sent
 
     # -- modes ---------------------------------------------------------------------------------------------------
     def _enter(self, mode: str, reason: str, now: float, state: tuple | None) -> None:
         """Change mode, starting the new one from the measured state (one transition per period at most)."""
-        if mode != self.mode or (reason != self.reason and not reason.startswith(ARMING)):
+        if mode != self.mode or (reason != self.reason and not reason.startswith(("arming", "settling"))):
             self._log("info" if mode == ACTIVE else "warning", f"{mode}: {reason}")
         previous, self.mode, self.reason = self.mode, mode, reason
         if mode == previous:
             return
         position, velocity = self._last_state
         if mode in ARMED_MODES:
-            fresh = previous not in ARMED_MODES    # a new arming starts the law afresh; hold <-> active keeps it
-            for bus in self.drives.armed:
-                if fresh or not self.drives.armed[bus]:
-                    self.drives.arm(bus, now)
-            if fresh:
-                self._on_time = self.settings.resume_periods
-            self.stack.start_tracking(position, velocity, fresh)
-            if mode == ACTIVE:
-                self._stop = None
-            else:
-                self._stop = self.stack.stop_from(position, velocity)
-                self._stop_started = state[2][-1] if state is not None else now
+            self._arm(previous, now, state)
         elif previous in ARMED_MODES:
-            self._start_stop(now, arm_controlled=mode == BRAKE and state is not None)
+            self._settle.end()
+            self._brake.start(now, position, velocity, arm_controlled=mode == BRAKE and state is not None)
         elif mode == FAULT and self.drives.armed["arm"]:
             self.drives.disarm("arm")             # a fault during a controlled stop ends it on the brakes
         self._on_change()
 
-    def _start_stop(self, now: float, arm_controlled: bool) -> None:
-        """The brake's stop from the last measured state: the wheels ramped down by their own velocity loop; the arm
-        along the same stop under torque (``arm_controlled``) or IDLE on its brakes now."""
+    def _arm(self, previous: str, now: float, state: tuple | None) -> None:
+        """Hold or active from ``previous``: a new arming starts the law afresh; hold <-> active keeps it."""
         position, velocity = self._last_state
-        self._stop = self.stack.stop_from(position, velocity)
-        self._stop_started = now
-        if not arm_controlled:
-            self.drives.disarm("arm")
-        if self.drives.armed["wheels"]:
-            self.drives.wheels_to_velocity_control()
-        self._continue_stop(now, (position, velocity) if arm_controlled else None)
-
-    def _continue_stop(self, now: float, state: tuple | None) -> np.ndarray:
-        """One period of the brake's stop; each group goes IDLE once at rest for STOP_SETTLE (an arm whose state is
-        not fresh at once). Returns the arm torques sent (zeros when none)."""
-        torque = np.zeros(10)
-        if self._stop is None:
-            return torque
-        t = now - self._stop_started
-        if self.drives.armed["arm"]:
-            arm_stop = self._stop.duration_of(ARM)
-            if state is None or t > arm_stop + (STOP_SETTLE if arm_stop > self.period else 0.0):
-                self.drives.disarm("arm")
-            else:
-                held = self.stack.hold_torque(state[0], state[1], self._stop.sample(t))
-                torque[ARM] = saturate(held, self.stack.effort_limits)[0][ARM]
-                self.drives.send_torques(torque, ("arm",))
-        if self.drives.armed["wheels"]:
-            if t > self._stop.duration_of(WHEELS) + STOP_SETTLE:
-                self.drives.disarm("wheels")
-            else:
-                self.drives.send_wheel_velocities(self._stop.sample(t).velocity[WHEELS])
-        if not any(self.drives.armed.values()):
-            self._stop = None
-        return torque
+        fresh = previous not in ARMED_MODES
+        for bus in self.drives.armed:
+            if fresh or not self.drives.armed[bus]:
+                self.drives.arm(bus, now)
+        if fresh:
+            self.timing.forgive()
+            self._brake.cancel()
+        self.stack.start_tracking(position, velocity, fresh)
+        self._hold = None if self.mode == ACTIVE else self.stack.stop_from(position, velocity)
+        self._hold_started = state[2][-1] if state is not None else now
 
     # -- lifecycle and emergency stop ----------------------------------------------------------------------------
     def activate(self, now: float) -> str:
@@ -331,7 +295,8 @@ class Supervisor:
         failed = self.drives.clear_errors(now)
         if failed:
             raise ValueError(f"Clear_Errors not sent ({failed}); the drives stay idle")
-        self.latch, self.faults, self._failed_send_periods, self._good_periods = None, {}, 0, 0
+        self.latch, self.faults, self._failed_send_periods = None, {}, 0
+        self._debounce.restart()
         self._enter(BRAKE, "activated: arming on trusted inputs", now, None)
         return was
 
@@ -344,29 +309,30 @@ class Supervisor:
     @property
     def stopping(self) -> bool:
         """A stop is still bringing armed drives to rest."""
-        return self._stop is not None and any(self.drives.armed.values())
+        return self._brake.running
 
     def begin_shutdown_stop(self, now: float) -> None:
         """Before the buses close: the arm on its brakes, the wheels ramped to rest by their own loop."""
         if self.drives.armed["wheels"]:
-            self._start_stop(now, arm_controlled=False)
+            position, velocity = self._last_state
+            self._brake.start(now, position, velocity, arm_controlled=False)
 
     def continue_shutdown_stop(self, now: float) -> None:
-        self._continue_stop(now, None)
+        self._brake.step(now, None)
 
     def disarm_all(self, every: bool = False) -> None:
         """Whatever is still armed goes IDLE now (``every``: every drive, armed or not, as before a bus closes)."""
         for bus, armed in self.drives.armed.items():
             if armed or every:
                 self.drives.disarm(bus)
-        self._stop = None
+        self._brake.cancel()
 
     def estop(self, now: float) -> list[str]:
         """ODrive's Estop frame to every drive, brake latched; the reasons of the sends that failed (those
         drives stay armed, so the brake's frames still go to them)."""
         failed = self.drives.estop()
         if not failed:
-            self._stop = None
+            self._brake.cancel()
         self.latch = ESTOP_REASON
         self.cycle(now)
         return failed

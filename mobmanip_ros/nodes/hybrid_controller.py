@@ -289,8 +289,8 @@ class HybridControllerNode(ManagedNode):
                 law=self.params[LAW], saturated=c.saturated, latched=s.latch or "",
                 callback_errors=self.callback_errors,
                 drive_faults=";".join(s.faults.values()), reference_limited_periods=c.limited_periods,
-                reference_largest_excess=f"{c.largest_excess:.4f}", late_samples=c.late_samples,
-                dropped_samples=c.dropped_samples,
+                reference_largest_excess=f"{c.largest_excess:.4f}", late_samples=s.timing.late_samples,
+                dropped_samples=s.timing.dropped_samples,
                 send_errors=" ".join(f"{k}={v}" for k, v in sorted(self.drives.send_errors.items())),
                 cycle_ms_median=f"{np.median(times):.3f}" if times.size else "nan",
                 cycle_ms_max=f"{times.max():.3f}" if times.size else "nan", **loop.values())]

@@ -65,6 +65,11 @@ SPECS = CAN_SPECS + [
                   0.001, 10.0),
     ParameterSpec("resume_periods", S.resume_periods, "on-time samples after a stall before tracking resumes",
                   1, 100000),
+    ParameterSpec("settle_tolerance", S.settle_tolerance, "after a fresh arming the law holds the armed pose "
+                  "until every arm joint is this close (rad) for 10 samples and a fresh reference came "
+                  "(control/settling.py)", 1e-5, 0.1),
+    ParameterSpec("settle_timeout", S.settle_timeout, "longest wait (s) for the arm to come within "
+                  "settle_tolerance before the ordinary modes take over; 0: no settling", 0.0, 60.0),
     ParameterSpec("hold.kp", list(O.hold_kp), "hold stiffness (N m/rad; at most the effort limit per "
                   f"{HOLD_ERROR_SPAN} rad)", 0.0, 1e5, length=10, tunable=True),
     ParameterSpec("hold.kd", list(O.hold_kd), "hold damping (N m s/rad; at most the effort limit per "
