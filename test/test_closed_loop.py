@@ -18,6 +18,8 @@ from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph
 
+pytestmark = pytest.mark.live
+
 STATUS = "/whole_body/status"
 
 
@@ -108,21 +110,27 @@ def test_goal_within_reach_is_reached_mostly_by_the_arm() -> None:
         assert np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2]) < 0.03
 
 
-@pytest.mark.parametrize("make_goal, reason", [
+BAD_GOALS = (
     (lambda g, tcp: dict(position=[np.nan, 0.0, 0.8]), "NaN"),
     (lambda g, tcp: dict(position=tcp, frame="map"), "frame 'map'"),
     (lambda g, tcp: dict(position=tcp + [0.1, 0, 0], stamp=conversions.stamp_from_seconds(
         g.probe.get_clock().now().nanoseconds * 1e-9 - 60.0)), "stamped"),
     (lambda g, tcp: dict(position=[1.0, 0.0, 2.5]), "outside what the arm reaches"),
-], ids=["nan", "unknown-frame", "old-stamp", "unreachable-height"])
-def test_bad_goals_are_rejected_and_the_robot_holds(make_goal, reason) -> None:
+)
+"""A NaN, an unknown frame, a goal stamped a minute ago, an unreachable height: each with its reason."""
+
+
+def test_bad_goals_are_rejected_and_the_robot_holds() -> None:
+    """One graph, the bad goals one after another: each is counted and named in the status, the robot stays."""
     with sim_graph() as g:
         publisher = start(g)
         time.sleep(2.0)                      # the arm settles under the payload the model lacks
         tcp = true_tcp(g)
-        send_goal(g, publisher, **make_goal(g, tcp))
-        g.wait_for(lambda: status_value(g, "rejected_goals") == "1", 3.0, "the rejection in the status")
-        assert reason in g.probe.latest(STATUS).status[0].message
+        for count, (make_goal, reason) in enumerate(BAD_GOALS, start=1):
+            send_goal(g, publisher, **make_goal(g, tcp))
+            g.wait_for(lambda count=count: status_value(g, "rejected_goals") == str(count), 3.0,
+                       f"rejection {count} in the status")
+            assert reason in g.probe.latest(STATUS).status[0].message
         time.sleep(1.0)
         assert status_value(g, "state") == "idle"
         assert np.linalg.norm(true_tcp(g) - tcp) < 0.003

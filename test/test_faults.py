@@ -1,5 +1,7 @@
-"""The controller under faults, from outside it: every mode change bumpless, a brake that stops the platform,
-debounced re-arming, drive faults latched until an explicit recovery, junk frames harmless (issue 10).
+"""The controller node under faults, from outside it, where a graph is what is tested: the ROS surface of drive
+faults (per-drive diagnostics), Estop's frames before its reply, junk frames on the real receive path, and the
+node's timing of references (issue 10). The supervisor's modes, stops, debounce and every bumpless
+transition are test_supervisor_scenarios.py's, in simulated time (issue 20).
 
 The fake hardware and the controller run in one graph on virtual CAN; the probe plays the reference (no
 planner) so that its loss, steps and returns happen exactly when a test wants them; other "hosts" on the
@@ -10,7 +12,6 @@ lacks (1.5 kg at the flange) and the PD's correction of it.
 from __future__ import annotations
 
 import contextlib
-import threading
 import time
 from dataclasses import replace
 
@@ -25,7 +26,6 @@ from std_srvs.srv import SetBool, Trigger
 
 from mobmanip_ros.hardware.protocol import (
     AXIS_ERROR_ESTOP_REQUESTED,
-    AXIS_ERROR_WATCHDOG_TIMER_EXPIRED,
     AxisState,
     CanSimpleCodec,
     MessageId,
@@ -34,7 +34,8 @@ from mobmanip_ros.hardware.protocol import (
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.ros import diagnostics
-from mobmanip_ros.ros.conversions import planar_pose
+
+pytestmark = pytest.mark.live
 
 EFFORT, TRUTH, DIAG = "/effort_command", "/fake_hardware/ground_truth/odom", "/diagnostics"
 HOLD_MARGIN = np.array([15.0, 15.0, 15.0, 3.0, 3.0, 3.0])
@@ -100,64 +101,6 @@ def controller_status(g) -> DiagnosticArray | None:
     return None
 
 
-def test_every_mode_change_starts_where_the_arm_is(arm_dynamics) -> None:
-    """active -> hold -> active (moving 0.4 rad) -> hold -> brake (stale) -> hold -> active -> brake (lifecycle
-    deactivate) -> active (activate): no kick anywhere."""
-    with controller_graph() as g:
-        record(g)
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        a = start_position(fake)
-        feed = armed_graph(g, controller, fake)
-        try:
-            time.sleep(0.5)
-            t = time.monotonic()
-            feed.pause()
-            g.wait_for(lambda: controller.mode == "hold", 1.0, "first hold")
-            time.sleep(0.5)
-            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "active -> hold")
-            # Move shoulder_pan 0.4 rad away, so that the first hold's pose is far from the second's.
-            delta = np.zeros(10)
-            delta[4] = 0.4
-            feed.play(smooth_move(a, delta, 2.0))
-            g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
-            time.sleep(2.8)
-            t = time.monotonic()
-            feed.pause()
-            g.wait_for(lambda: controller.mode == "hold", 1.0, "second hold")
-            time.sleep(0.4)
-            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "second hold")
-            assert abs(fake.plant.state.q[0] - a[4] - 0.4) < 0.02, "the second hold is where the move ended"
-            # Feedback cut: brake; back: hold again, from where the brakes held the arm.
-            g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
-            g.wait_for(lambda: controller.mode == "brake", 1.0, "brake on stale state")
-            time.sleep(0.3)
-            t = time.monotonic()
-            g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=True))
-            g.wait_for(lambda: controller.mode == "hold", 2.0, "hold after brake")
-            time.sleep(0.4)
-            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "brake -> hold")
-            # The reference returns where the arm is: active without a kick.
-            t = time.monotonic()
-            feed.play(still(start_position(fake)))
-            g.wait_for(lambda: controller.mode == "active", 1.0, "active after hold")
-            time.sleep(0.4)
-            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "hold -> active")
-            # Deactivate brakes before it returns, and stays so; activate re-arms from where the brakes held it.
-            assert deactivate(g)
-            assert controller.mode == "brake" and controller.lifecycle_state == "inactive"
-            time.sleep(0.5)
-            assert controller.mode == "brake", "inactive: nothing re-arms, however fresh the inputs"
-            feed.play(still(start_position(fake)))        # as the planner does: the reference where the robot is
-            t = time.monotonic()
-            assert activate(g)
-            g.wait_for(lambda: controller.mode == "active", 1.0, "active after activate")
-            time.sleep(0.4)
-            assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics,
-                                   "deactivate, activate -> active")
-        finally:
-            feed.close()
-
-
 def test_a_reference_step_is_slewed_within_limits_and_reported(arm_dynamics) -> None:
     """A rogue +1 rad shoulder_lift step: followed at the limiter's rate, never at the effort limit."""
     with controller_graph() as g:
@@ -201,12 +144,6 @@ def cruise(speed: float, mecanum, arm: np.ndarray, ramp: float = 1.0):
     return profile
 
 
-def stopping_distance(g, t_cut: float) -> float:
-    """Ground-truth travel from ``t_cut`` until the platform rests."""
-    poses = [(t, planar_pose(m)[:2]) for t, m in g.probe.messages[TRUTH] if t >= t_cut]
-    return float(np.linalg.norm(poses[-1][1] - poses[0][1]))
-
-
 @contextlib.contextmanager
 def cruising(g, mecanum, seconds: float):
     """The controller tracking a 0.4 m/s forward cruise for ``seconds`` before the body runs; the feed
@@ -220,30 +157,6 @@ def cruising(g, mecanum, seconds: float):
         yield
     finally:
         feed.close()
-
-
-@pytest.mark.parametrize("how", ["feedback_cut", "deactivate"])
-def test_the_safe_state_stops_the_platform_under_torque(how, mecanum) -> None:
-    with controller_graph() as g:
-        record(g)
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        with cruising(g, mecanum, 3.0):
-            speed = float(np.linalg.norm(fake.plant.body_twist()[:2]))
-            assert speed == pytest.approx(0.4, abs=0.05)
-            t_cut = time.monotonic()
-            if how == "feedback_cut":
-                g.probe.call(SetBool, "/fake_hardware/set_feedback_enabled", SetBool.Request(data=False))
-            else:
-                assert deactivate(g)
-            g.wait_for(lambda: all(not a.powered for a in fake._axes), 3.0, "every drive idle after the stop")
-            time.sleep(0.5)
-            distance = stopping_distance(g, t_cut)
-            assert np.linalg.norm(fake.plant.body_twist()[:2]) < 0.01, "at rest"
-            # v^2 / (2 a) at the configured deceleration, plus the detection delay at speed, plus 50 % margin.
-            rim = controller.params["wheel_stop_deceleration"] * mecanum.wheel_radius
-            bound = 1.5 * (speed**2 / (2 * rim) + speed * (controller.params["max_state_age"] + 0.02))
-            print(f"{how}: stopped from {speed:.3f} m/s in {distance:.3f} m (bound {bound:.3f} m)")
-            assert distance < bound
 
 
 class FrameCounter:
@@ -361,39 +274,6 @@ def test_a_started_controller_leaves_the_drives_idle_until_activated() -> None:
             counter.close()
 
 
-def test_flickering_feedback_does_not_toggle_the_drives() -> None:
-    with controller_graph() as g:
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        counter = FrameCounter(g.channels["arm_bus_channel"])
-        feed = ReferenceFeed(g, controller.names, still(start_position(fake)))
-        try:
-            feed.play()
-            g.wait_for(lambda: controller.mode == "active", 5.0, "active")
-            time.sleep(0.2)             # the mode changes before its arming frames go out: let them pass
-            t0 = time.monotonic()
-            # 120 ms off, 60 ms on: never trusted for rearm_periods (0.25 s) in a row. Toggled directly (what the
-            # set_feedback_enabled service sets), so the phases keep their length under load.
-            for _ in range(17):
-                fake._feedback_enabled = False
-                time.sleep(0.12)
-                fake._feedback_enabled = True
-                time.sleep(0.06)
-            t1 = time.monotonic()
-            g.wait_for(lambda: controller.mode == "active", 2.0, "re-armed once the feedback is steady")
-            flicker = [r for r in counter.requests if t0 <= r[0] <= t1]
-            arming = [r for r in flicker if r[2] == AxisState.CLOSED_LOOP_CONTROL]
-            assert not arming, f"{len(arming)} closed-loop requests while the feedback flickered"
-            per_node = {n: sum(1 for r in flicker if r[1] == n) for n in range(6)}
-            assert max(per_node.values()) <= 1, f"axis-state requests per drive while flickering: {per_node}"
-            # No drive ever got two axis-state requests within one control period.
-            for node in range(6):
-                times = np.array([r[0] for r in counter.requests if r[1] == node])
-                assert np.all(np.diff(times) > 0.5 * controller.dt), f"drive {node}: two requests in one period"
-        finally:
-            feed.close()
-            counter.close()
-
-
 def drive_status(g, joint: str):
     arr = g.probe.latest(DIAG)
     for _, arr in reversed(g.probe.messages[DIAG]):
@@ -426,53 +306,8 @@ def armed_graph(g, controller, fake) -> ReferenceFeed:
     return feed
 
 
-def test_failed_sends_escalate_to_a_latched_fault_and_activate_recovers() -> None:
-    """ENOBUFS for 0.3 s: the arm drives trip their watchdog; the controller faults (before: 'active' for good)."""
-    with controller_graph() as g:
-        record(g)
-        fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-        feed = armed_graph(g, controller, fake)
-        # 'active' comes with the arming requests; a drive whose request was not yet sent would never trip.
-        g.wait_for(lambda: all(a.powered for a in fake._axes), 1.0, "every drive armed")
-        arm_bus = controller._buses["arm"]
-        real_send = arm_bus.send
-        failing = threading.Event()
-
-        def send(msg, timeout=None):
-            if failing.is_set():
-                raise can.CanError("Failed to transmit: [Errno 105] No buffer space available")
-            return real_send(msg, timeout)
-        try:
-            arm_bus.send = send
-            failing.set()
-            t0 = time.monotonic()
-            g.wait_for(lambda: controller.mode == "fault", 0.2, "fault from failed sends")
-            assert time.monotonic() - t0 < (controller.params["max_failed_send_periods"] + 3) * controller.dt + 0.05
-            g.wait_for(lambda: all(a.error & AXIS_ERROR_WATCHDOG_TIMER_EXPIRED for a in fake._axes[4:]), 1.0,
-                       "the arm drives' watchdogs trip")
-            failing.clear()
-            time.sleep(1.0)
-            assert controller.mode == "fault", "a fault is latched: working sends alone do not recover it"
-            assert controller.lifecycle_state == "inactive", "a fault deactivates the node"
-            assert not any(a.powered for a in fake._axes), "every drive safe in the fault"
-            # A host that re-arms without Clear_Errors is refused by the drive (its error is latched).
-            other = can.Bus(interface="virtual", channel=g.channels["arm_bus_channel"])
-            other.send(can.Message(arbitration_id=CODEC.encode_axis_state(0, AxisState.CLOSED_LOOP_CONTROL)[0],
-                                   data=CODEC.encode_axis_state(0, AxisState.CLOSED_LOOP_CONTROL)[1],
-                                   is_extended_id=False))
-            other.shutdown()
-            time.sleep(0.1)
-            assert fake._axes[4].state == AxisState.IDLE
-            assert activate(g)
-            g.wait_for(lambda: controller.mode == "active", 2.0, "active after activate")
-            g.wait_for(lambda: all(a.powered for a in fake._axes), 1.0, "every drive re-armed")
-        finally:
-            arm_bus.send = real_send
-            feed.close()
-
-
-@pytest.mark.parametrize("fault", ["idled_by_another_host", "heartbeat_axis_error"])
-def test_a_faulted_drive_latches_a_fault_reported_per_drive(fault) -> None:
+def test_a_faulted_drive_latches_a_fault_reported_per_drive() -> None:
+    """A heartbeat with an axis error (a drive leaving closed loop is test_supervisor_scenarios' reboot)."""
     with controller_graph() as g:
         record(g)
         fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
@@ -480,10 +315,7 @@ def test_a_faulted_drive_latches_a_fault_reported_per_drive(fault) -> None:
         other = can.Bus(interface="virtual", channel=g.channels["arm_bus_channel"])
         try:
             time.sleep(0.5)
-            if fault == "idled_by_another_host":
-                can_id, data = CODEC.encode_axis_state(2, AxisState.IDLE)
-            else:
-                can_id, data = CODEC.encode_heartbeat(2, axis_error=0x40, axis_state=AxisState.CLOSED_LOOP_CONTROL)
+            can_id, data = CODEC.encode_heartbeat(2, axis_error=0x40, axis_state=AxisState.CLOSED_LOOP_CONTROL)
             other.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
             g.wait_for(lambda: controller.mode == "fault", 1.0, "fault")
             assert "elbow_joint" in controller.reason
@@ -546,26 +378,6 @@ def test_a_loop_that_misses_its_rate_is_reported() -> None:
             assert float(diagnostics.value(s, "achieved_rate_hz")) == pytest.approx(82.0, abs=4.0)
         finally:
             feed.close()
-
-
-def test_an_encoder_that_jumps_latches_a_fault_instead_of_being_tracked() -> None:
-    """The elbow's drive reports +0.5 rad from one frame on (an encoder offset): before, the tracker adopted it
-    after five frames and the law drove the real elbow 0.5 rad at 150 N m."""
-    with armed_controller() as (g, fake, controller, feed, _):
-        time.sleep(0.3)
-        q0 = fake.plant.state.q.copy()
-        offsets = np.zeros(10)
-        offsets[6] = 0.5
-        t0 = time.monotonic()
-        fake.encoder_offsets = offsets
-        g.wait_for(lambda: controller.mode == "fault", 1.0, "fault on the jump")
-        assert "elbow_joint" in controller.reason and "re-baselined" in controller.reason
-        time.sleep(0.5)
-        moved = np.abs(fake.plant.state.q - q0).max()
-        efforts = efforts_between(g, t0, time.monotonic())
-        print(f"encoder jump: arm moved {moved * 1e3:.1f} mrad, elbow torque at most "
-              f"{np.abs(efforts[:, 6]).max():.1f} N m")
-        assert moved < 0.01 and np.abs(efforts[:, 6]).max() < 0.5 * controller.stack.effort_limits[6]
 
 
 def test_a_drive_without_heartbeats_is_stale_in_diagnostics() -> None:

@@ -22,6 +22,8 @@ from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.conversions import planar_pose, seconds_from_stamp
 
+pytestmark = pytest.mark.live
+
 ODOM, TRUTH, DIAG = "/odom", "/fake_hardware/ground_truth/odom", "/diagnostics"
 
 
@@ -65,17 +67,13 @@ def aligned_error(g: RosGraph) -> float:
 NOISY = {"position_noise_std": 1e-4, "velocity_noise_std": 1e-3, "seed": 7}
 
 
-def square(t: float) -> np.ndarray:
-    leg = int(t // 1.5) % 4
-    return 0.5 * np.array([(1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0)][leg], dtype=float)
-
-
 def circle(t: float) -> np.ndarray:
     return np.array([0.5, 0.0, 1.0])
 
 
-@pytest.mark.parametrize("profile, duration", [(square, 6.0), (circle, 6.3)], ids=["square", "circle"])
-def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout) -> None:
+def test_odometry_follows_ground_truth(mecanum, robot_layout) -> None:
+    """A circle: x, y and yaw all change (Eq. 1's three rates at once; test_odometry.py checks the geometry)."""
+    profile, duration = circle, 6.3
     with RosGraph([FakeHardware, WheelOdometry], {**NOISY}) as g:
         record_state_topics(g)
         g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
@@ -83,8 +81,7 @@ def test_odometry_follows_ground_truth(profile, duration, mecanum, robot_layout)
         assert path > 2.0, f"the platform barely moved ({path:.2f} m)"
         error = aligned_error(g)     # the platform still rolls out: compared at the same instant
         assert error < 0.005 * path, f"odometry off by {error * 1000:.1f} mm after {path:.2f} m"
-        # The drive was two-dimensional (corners or a circle, not a line): the check covers x, y and yaw.
-        # (Whether the square closes depends on the wall-clock driver keeping time, which load can upset.)
+        # The drive was two-dimensional (a circle, not a line): the check covers x, y and yaw.
         xy = np.array([planar_pose(m)[:2] for _, m in g.probe.messages[TRUTH]])
         assert np.all(np.ptp(xy, axis=0) > 0.3), np.ptp(xy, axis=0)
 

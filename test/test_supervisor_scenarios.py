@@ -18,8 +18,17 @@ import pytest
 import yaml
 
 from mobmanip_ros.control.platform_guard import STOPPED, PlatformGuard
-from mobmanip_ros.control.stack import stack_from_parameters
-from mobmanip_ros.control.supervisor import ACTIVE, BRAKE, FAULT, HOLD, Supervisor, SupervisorSettings, TimedReference
+from mobmanip_ros.control.stack import StackOptions, stack_from_parameters
+from mobmanip_ros.control.supervisor import (
+    ACTIVE,
+    ARMED_MODES,
+    BRAKE,
+    FAULT,
+    HOLD,
+    Supervisor,
+    SupervisorSettings,
+    TimedReference,
+)
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.hardware.drive_set import DriveSet
@@ -43,6 +52,8 @@ ARM_MOVE = np.array([0.35, -0.25, 0.3, 0.25, 0.2, 0.3])
 WHEEL_MOVE = 6.0
 """rad of every wheel over MOVE_TIME: 0.25 m forward, at most 0.19 m/s."""
 MOVE_TIME = 2.6
+MOVE_START = 0.5
+"""s: the move begins here, or once the supervisor tracks if that is later (start-up settling)."""
 CRUISE = 0.4 / 0.0825
 """rad/s of every wheel: the platform at 0.4 m/s (robot.yaml's wheel radius)."""
 GUARD_SILENCE = 0.06
@@ -82,7 +93,7 @@ class Rig:
     of a backlog (how the node's receive thread ran before the fix), else one per delivery, on the newest."""
 
     def __init__(self, robot, layout, posture: np.ndarray | None, settings: SupervisorSettings | None = None,
-                 one_by_one: bool = False, profile=move, guard: bool = False) -> None:
+                 one_by_one: bool = False, profile=move, guard: bool = False, reseed: bool = False) -> None:
         home = robot.arm.home_posture if posture is None else posture
         plant = MobileManipulatorPlant(robot, fake_hardware_plant(), np.zeros(3), home, max_step=DT)
         self.fake = FakeDrives(layout, plant, robot.effort_limits)
@@ -92,12 +103,13 @@ class Rig:
         self.logs: list[tuple[str, str]] = []
         self.supervisor = Supervisor(self.stack, self.drives, settings or SupervisorSettings(),
                                      lambda level, text: self.logs.append((level, text)))
-        self.one_by_one, self.profile = one_by_one, profile
+        self.one_by_one, self.profile, self.reseed = one_by_one, profile, reseed
         self.guard = PlatformGuard(layout.on_bus("wheels"), GUARD_SILENCE, 12.0) if guard else None
         self.start = np.concatenate([np.zeros(4), home])
         self.waiting: list[tuple[str, int, bytes, float]] = []
         self.trace = Trace()
         self.t = 0.0
+        self.move_start = float("inf")
         self.supervisor.activate(self.t)
 
     def _send(self, bus: str, frames: list[tuple[int, bytes]]) -> None:
@@ -118,9 +130,14 @@ class Rig:
             self.waiting += [(bus, can_id, data, self.t) for bus, can_id, data in self.fake.feedback(torque)]
         if self.guard is not None:
             self._guard_period()
+        if self.reseed and self.supervisor.mode != ACTIVE:     # as the planner does until the law tracks
+            plant = self.fake.plant.state
+            self.start = np.concatenate([plant.wheel_angle, plant.q])
         if controller_runs:
+            if self.move_start == float("inf") and self.supervisor.mode == ACTIVE:
+                self.move_start = max(MOVE_START, self.t)
             if reference:
-                t = self.t - 0.5 if moving else 0.0
+                t = self.t - self.move_start if moving else 0.0
                 self.supervisor.set_reference(TimedReference(ActuatorReference(*self.profile(self.start, max(t, 0.0))),
                                                              self.t, self.t, self.t + DT))
             for bus, can_id, data, stamp in self.waiting:
@@ -150,8 +167,9 @@ class Rig:
 
 
 def armed(rig: Rig) -> Rig:
-    """The rig tracking, its reference still at the start pose (the move begins at 0.5 s)."""
-    rig.run_until(0.3)
+    """The rig tracking (armed and settled), its reference still at the start pose."""
+    while rig.supervisor.mode != ACTIVE and rig.t < MOVE_START:
+        rig.period()
     assert rig.supervisor.mode == ACTIVE, rig.logs
     return rig
 
@@ -173,6 +191,18 @@ def speeds(trace: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 def first_periods_after(trace: dict, t: float, n: int = 10) -> slice:
     start = int(np.searchsorted(trace["time"], t - 1e-9))
     return slice(start, start + n)
+
+
+def rearm_kick(rig: Rig, after: float) -> float:
+    """N m by which the arm's applied torque, over the first 10 periods after the drives re-arm (after
+    ``after``), leaves the torque it holds once settled there (at rest at the armed pose: settling ends
+    within 0.5 mrad of it), beyond MARGIN."""
+    trace = rig.trace.arrays()
+    later = trace["time"] > after
+    armed = int(np.flatnonzero(later & np.isin(trace["mode"], ARMED_MODES))[0])
+    settled = int(np.flatnonzero(later & (trace["mode"] == ACTIVE))[0])
+    window = slice(armed + 1, armed + 11)              # torque is what the period before applied
+    return float((np.abs(trace["torque"][window, 4:] - trace["torque"][settled, 4:]) - MARGIN).max())
 
 
 def torque_excess(event: dict, nominal: dict, window: slice) -> float:
@@ -219,7 +249,7 @@ def test_the_scenario_moves_the_arm_and_the_platform_within_their_limits(nominal
     for run in nominal_runs.values():
         tcp, base = speeds(run)
         assert 0.05 < tcp.max() < TCP_SPEED_LIMIT and 0.05 < base.max() < PLATFORM_SPEED_LIMIT, (tcp.max(), base.max())
-        assert set(run["mode"][int(0.3 / DT):]) == {ACTIVE}
+        assert set(run["mode"][int(MOVE_START / DT):]) == {ACTIVE}
 
 
 @pytest.mark.parametrize("pose", POSES)
@@ -236,7 +266,7 @@ def test_a_stall_shorter_than_the_state_age_is_bumpless(robot_config, robot_layo
     assert supervisor.mode == ACTIVE, supervisor.reason                # tracking again within 0.5 s
     late = stall > SupervisorSettings().max_sample_gap
     assert (HOLD in event["mode"][window]) == late
-    assert supervisor.counters.late_samples == (1 if late else 0)
+    assert supervisor.timing.late_samples == (1 if late else 0)
 
 
 def test_the_stall_kick_came_from_running_the_backlog(robot_config, robot_layout, nominal_runs) -> None:
@@ -276,6 +306,25 @@ def test_feedback_cut_brakes_and_restored_feedback_rearms_after_the_debounce(rob
     trace = rig.trace.arrays()
     rearmed = int(np.argmax((trace["time"] > EVENT + 0.08) & (trace["mode"] == ACTIVE)))
     assert trace["time"][rearmed] - (EVENT + 0.08) >= rig.supervisor.settings.rearm_periods * DT - 1e-9
+    assert rearm_kick(rig, EVENT + 0.08) <= 0.0
+
+
+def test_flickering_feedback_does_not_toggle_the_drives(robot_config, robot_layout) -> None:
+    """120 ms without feedback, 60 ms with, 17 times: never trusted for rearm_periods in a row, so the drives
+    are not armed again until the feedback is steady (each arming is a brake release on the robot)."""
+    rig = armed(Rig(robot_config, robot_layout, None))
+    rig.run_until(EVENT)
+    armings = []
+    arm = rig.drives.arm
+    rig.drives.arm = lambda bus, now: (armings.append((bus, now)), arm(bus, now))[1]
+    for _ in range(17):
+        rig.run_until(rig.t + 0.12, feedback=False)
+        rig.run_until(rig.t + 0.06)
+    assert not armings and rig.supervisor.mode == BRAKE
+    flickered = rig.t
+    rig.run_until(flickered + 1.0)
+    assert rig.supervisor.mode == ACTIVE and {bus for bus, _ in armings} == {"wheels", "arm"}
+    assert rearm_kick(rig, flickered) <= 0.0
 
 
 @pytest.mark.parametrize("error", [can.CanError("bus off"), TypeError("peer's filter 'x'"), OSError(105, "ENOBUFS")],
@@ -341,6 +390,28 @@ def test_a_reference_gap_holds_bumplessly_and_tracking_resumes(robot_config, rob
     assert rig.supervisor.mode == ACTIVE
 
 
+@pytest.mark.parametrize("pose", POSES)
+def test_a_period_the_law_refuses_stops_bumplessly_and_rearms(robot_config, robot_layout, nominal_runs, pose) -> None:
+    """The law refuses its input once mid-motion (its ValueError, e.g. products that overflow): that period gets
+    the last torque again (before: zero, the arm's gravity dropped for a period), then the arm stops under
+    torque; nothing raises out of the cycle, the mode's reason says why, and the debounce re-arms."""
+    rig = armed(Rig(robot_config, robot_layout, POSES[pose]))
+    rig.run_until(EVENT)
+    track = rig.stack.track
+
+    def refuse_once(*args):
+        rig.stack.track = track
+        raise ValueError("injected refusal")
+    rig.stack.track = refuse_once
+    rig.run_until(EVENT + 2 * DT)
+    assert rig.supervisor.mode == BRAKE and "refused its input: injected" in rig.supervisor.reason
+    rig.run_until(EVENT + 0.1)
+    trace = rig.trace.arrays()
+    assert torque_excess(trace, nominal_runs[pose], first_periods_after(trace, EVENT)) <= 0.0
+    rig.run_until(EVENT + 1.5)
+    assert rig.supervisor.mode == ACTIVE, rig.supervisor.reason
+
+
 def test_a_reference_from_the_future_is_not_fresh(robot_config, robot_layout) -> None:
     """Stamped or arriving further ahead than max_reference_age (a clock step): the arm holds."""
     rig = armed(Rig(robot_config, robot_layout, None))
@@ -365,8 +436,9 @@ def test_estop_mid_motion_disarms_every_drive_until_cleared_and_activated(robot_
     assert not rig.supervisor.clear_estop(rig.t)
     rig.run_until(EVENT + 0.6)
     rig.supervisor.activate(rig.t)
-    rig.run_until(EVENT + 1.0)
+    rig.run_until(EVENT + 1.6)
     assert rig.supervisor.mode == ACTIVE
+    assert rearm_kick(rig, EVENT + 0.6) <= 0.0
 
 
 @pytest.mark.parametrize("pose", POSES)
@@ -378,8 +450,9 @@ def test_deactivate_mid_motion_stops_then_activate_tracks_again(robot_config, ro
     assert rig.supervisor.mode == BRAKE and not any(rig.drives.armed.values())
     assert np.abs(rig.fake.plant.state.wheel_rate).max() < 0.05
     rig.supervisor.activate(rig.t)
-    rig.run_until(EVENT + 2.0)
+    rig.run_until(EVENT + 2.5)
     assert rig.supervisor.mode == ACTIVE
+    assert rearm_kick(rig, EVENT + 1.5) <= 0.0
 
 
 def test_settings_refuse_a_sample_gap_beyond_the_state_age() -> None:
@@ -404,12 +477,32 @@ def travel_after(rig: Rig, t0: float) -> float:
     return float(np.linalg.norm(trace["base"][-1, :2] - trace["base"][at, :2]))
 
 
+@pytest.mark.parametrize("how", ["feedback cut", "deactivate"])
+def test_the_safe_state_stops_the_platform_by_the_drives_ramp(robot_config, robot_layout, how) -> None:
+    """From 0.4 m/s the brake ramps the wheels to rest by their own velocity loop: within v^2/(2a) at
+    wheel_stop_deceleration plus the detection delay (max_state_age + a period) at speed, and 50 % for the
+    drive's velocity loop, which lags the ramp (the live-graph test this replaces had the same bound)."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=cruise))
+    rig.run_until(MOVE_START + 2.5)
+    speed = speeds(rig.trace.arrays())[1][-1]
+    cut = rig.t
+    if how == "deactivate":
+        rig.supervisor.deactivate(cut)
+    rig.run_until(cut + 2.0, feedback=how != "feedback cut")
+    distance = travel_after(rig, cut)
+    deceleration = StackOptions.from_parameters(deployed_parameters()).wheel_stop_deceleration   # rad/s^2
+    rim = deceleration * robot_config.platform.wheel_radius
+    delay = rig.supervisor.settings.max_state_age + DT if how == "feedback cut" else DT
+    assert distance <= 1.5 * (speed**2 / (2 * rim) + speed * delay), distance
+    assert np.abs(rig.fake.plant.state.wheel_rate).max() < 0.05 and not any(rig.fake.armed())
+
+
 @pytest.mark.parametrize("guard", [False, True], ids=["drives alone", "with platform_guard"])
 def test_a_dead_controller_leaves_the_platform_to_the_guard(robot_config, robot_layout, guard) -> None:
     """The controller stops for good at 0.4 m/s (SIGKILL). Alone, the drives' watchdog idles the wheels and the
     platform coasts on; the guard ramps them to rest within 0.15 m (the issue's goal) and idles them."""
     rig = armed(Rig(robot_config, robot_layout, None, profile=cruise, guard=guard))
-    rig.run_until(0.5 + 2.5)
+    rig.run_until(MOVE_START + 2.5)
     speed = speeds(rig.trace.arrays())[1][-1]
     assert speed == pytest.approx(0.4, abs=0.02), speed
     killed = rig.t
@@ -483,3 +576,32 @@ def test_a_params_file_with_gains_beyond_the_actuators_is_refused_at_start(robot
     """As at run time (before: a params file's hold.kp 1e5 built, and then refused every later change)."""
     with pytest.raises(ValueError, match="hold.kp"):
         stack_from_parameters(robot_config, {**deployed_parameters(), "hold.kp": [0.0] * 4 + [1e5] * 6})
+
+
+PLANNER_LATE = 1.75
+"""s after activation that the planner's first reference came in the failing start-ups the issue logged."""
+
+
+def startup_offsets(robot, layout, posture, settings: SupervisorSettings) -> tuple[float, float]:
+    """Start-up with a planner that sends its first reference PLANNER_LATE s after activation, re-seeded at the
+    measured pose until the law tracks (as task_arbitration does): (rad, the arm's largest offset from its
+    posture at start 2 s after tracking began; s from activation to tracking)."""
+    rig = Rig(robot, layout, posture, settings, reseed=True)
+    start = rig.fake.plant.state.q.copy()
+    rig.run_until(PLANNER_LATE, reference=False)
+    rig.run_until(PLANNER_LATE + 4.0, moving=False)
+    began = rig.trace.time[rig.trace.mode.index(ACTIVE)]
+    at = int(np.searchsorted(rig.trace.time, began + 2.0))
+    return float(np.abs(rig.trace.q[at] - start).max()), began
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_start_up_tracks_once_the_law_holds_the_armed_pose(robot_config, robot_layout, pose) -> None:
+    """Issue 20's start-up goal: every start within 1 mrad of the armed pose 2 s after tracking begins, under
+    the fake's payload (which the law's model does not know). Without the settling the planner takes up the
+    sag of the hold's empty integral as its reference (and keeps it: the reference is what the law tracks)."""
+    offset, began = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings())
+    assert offset <= 1e-3, offset
+    assert began < PLANNER_LATE + 0.1           # settled while the planner was silent, it did not time out
+    unsettled, _ = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings(settle_timeout=0.0))
+    assert unsettled > 1e-3, unsettled
