@@ -1,4 +1,9 @@
-"""Shared fixtures: the package's robot description and models built from it."""
+"""Shared fixtures: the package's robot description and models built from it; and the ``live`` mark's check.
+
+A test that runs a ROS graph or the stack's processes on the wall clock is ``live`` (its module says
+``pytestmark = pytest.mark.live``): scripts/test runs those one at a time, after the others ran two at a time.
+A test that is not marked and builds a graph fails at once, naming the mark, instead of sharing the machine
+with another test's graph (what makes timing flaky on 2 cores)."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -13,6 +18,18 @@ from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.domains import DomainReservation
+from mobmanip_ros.ros.graph import RosGraph
+
+
+@pytest.fixture(autouse=True)
+def _graphs_only_in_live_tests(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    if request.node.get_closest_marker("live") is not None:
+        return
+
+    def refuse(*_args, **_kwargs) -> None:
+        raise RuntimeError(f"{request.node.nodeid} builds a ROS graph: mark its module "
+                           "'pytestmark = pytest.mark.live' (scripts/test runs those one at a time)")
+    monkeypatch.setattr(RosGraph, "__init__", refuse)
 
 
 @pytest.fixture

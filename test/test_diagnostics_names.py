@@ -7,12 +7,15 @@ from __future__ import annotations
 import re
 import time
 
+import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from harness import sim_graph
 
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.launcher import PROCESS_ONLY, STACK
+
+pytestmark = pytest.mark.live
 
 ANALYZERS = yaml.safe_load(config_file("diagnostic_aggregator.yaml").read_text())["analyzers"]["ros__parameters"]
 NOT_IN_THE_SIM = {"recording"}           # bag_recorder's group: no recorder runs in this graph

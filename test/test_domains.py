@@ -11,6 +11,8 @@ import pytest
 from mobmanip_ros.ros.domains import DomainReservation
 from mobmanip_ros.ros.graph import RosGraph
 
+pytestmark = pytest.mark.live
+
 HOLD = """
 import sys, time
 from mobmanip_ros.ros.domains import DomainReservation

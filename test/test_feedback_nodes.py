@@ -20,6 +20,8 @@ from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.conversions import planar_pose
 
+pytestmark = pytest.mark.live
+
 ODOM, TRUTH, DIAG = "/odom", "/fake_hardware/ground_truth/odom", "/diagnostics"
 CODEC = CanSimpleCodec()
 PERIOD = 1.0 / 250.0   # s, feedback period at the default control_rate

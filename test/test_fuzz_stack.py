@@ -15,6 +15,7 @@ import time
 
 import can
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from harness import activate, sim_graph
@@ -23,6 +24,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, CanSimpleCodec, MessageId
+
+pytestmark = pytest.mark.live
 
 FRAMES = 4000
 GOALS = 150

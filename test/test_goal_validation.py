@@ -22,6 +22,8 @@ from test_task_arbitration_harness import (
 
 from mobmanip_ros.ros import diagnostics
 
+pytestmark = pytest.mark.live
+
 BASE = (1.0, -2.0, 0.3)          # the measured platform pose (x, y, yaw): off the origin, turned
 BOUND, MARGIN = 10.0, 0.05       # max_goal_distance, keep_out_margin given to the node (m)
 MAX = 1.7976931348623157e308

@@ -27,6 +27,8 @@ from mobmanip_ros.ros.graph import params_from_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 from mobmanip_ros.tools import excite, identify
 
+pytestmark = pytest.mark.live
+
 FAR_GOAL = np.array([2.29, 0.13, 0.74])
 
 

@@ -10,10 +10,13 @@ import textwrap
 import time
 from pathlib import Path
 
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 
 from mobmanip_ros.ros.graph import RosGraph
 from mobmanip_ros.ros.launcher import NodeCommand, NodeProcesses, wait_while_alive
+
+pytestmark = pytest.mark.live
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
+import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -18,6 +19,8 @@ from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.activation import MANAGED, activate_in_order, lifecycle_state
 from mobmanip_ros.ros.graph import RosGraph
 from mobmanip_ros.ros.launcher import STACK, NodeProcesses, stack_commands, unique_stack_channels
+
+pytestmark = pytest.mark.live
 
 ROBOTS = ("/r1", "/r2")
 NODE_CONFIGS = ("fake_hardware.yaml", "hybrid_controller.yaml", "task_arbitration.yaml", "sim.yaml", "stack.yaml",

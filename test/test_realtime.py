@@ -11,6 +11,8 @@ import pytest
 from mobmanip_ros.ros import realtime
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands
 
+pytestmark = pytest.mark.live
+
 
 def policies(pid: int) -> set[tuple[int, int]]:
     """(policy, priority) of every thread of ``pid``."""

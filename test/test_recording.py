@@ -30,6 +30,8 @@ from mobmanip_ros.recording.msg_definitions import full_definition
 from mobmanip_ros.recording.recover import read_mcap, recover_bag
 from mobmanip_ros.ros.graph import RosGraph
 
+pytestmark = pytest.mark.live
+
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 

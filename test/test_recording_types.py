@@ -14,6 +14,8 @@ from mobmanip_ros.nodes.bag_recorder import BagRecorder, UnknownMessageType, mes
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.graph import RosGraph
 
+pytestmark = pytest.mark.live
+
 ADVERTISED_NONSENSE = {"/bogus/this": ("this/msg/X", "this is not an installed interface package"),
                        "/bogus/os": ("os/msg/Path", "os is not an installed interface package"),
                        "/bogus/dots": ("../x/msg/Y", "is not a message type name"),

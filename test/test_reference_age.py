@@ -13,6 +13,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.ros import conversions
 
+pytestmark = pytest.mark.live
+
 
 @pytest.mark.parametrize("offset, expected", [(0.0, "active"), (-0.5, "hold")])
 def test_a_reference_stamped_too_long_ago_is_stale_however_freshly_it_arrives(offset, expected) -> None:

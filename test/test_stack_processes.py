@@ -28,6 +28,8 @@ from mobmanip_ros.ros.conversions import planar_pose
 from mobmanip_ros.ros.graph import RosGraph
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
 
+pytestmark = pytest.mark.live
+
 TRUTH_TCP, TRUTH_ODOM, STATUS, DIAG = ("/fake_hardware/ground_truth/tcp_pose", "/fake_hardware/ground_truth/odom",
                                        "/whole_body/status", "/diagnostics")
 

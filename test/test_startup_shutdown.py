@@ -20,6 +20,8 @@ from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.ros.graph import unique_channels
 from mobmanip_ros.ros.spin import spin_nodes
 
+pytestmark = pytest.mark.live
+
 ROOT = Path(__file__).resolve().parents[1]
 SIGNALS = [signal.SIGINT] * 5 + [signal.SIGTERM]
 """Five SIGINTs to catch a shutdown race, one SIGTERM."""

@@ -26,6 +26,8 @@ from test_task_arbitration_harness import (
 
 from mobmanip_ros.ros import conversions, diagnostics
 
+pytestmark = pytest.mark.live
+
 MAX = 1.7976931348623157e308
 EXTREMES = [math.nan, math.inf, -math.inf, 1e308, -1e308, MAX, -MAX, 1e-308, 5e-324, -0.0, 1e200, -1e200, 1e8]
 QUATERNIONS = [(0.0, 0.0, 0.0, 0.0), (MAX, MAX, MAX, MAX), (0.0, 0.0, 0.0, 2.0), (1e-308, 0.0, 0.0, 1e-308),

@@ -9,6 +9,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
+import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Quaternion
@@ -20,6 +21,8 @@ from trajectory_msgs.msg import JointTrajectory
 from mobmanip_ros.nodes.task_arbitration import TaskArbitration
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph
+
+pytestmark = pytest.mark.live
 
 STATUS, REFERENCE = "/whole_body/status", "/whole_body/reference"
 LOCALIZATION = "/localization"

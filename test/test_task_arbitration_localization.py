@@ -15,6 +15,8 @@ from mobmanip_ros.nodes.task_arbitration import TaskArbitration
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph
 
+pytestmark = pytest.mark.live
+
 SPEED, TRACTION = 0.2, 0.2     # m/s the wheels claim; fraction the platform really makes (slip 0.8)
 
 

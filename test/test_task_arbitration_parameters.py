@@ -12,6 +12,8 @@ from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.nodes.task_arbitration import SPECS, TaskArbitration
 from mobmanip_ros.ros.graph import RosGraph
 
+pytestmark = pytest.mark.live
+
 HOME_LIST = HOME.tolist()
 
 

@@ -6,9 +6,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from test_task_arbitration_harness import planar_point, pose_msg, references_since, running
 
 from mobmanip_ros.core.arbitration import PlannerParameters
+
+pytestmark = pytest.mark.live
 
 CONTROL_RATE = 100.0     # the harness's
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from std_msgs.msg import Empty
 from test_task_arbitration_harness import pose_msg, running, status, value
 
 from mobmanip_ros.ros import diagnostics
+
+pytestmark = pytest.mark.live
 
 # 100 cycles per status window: one cycle late by a load spike on the shared machine is within the loop's
 # allowance (ros/loop_health), so a healthy node reports OK.

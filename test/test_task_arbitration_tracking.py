@@ -24,6 +24,8 @@ from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 
+pytestmark = pytest.mark.live
+
 STAND_IN, CONTROLLER_TOPIC = "/test/tracking", "/hybrid_controller/tracking"
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 WHEEL_ACCELERATION, JOINT_ACCELERATION, RATE = 8.0, 2.0, 100.0     # rad/s^2, Hz: given to the node

@@ -12,6 +12,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from test_faults import controller_graph, start_position, still
 
+pytestmark = pytest.mark.live
+
 
 def set_parameters(g, values: dict) -> list:
     client = AsyncParameterClient(g.probe, "hybrid_controller")

@@ -10,6 +10,8 @@ from mobmanip_ros.hardware.bus_load import bus_loads
 from mobmanip_ros.hardware.protocol import MessageId
 from mobmanip_ros.tools.bench_transport import Client, ClientResult, lost_frames, run_transport, stack_shape
 
+pytestmark = pytest.mark.live
+
 
 @pytest.mark.parametrize("rate", [100.0, 250.0])
 def test_the_generated_traffic_is_the_bus_load_arithmetic(robot_layout, rate: float) -> None:
