@@ -135,11 +135,16 @@ def alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
+def platform_speed(odom: Odometry) -> float:
+    """m/s of the platform (ground truth)."""
+    return float(np.hypot(odom.twist.twist.linear.x, odom.twist.twist.linear.y))
+
+
 def send_goal(g: RosGraph, offset) -> np.ndarray:
     tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
     goal = tcp.translation + np.asarray(offset, float)
     publisher = g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
-    time.sleep(0.5)
+    g.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0, "the planner subscribed to the goal")
     publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp.rotation, goal)))
     return goal
 
@@ -258,15 +263,17 @@ def test_sigint_of_the_controller_while_driving_stops_the_platform(tmp_path, rob
         with processes:
             wait_tracking(g, processes)
             send_goal(g, [2.5, 0.0, 0.0])
-            time.sleep(4.0)
-            twist = g.probe.latest(TRUTH_ODOM).twist.twist.linear
-            speed = float(np.hypot(twist.x, twist.y))
+            # Driving, however long this machine takes to get there (before: a fixed 4 s, which at times found
+            # the platform still at 0.04 m/s, or accelerating past the speed the bound was computed from).
+            g.wait_for(lambda: platform_speed(g.probe.latest(TRUTH_ODOM)) > 0.3, 15.0, "the platform at 0.3 m/s")
             t0 = time.monotonic()
             os.kill(processes.pids()["hybrid_controller"], signal.SIGINT)
             g.wait_for(lambda: any(d.name == "hybrid_controller" for d in processes.dead()), 5.0, "controller out")
             time.sleep(0.5)
-            poses = [planar_pose(m)[:2] for t, m in g.probe.messages[TRUTH_ODOM] if t >= t0]
+            after = [m for t, m in g.probe.messages[TRUTH_ODOM] if t >= t0]
+            poses = [planar_pose(m)[:2] for m in after]
             distance = float(np.linalg.norm(poses[-1] - poses[0]))
+            speed = max(platform_speed(m) for m in after)      # the stop starts from the fastest it still went
             deceleration = next(p.default for p in SPECS if p.name == "wheel_stop_deceleration")
             rim = deceleration * robot_config.platform.wheel_radius
             bound = 1.5 * (speed**2 / (2 * rim) + speed * 0.05)
