@@ -27,8 +27,6 @@ from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.hardware.bus import drain, listen, open_bus, send_frames
 from mobmanip_ros.hardware.unix_can import UnixCanBus, channel_directory
 
-pytestmark = pytest.mark.live
-
 ROOT = Path(__file__).resolve().parents[1]
 LINE_TIMEOUT = 60.0
 """s a peer may take to answer (a bound against hangs, not a timing goal)."""
