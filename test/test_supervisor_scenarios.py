@@ -41,7 +41,7 @@ from mobmanip_ros.sim.plant import MobileManipulatorPlant
 
 RATE = 250.0
 DT = 1.0 / RATE
-EVENT = 1.0
+EVENT = 1.5
 """s: every event starts here, mid-motion."""
 MARGIN = 25.0
 """N m: the bound on an arm joint's torque change over the first 10 periods after an event."""
@@ -52,7 +52,7 @@ ARM_MOVE = np.array([0.35, -0.25, 0.3, 0.25, 0.2, 0.3])
 WHEEL_MOVE = 6.0
 """rad of every wheel over MOVE_TIME: 0.25 m forward, at most 0.19 m/s."""
 MOVE_TIME = 2.6
-MOVE_START = 0.5
+MOVE_START = 1.0
 """s: the move begins here, or once the supervisor tracks if that is later (start-up settling)."""
 CRUISE = 0.4 / 0.0825
 """rad/s of every wheel: the platform at 0.4 m/s (robot.yaml's wheel radius)."""
@@ -196,7 +196,7 @@ def first_periods_after(trace: dict, t: float, n: int = 10) -> slice:
 def rearm_kick(rig: Rig, after: float) -> float:
     """N m by which the arm's applied torque, over the first 10 periods after the drives re-arm (after
     ``after``), leaves the torque it holds once settled there (at rest at the armed pose: settling ends
-    within 0.5 mrad of it), beyond MARGIN."""
+    within settle_tolerance of it), beyond MARGIN."""
     trace = rig.trace.arrays()
     later = trace["time"] > after
     armed = int(np.flatnonzero(later & np.isin(trace["mode"], ARMED_MODES))[0])
@@ -301,7 +301,7 @@ def test_feedback_cut_brakes_and_restored_feedback_rearms_after_the_debounce(rob
     rig.run_until(EVENT + 0.08, feedback=False)
     assert rig.supervisor.mode == BRAKE and "stale" in rig.supervisor.reason
     assert not rig.drives.armed["arm"]                    # on its brakes at once: its state is not fresh
-    rig.run_until(EVENT + 0.08 + 0.5)
+    rig.run_until(EVENT + 0.08 + 1.5)                  # re-armed, settled, tracking
     assert rig.supervisor.mode == ACTIVE
     trace = rig.trace.arrays()
     rearmed = int(np.argmax((trace["time"] > EVENT + 0.08) & (trace["mode"] == ACTIVE)))
@@ -527,7 +527,7 @@ def test_after_the_guard_took_over_the_controller_faults_until_activated(robot_c
     rig.run_until(stalled + 1.2)
     assert rig.supervisor.mode == FAULT and "another host" in rig.supervisor.reason
     rig.supervisor.activate(rig.t)
-    rig.run_until(stalled + 1.8)
+    rig.run_until(stalled + 3.0)
     assert rig.guard.state == "watching" and rig.supervisor.mode == ACTIVE, rig.supervisor.reason
 
 
@@ -567,7 +567,7 @@ def test_activate_during_the_guards_ramp_hands_the_wheels_back_without_idling_th
     rig.supervisor.deactivate(rig.t)
     rig.supervisor.disarm_all()
     rig.supervisor.activate(rig.t)
-    rig.run_until(3.95)
+    rig.run_until(5.0)
     assert rig.guard.state == "watching" and rig.supervisor.mode == ACTIVE, rig.supervisor.reason
     assert all(a.powered for a in rig.fake.emulators["wheels"].axes)
 
@@ -582,26 +582,30 @@ PLANNER_LATE = 1.75
 """s after activation that the planner's first reference came in the failing start-ups the issue logged."""
 
 
-def startup_offsets(robot, layout, posture, settings: SupervisorSettings) -> tuple[float, float]:
-    """Start-up with a planner that sends its first reference PLANNER_LATE s after activation, re-seeded at the
-    measured pose until the law tracks (as task_arbitration does): (rad, the arm's largest offset from its
+def startup_offsets(robot, layout, posture, settings: SupervisorSettings, planner_late: float
+                    ) -> tuple[float, float]:
+    """Start-up with a planner that sends its first reference ``planner_late`` s after activation, re-seeded at
+    the measured pose until the law tracks (as task_arbitration does): (rad, the arm's largest offset from its
     posture at start 2 s after tracking began; s from activation to tracking)."""
     rig = Rig(robot, layout, posture, settings, reseed=True)
     start = rig.fake.plant.state.q.copy()
-    rig.run_until(PLANNER_LATE, reference=False)
-    rig.run_until(PLANNER_LATE + 4.0, moving=False)
+    rig.run_until(planner_late, reference=False)
+    rig.run_until(planner_late + 4.0, moving=False)
     began = rig.trace.time[rig.trace.mode.index(ACTIVE)]
     at = int(np.searchsorted(rig.trace.time, began + 2.0))
     return float(np.abs(rig.trace.q[at] - start).max()), began
 
 
+@pytest.mark.parametrize("planner_late", [0.0, PLANNER_LATE], ids=["planner from the start", "planner late"])
 @pytest.mark.parametrize("pose", POSES)
-def test_start_up_tracks_once_the_law_holds_the_armed_pose(robot_config, robot_layout, pose) -> None:
+def test_start_up_tracks_once_the_law_holds_the_armed_pose(robot_config, robot_layout, pose, planner_late) -> None:
     """Issue 20's start-up goal: every start within 1 mrad of the armed pose 2 s after tracking begins, under
     the fake's payload (which the law's model does not know). Without the settling the planner takes up the
     sag of the hold's empty integral as its reference (and keeps it: the reference is what the law tracks)."""
-    offset, began = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings())
-    assert offset <= 1e-3, offset
-    assert began < PLANNER_LATE + 0.1           # settled while the planner was silent, it did not time out
-    unsettled, _ = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings(settle_timeout=0.0))
-    assert unsettled > 1e-3, unsettled
+    offset, began = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings(), planner_late)
+    assert offset <= SupervisorSettings().settle_tolerance, offset
+    assert began < max(planner_late, 1.0) + 0.1      # settled, it did not time out
+    if planner_late:
+        unsettled, _ = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings(settle_timeout=0.0),
+                                       planner_late)
+        assert unsettled > 1e-3, unsettled

@@ -61,7 +61,7 @@ class SupervisorSettings:
     max_failed_send_periods: int = 5
     max_sample_gap: float = 0.02         # beyond it between two samples (or a sample's age), the loop stalled
     resume_periods: int = 5              # on-time samples after a stall before tracking resumes
-    settle_tolerance: float = 0.0005     # after a fresh arming, tracking starts with the arm this close ...
+    settle_tolerance: float = 0.0001     # after a fresh arming, tracking starts with the arm this close ...
     settle_timeout: float = 3.0          # ... or after this long (0: no settling)
 
     def __post_init__(self) -> None:

@@ -10,7 +10,8 @@ moving, and once it drives at ``--trigger-speed`` the hybrid_controller process 
 * the controller's mode afterwards.
 
 ``--startups N`` instead starts the stack N times with no goal and prints, per start, how far the arm sits
-from its initial posture (robot.yaml's home) 2 s after the controller first tracks, in mrad.
+from its initial posture (robot.yaml's home) 2 s after the controller first tracks, in mrad: the largest
+joint's median over 0.5 s (the hold's offset) and the largest single sample (with the loop's ripple).
 
 One stack at a time: it runs under SCHED_FIFO and starves everything else on the machine.
 """
@@ -28,6 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.resources import config_file
@@ -97,17 +99,39 @@ def run_case(stall: float | None, trigger_speed: float) -> dict:
                 "kick": kick, "mode": controller_mode(g) if stall is not None else "killed"}
 
 
-def startup_offset(settle: float = 2.0) -> float:
-    """mrad: the arm's largest joint offset from robot.yaml's home posture ``settle`` s after the controller
-    first tracks, with no goal sent."""
+def _arm_offsets(samples: list[tuple[list[str], list[float]]], names: tuple[str, ...], home: np.ndarray
+                 ) -> np.ndarray:
+    """rad: per sample (joint names, positions), the arm joints' offsets from ``home``."""
+    return np.array([[dict(zip(joints, positions, strict=True))[n] for n in names] - home
+                     for joints, positions in samples])
+
+
+def startup_offset(settle: float = 2.0, window: float = 0.5) -> dict:
+    """The arm's joint offsets from robot.yaml's home posture ``settle`` s after the controller first tracks,
+    with no goal sent, over the last ``window`` s: mrad, the largest joint's median (``median``), that joint
+    (``joint``), the largest single sample (``largest``), and the planner's reference's median offset on that
+    joint (``reference``: what the law was asked to hold); or NaNs and why (``joint``) when it never tracked."""
     with ExitStack() as stack:
         g, _, _, _ = start(stack, "processes", 250.0, Extras())
         g.probe.record("/diagnostics", DiagnosticArray)
         g.probe.record("/joint_states", JointState)
-        g.wait_for(lambda: controller_mode(g).startswith("active"), START_TIMEOUT, "the controller tracking")
+        g.probe.record(topics.resolved(topics.REFERENCE), JointTrajectory)
+        try:
+            g.wait_for(lambda: controller_mode(g).startswith("active"), START_TIMEOUT, "the controller tracking")
+        except AssertionError:
+            return {"median": np.nan, "largest": np.nan, "reference": np.nan,
+                    "joint": f"never tracked: {controller_mode(g)}"}
+        since = time.monotonic() + settle - window
         time.sleep(settle)
-        home = np.array(load_robot_config(config_file("robot.yaml")).arm.home_posture)
-        return 1e3 * float(np.abs(np.array(g.probe.latest("/joint_states").position) - home).max())
+        robot = load_robot_config(config_file("robot.yaml"))
+        names, home = robot.arm.joint_names, np.asarray(robot.arm.home_posture)
+        measured = _arm_offsets([(m.name, m.position) for m in g.probe.since("/joint_states", since)], names, home)
+        asked = _arm_offsets([(m.joint_names, m.points[0].positions)
+                              for m in g.probe.since(topics.resolved(topics.REFERENCE), since)], names, home)
+        median = np.abs(np.median(measured, axis=0))
+        worst = int(np.argmax(median))
+        return {"median": 1e3 * median[worst], "largest": 1e3 * np.abs(measured).max(), "joint": names[worst],
+                "reference": 1e3 * abs(float(np.median(asked[:, worst])))}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -118,8 +142,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--startups", type=int, default=0, help="instead: N start-ups, the arm's offset after 2 s")
     args = parser.parse_args(argv)
     if args.startups:
-        offsets = [startup_offset() for _ in range(args.startups)]
-        print("start-up offsets from home, mrad: " + " ".join(f"{x:.1f}" for x in offsets))
+        print("start-up: the arm's offset from home 2 s after tracking began (mrad; the largest joint's median "
+              "over 0.5 s, the reference's on that joint, the largest sample)", flush=True)
+        for i in range(args.startups):
+            r = startup_offset()
+            print(f"  start {i + 1:2d}: {r['median']:.2f} ({r['joint']}), reference {r['reference']:.2f}, "
+                  f"largest {r['largest']:.2f}", flush=True)
         return
     cases = [(f"SIGSTOP {ms:.0f} ms", ms / 1e3) for ms in args.stalls] + ([("SIGKILL", None)] if args.kill else [])
     print(f"{'case':16s} {'speed m/s':>9s} {'coast m':>8s}  kick per arm joint over {AFTER_PERIODS} periods (N m)")
