@@ -49,8 +49,9 @@ class DriveSet:
                  feedback_period: float, codec: CanSimpleCodec | None = None) -> None:
         self.layout, self.channels, self._send_bus = layout, channels, send
         self.codec = codec or CanSimpleCodec()
-        self.trackers = {bus: FeedbackTracker(layout.on_bus(bus), self.codec,
-                                              joint_velocity_limits(robot, layout.on_bus(bus)),
+        self.on_bus = {bus: layout.on_bus(bus) for bus in BUS_NAMES}   # once: the cycle uses it every period
+        self.trackers = {bus: FeedbackTracker(self.on_bus[bus], self.codec,
+                                              joint_velocity_limits(robot, self.on_bus[bus]),
                                               feedback_period=feedback_period) for bus in BUS_NAMES}
         self.samples: dict[str, JointSample | None] = {bus: None for bus in BUS_NAMES}
         self.completed = {bus: 0 for bus in BUS_NAMES}     # samples completed since start
@@ -83,7 +84,7 @@ class DriveSet:
             return False
         sample = self.samples[bus] = tracker.take_sample()
         self.completed[bus] += 1
-        for drive, jumped in zip(self.layout.on_bus(bus), sample.rebaselined, strict=True):
+        for drive, jumped in zip(self.on_bus[bus], sample.rebaselined, strict=True):
             if jumped:
                 self._distrusted[drive.joint] = (f"{self.where(drive)}: position jumped and was re-baselined; its "
                                                  "encoder cannot be trusted")
@@ -93,7 +94,7 @@ class DriveSet:
         """Another host set a drive's control mode (this one never receives its own frames): the platform guard
         took the wheels, or something else commands these drives. Either way they are not this controller's."""
         node_id = split_arbitration_id(can_id)[0]
-        for drive in self.layout.on_bus(bus):
+        for drive in self.on_bus[bus]:
             if drive.node_id == node_id:
                 self._distrusted[drive.joint] = (f"{self.where(drive)}: another host set its control mode (the "
                                                  "platform guard took over, or a second controller is on the bus)")
@@ -115,7 +116,7 @@ class DriveSet:
         out = dict(self._distrusted)
         for bus, tracker in self.trackers.items():
             status, latched = tracker.axis_status(), tracker.latched_errors()
-            for drive, (joint, state, _error, stamp), error in zip(self.layout.on_bus(bus), status, latched,
+            for drive, (joint, state, _error, stamp), error in zip(self.on_bus[bus], status, latched,
                                                                   strict=True):
                 reason = ""
                 if error:
@@ -135,7 +136,7 @@ class DriveSet:
     def drive_status(self) -> list[tuple[DriveSpec, int, int, float]]:
         """Per drive (spec, axis state, axis error, heartbeat stamp) from its latest heartbeat."""
         return [(drive, state, error, stamp) for bus, tracker in self.trackers.items()
-                for drive, (_joint, state, error, stamp) in zip(self.layout.on_bus(bus), tracker.axis_status(),
+                for drive, (_joint, state, error, stamp) in zip(self.on_bus[bus], tracker.axis_status(),
                                                                 strict=True)]
 
     # -- commands ----------------------------------------------------------------------------------------------
@@ -160,7 +161,7 @@ class DriveSet:
         """Torque mode, a zero torque setpoint, then closed loop for every drive of ``bus`` (an ODrive keeps its last
         input_torque across IDLE: armed without the zero, it would apply an old command)."""
         frames: Frames = []
-        for d in self.layout.on_bus(bus):
+        for d in self.on_bus[bus]:
             frames += [self.codec.encode_controller_mode(d.node_id), self.codec.encode_torque(d.node_id, 0.0),
                        self.codec.encode_axis_state(d.node_id, AxisState.CLOSED_LOOP_CONTROL)]
         self._send(bus, frames)
@@ -168,7 +169,7 @@ class DriveSet:
 
     def disarm(self, bus: str) -> None:
         """Every drive of ``bus`` to IDLE (the arm's brakes hold; the wheels are unpowered)."""
-        self._send(bus, [self.codec.encode_axis_state(d.node_id, AxisState.IDLE) for d in self.layout.on_bus(bus)])
+        self._send(bus, [self.codec.encode_axis_state(d.node_id, AxisState.IDLE) for d in self.on_bus[bus]])
         self.armed[bus], self._armed_at[bus] = False, float("inf")
 
     def send_torques(self, torque: np.ndarray, buses: Sequence[str] = BUS_NAMES) -> None:
@@ -176,22 +177,22 @@ class DriveSet:
         for bus in buses:
             part = torque[WHEELS] if bus == "wheels" else torque[ARM]
             self._send(bus, [self.codec.encode_torque(d.node_id, d.motor_torque(float(tau)))
-                             for d, tau in zip(self.layout.on_bus(bus), part, strict=True)])
+                             for d, tau in zip(self.on_bus[bus], part, strict=True)])
 
     def wheels_to_velocity_control(self) -> None:
         """The wheel drives to their own velocity loop (which needs no host feedback), for a stop."""
         self._send("wheels", [self.codec.encode_controller_mode(d.node_id, ControlMode.VELOCITY_CONTROL)
-                              for d in self.layout.on_bus("wheels")])
+                              for d in self.on_bus["wheels"]])
 
     def send_wheel_velocities(self, velocity: np.ndarray) -> None:
         """Wheel rates (rad/s, 4) as velocity setpoints."""
         self._send("wheels", [self.codec.encode_velocity(d.node_id, d.motor_turns(float(v)))
-                              for d, v in zip(self.layout.on_bus("wheels"), velocity, strict=True)])
+                              for d, v in zip(self.on_bus["wheels"], velocity, strict=True)])
 
     def clear_errors(self, now: float) -> str:
         """Clear_Errors to every drive, and the faults judged here forgotten; the failed send's reason, or ''."""
         failed = [bus for bus in BUS_NAMES if not self._send(bus, [self.codec.encode_clear_errors(d.node_id)
-                                                                    for d in self.layout.on_bus(bus)])]
+                                                                    for d in self.on_bus[bus]])]
         if failed:
             return self.failed_send
         settled = now + CLEAR_ERRORS_SETTLE * self.heartbeat_period
@@ -212,7 +213,7 @@ class DriveSet:
         reasons of the buses whose frames failed (those drives may still run and stay marked armed)."""
         failed = []
         for bus in BUS_NAMES:
-            if self._send(bus, [self.codec.encode_estop(d.node_id) for d in self.layout.on_bus(bus)]):
+            if self._send(bus, [self.codec.encode_estop(d.node_id) for d in self.on_bus[bus]]):
                 self.armed[bus], self._armed_at[bus] = False, float("inf")
             else:
                 failed.append(self.failed_send)
