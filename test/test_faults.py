@@ -34,6 +34,7 @@ from mobmanip_ros.hardware.protocol import (
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.ros import diagnostics
+from mobmanip_ros.ros.loop_health import MIN_RATE_FRACTION
 
 pytestmark = pytest.mark.live
 
@@ -375,9 +376,10 @@ def test_a_loop_that_misses_its_rate_is_reported() -> None:
             time.sleep(1.5)
             s = controller_status(g)
             assert s.level == diagnostics.WARN
-            # It cannot run faster than its feedback comes (82 Hz); how much slower depends on this machine's
-            # load (74.9 Hz seen on a clean clone), which is a benchmark's business, not this test's.
-            assert 10.0 < float(diagnostics.value(s, "achieved_rate_hz")) <= 82.0 * 1.05
+            # The warning is for the rate: below MIN_RATE_FRACTION of the configured 100 Hz. The figure itself
+            # is cycles over one report's window, so a bunch of cycles after a stall moves it either way
+            # (74.9 and 87.8 Hz seen on clean clones); its arithmetic is test_loop_health.py's.
+            assert float(diagnostics.value(s, "achieved_rate_hz")) < MIN_RATE_FRACTION * 100.0
         finally:
             feed.close()
 
