@@ -412,6 +412,29 @@ def test_a_period_the_law_refuses_stops_bumplessly_and_rearms(robot_config, robo
     assert rig.supervisor.mode == ACTIVE, rig.supervisor.reason
 
 
+def test_a_refusal_on_the_arming_period_resends_nothing_from_before_the_brake(robot_config, robot_layout) -> None:
+    """The last torque is resent only within one armed stretch: refused on the period the drives re-arm (after a
+    feedback cut), the law's torque from before the brake, for another pose and motion, does not go out again."""
+    rig = armed(Rig(robot_config, robot_layout, POSES["reach"]))
+    rig.run_until(EVENT)
+    rig.run_until(EVENT + 0.08, feedback=False)
+    assert rig.supervisor.mode == BRAKE
+    track, sent = rig.stack.track, []
+
+    def refuse_once(*args):
+        rig.stack.track = track
+        raise ValueError("injected refusal")
+    rig.stack.track = refuse_once
+    send = rig.drives.send_torques
+    rig.drives.send_torques = lambda torque, *buses: (sent.append(np.array(torque)), send(torque, *buses))[1]
+    while rig.stack.track is refuse_once:
+        rig.period()
+    refused = sent[-1]
+    rig.period()
+    assert rig.supervisor.mode == BRAKE and "refused its input" in rig.supervisor.reason
+    assert not np.any(refused), refused
+
+
 def test_a_reference_from_the_future_is_not_fresh(robot_config, robot_layout) -> None:
     """Stamped or arriving further ahead than max_reference_age (a clock step): the arm holds."""
     rig = armed(Rig(robot_config, robot_layout, None))

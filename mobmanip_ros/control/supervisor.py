@@ -113,7 +113,7 @@ class Supervisor:
         self._brake = BrakeStop(stack, drives, self.period)
         self._refusal = ""
         self._reference: TimedReference | None = None
-        self._sent = np.zeros(10)                     # the torque of the law's last run
+        self._sent = np.zeros(10)                     # the law's last torque since the drives armed (else 0)
         self._failed_send_periods = 0
         self._hold: StoppingTrajectory | None = None  # the hold's stop from the state at its entry
         self._hold_started = 0.0
@@ -262,6 +262,7 @@ class Supervisor:
             self._arm(previous, now, state)
         elif previous in ARMED_MODES:
             self._settle.end()
+            self._sent = np.zeros(10)             # a torque of this stretch only: none is resent after re-arming
             self._brake.start(now, position, velocity, arm_controlled=mode == BRAKE and state is not None)
         elif mode == FAULT and self.drives.armed["arm"]:
             self.drives.disarm("arm")             # a fault during a controlled stop ends it on the brakes
