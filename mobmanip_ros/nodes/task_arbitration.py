@@ -52,20 +52,17 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
+from mobmanip_ros.control.planning import PlannerFeed, planner_from_parameters
 from mobmanip_ros.core.arbitration import (
     GoalBounds,
     GoalRejected,
     KeepOutBox,
     PlannerParameters,
-    WholeBodyPlanner,
     bounded_vector,
 )
 from mobmanip_ros.core.criteria import SwitchingParameters
 from mobmanip_ros.core.errors import ConfigError
-from mobmanip_ros.core.kinematics import WholeBodyKinematics
-from mobmanip_ros.core.mecanum import MecanumKinematics
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.loop_health import LoopMonitor
@@ -137,8 +134,6 @@ SPECS = [
 ]
 
 
-WHEEL_REBASE_FACTOR = 10.0
-"""A wheel this many resync thresholds (rad) behind its reference gets its reference angle moved to it."""
 TRACKING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """QoS of the controller's tracking flag (latched: a late subscriber gets the current value)."""
@@ -174,18 +169,9 @@ class TaskArbitration(Node):
         check_posture(posture, robot.arm.position_limit)
         self.names = robot.actuator_names
         pl = robot.platform
-        self.kinematics = WholeBodyKinematics(RobotModel.from_config(robot),
-                                              MecanumKinematics(pl.wheel_radius, pl.half_wheelbase, pl.half_track))
-        switching = SwitchingParameters(p["reach"], p["reach_hysteresis"], p["mu_max"], p["mu_hysteresis"],
-                                        p["max_tcp_time"], p["psi_rate"])
-        params = PlannerParameters(
-            p["tcp_gain"], p["tcp_max_speed"], p["orientation_gain"], p["orientation_max_speed"], p["base_gain"],
-            p["base_max_speed"], p["base_max_yaw_rate"], p["posture_gain"], tuple(posture),
-            p["wheel_max_acceleration"], p["joint_max_acceleration"], p["velocity_scale"], p["position_tolerance"],
-            p["orientation_tolerance"], p["base_standoff"], switching=switching,
-            priority_formulation=p["priority_formulation"])
-        limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
-        self.planner = WholeBodyPlanner(self.kinematics, params, limits, robot.arm.position_limit)
+        self.planner = planner_from_parameters(robot, p, np.asarray(posture, float))
+        self.kinematics = self.planner.kin
+        self.feed = PlannerFeed(self.planner, p["resync_threshold"])
         self.bounds = GoalBounds(p["max_goal_distance"],
                                  KeepOutBox(pl.length, pl.width, pl.height, p["keep_out_margin"]))
         self._callback_errors = 0
@@ -382,7 +368,7 @@ class TaskArbitration(Node):
             if self._stale:
                 self._last_event = "measured state fresh again: reference restarted from it"
                 self.get_logger().info(self._last_event)
-            self.planner.reset(position[:4], position[4:], base)
+            self.feed.hold(position, base)
             self._initialized, self._stale = True, False
         if hold != self._holding:     # rclpy wants one severity per call site: two calls
             if hold is None:
@@ -395,19 +381,13 @@ class TaskArbitration(Node):
         self._publish_reference(position, base)
 
     def _plan(self, position: np.ndarray, base: np.ndarray) -> None:
-        """One planner step from the measured state (Eq. 24-26), restarting the reference if it strayed."""
-        threshold = self.params["resync_threshold"]
-        gap = max(np.max(np.abs(position[4:] - self.planner.position[4:])),
-                  float(np.linalg.norm(base[:2] - self.planner.base_pose[:2])))
-        if gap > threshold:
-            self.get_logger().warning(f"reference {gap:.3f} from the measured arm or platform: restarted from it",
-                                      throttle_duration_sec=1.0)
-            self.planner.reset(position[:4], position[4:], base)
-        elif np.max(np.abs(position[:4] - self.planner.position[:4])) > WHEEL_REBASE_FACTOR * threshold:
-            self.planner.rebase_wheels(position[:4])
+        """One planner step from the measured state (Eq. 24-26, ``control.planning``)."""
         traction = (self.traction.update(self.state.localization.value[1], self.state.odom_twist, self._dt)
                     if self._localized else 1.0)
-        self.planner.step(self._dt, measured=(base, position[4:]), traction=traction)
+        gap = self.feed.step(self._dt, position, base, traction)
+        if gap is not None:
+            self.get_logger().warning(f"reference {gap:.3f} from the measured arm or platform: restarted from it",
+                                      throttle_duration_sec=1.0)
 
     def _publish_reference(self, position: np.ndarray, base: np.ndarray) -> None:
         """The reference, stamped when it is sent (its age) with the instant it is for in time_from_start: the
@@ -428,7 +408,7 @@ class TaskArbitration(Node):
         measured = self._measured()
         if measured is not None:
             position, base = measured
-            self.planner.reset(position[:4], position[4:], base)
+            self.feed.hold(position, base)
             self._publish_reference(position, base)
 
     def _status_tick(self) -> None:

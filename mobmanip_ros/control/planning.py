@@ -1,0 +1,69 @@
+"""The planner as task_arbitration runs it, without ROS: built from the node's parameters, and stepped on each
+measured sample (Eq. 24-26) the way the node steps it, so the node and the simulated-time loops share one copy.
+
+While the controller does not track, the reference is re-seeded at rest on the measurement every period (the
+controller arms on where the robot is, and motion restarts from there within the planner's limits). While it
+tracks, a reference that strayed from the measurement by more than ``resync_threshold`` (rad or m) restarts
+from it, and a wheel far behind its reference angle gets the reference moved to it.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mobmanip_ros.core.arbitration import PlannerParameters, WholeBodyPlanner
+from mobmanip_ros.core.criteria import SwitchingParameters
+from mobmanip_ros.core.models import whole_body_kinematics
+from mobmanip_ros.core.robot_config import RobotConfig
+
+WHEEL_REBASE_FACTOR = 10.0
+"""A wheel this many resync thresholds (rad) behind its reference gets its reference angle moved to it."""
+
+
+def planner_parameters(p: Mapping[str, Any], posture: NDArray) -> PlannerParameters:
+    """task_arbitration's parameters (SI, as config/task_arbitration.yaml names them) as the planner's."""
+    switching = SwitchingParameters(p["reach"], p["reach_hysteresis"], p["mu_max"], p["mu_hysteresis"],
+                                    p["max_tcp_time"], p["psi_rate"])
+    return PlannerParameters(
+        p["tcp_gain"], p["tcp_max_speed"], p["orientation_gain"], p["orientation_max_speed"], p["base_gain"],
+        p["base_max_speed"], p["base_max_yaw_rate"], p["posture_gain"], tuple(float(v) for v in posture),
+        p["wheel_max_acceleration"], p["joint_max_acceleration"], p["velocity_scale"], p["position_tolerance"],
+        p["orientation_tolerance"], p["base_standoff"], switching=switching,
+        priority_formulation=p["priority_formulation"])
+
+
+def planner_from_parameters(robot: RobotConfig, p: Mapping[str, Any], posture: NDArray) -> WholeBodyPlanner:
+    """The whole-body planner with robot.yaml's velocity and joint limits."""
+    pl = robot.platform
+    limits = np.concatenate([np.full(4, pl.wheel_velocity_limit), robot.arm.velocity_limit])
+    return WholeBodyPlanner(whole_body_kinematics(robot), planner_parameters(p, posture), limits,
+                            robot.arm.position_limit)
+
+
+class PlannerFeed:
+    """One planner period on a measured sample: actuator positions (4 wheels, 6 joints) and the platform pose."""
+
+    def __init__(self, planner: WholeBodyPlanner, resync_threshold: float) -> None:
+        self.planner = planner
+        self.resync_threshold = resync_threshold
+
+    def hold(self, position: NDArray, base: NDArray) -> None:
+        """The reference at rest on the measurement (the controller does not track, or state was stale)."""
+        self.planner.reset(position[:4], position[4:], base)
+
+    def step(self, dt: float, position: NDArray, base: NDArray, traction: float = 1.0) -> float | None:
+        """Advance the planner ``dt``; the measured gap (rad or m) if the reference had to restart from the
+        measurement first, else None."""
+        planner, threshold = self.planner, self.resync_threshold
+        gap = max(float(np.max(np.abs(position[4:] - planner.position[4:]))),
+                  float(np.linalg.norm(base[:2] - planner.base_pose[:2])))
+        restarted = gap > threshold
+        if restarted:
+            self.hold(position, base)
+        elif np.max(np.abs(position[:4] - planner.position[:4])) > WHEEL_REBASE_FACTOR * threshold:
+            planner.rebase_wheels(position[:4])
+        planner.step(dt, measured=(base, position[4:]), traction=traction)
+        return gap if restarted else None
