@@ -6,10 +6,11 @@ A test that is not marked and builds a graph fails at once, naming the mark, ins
 with another test's graph (what makes timing flaky on 2 cores)."""
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import pytest
+import yaml
 
 from mobmanip_ros.core.dynamics import ArmDynamics, PlatformDynamics
 from mobmanip_ros.core.kinematics import WholeBodyKinematics
@@ -19,6 +20,7 @@ from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.domains import DomainReservation
 from mobmanip_ros.ros.graph import RosGraph
+from mobmanip_ros.ros.parameters import ParameterSpec, flattened
 
 
 @pytest.fixture(autouse=True)
@@ -30,6 +32,13 @@ def _graphs_only_in_live_tests(request: pytest.FixtureRequest, monkeypatch: pyte
         raise RuntimeError(f"{request.node.nodeid} builds a ROS graph: mark its module "
                            "'pytestmark = pytest.mark.live' (scripts/test runs those one at a time)")
     monkeypatch.setattr(RosGraph, "__init__", refuse)
+
+
+def deployed_parameters(node: str, specs: Sequence[ParameterSpec] = ()) -> dict:
+    """``node``'s parameters as the node reads them: its declared defaults (``specs``), then
+    config/<node>.yaml's."""
+    section = yaml.safe_load(config_file(f"{node}.yaml").read_text())[f"/**/{node}"]
+    return {spec.name: spec.default for spec in specs} | flattened(section["ros__parameters"])
 
 
 @pytest.fixture

@@ -1,4 +1,6 @@
-"""Closed loop on the fake hardware: goals to motion through every node, safety, slip (issue 4)."""
+"""The closed loop on the fake hardware through a live graph: what needs the nodes' ROS surface (goal rejection
+in the status, lifecycle, the fake's feedback service). Goals to motion, and slip, run in simulated time
+(test_mission_simulated.py)."""
 from __future__ import annotations
 
 import time
@@ -10,7 +12,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from harness import activate, deactivate, sim_graph
 from std_srvs.srv import SetBool
-from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.hardware.protocol import AxisState
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
@@ -30,7 +31,6 @@ def status_value(g: RosGraph, key: str) -> str | None:
 
 def start(g: RosGraph):
     g.probe.record(STATUS, DiagnosticArray)
-    g.probe.record("/whole_body/reference", JointTrajectory)
     g.wait_for(lambda: g.nodes["hybrid_controller"].mode == "active" and status_value(g, "state") == "idle", 10.0,
                "the stack to come up")
     return g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
@@ -45,69 +45,6 @@ def send_goal(g: RosGraph, publisher, position, frame: str = "odom", stamp=None)
 
 def true_tcp(g: RosGraph) -> np.ndarray:
     return g.nodes["fake_hardware"].plant.tcp_pose().translation
-
-
-def settled_tcp(g: RosGraph, seconds: float = 0.5) -> np.ndarray:
-    """The true TCP's median position over ``seconds`` (what "settled" means, ripple aside)."""
-    samples = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        samples.append(true_tcp(g))
-        time.sleep(0.02)
-    return np.median(samples, axis=0)
-
-
-def wait_reached(g: RosGraph, timeout: float, hold: float = 1.0) -> None:
-    """Until the status has said "reached" for ``hold`` s without a break."""
-    time.sleep(0.5)
-    deadline, since = time.monotonic() + timeout, None
-    while True:
-        reached = status_value(g, "state") == "reached"
-        since = (since or time.monotonic()) if reached else None
-        if since is not None and time.monotonic() - since >= hold:
-            return
-        assert time.monotonic() < deadline, f"the goal was not reached and held within {timeout} s"
-        time.sleep(0.05)
-
-
-def test_far_goal_is_reached_by_platform_and_arm() -> None:
-    with sim_graph() as g:
-        publisher = start(g)
-        start_tcp, base0 = true_tcp(g), g.nodes["fake_hardware"].plant.state.base_pose.copy()
-        goal = start_tcp + np.array([1.5, 0.0, -0.1])
-        send_goal(g, publisher, goal)
-        wait_reached(g, 45.0)
-        assert np.linalg.norm(settled_tcp(g) - goal) < 0.005, "TCP must settle within 5 mm (ground truth)"
-        travel = np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2])
-        assert travel > 1.0, f"the platform must carry the arm (moved {travel:.2f} m)"
-        # Null-space identities on the live run: each priority order kept its primary task exact.
-        residuals = [float(diagnostics.value(a.status[0], k)) for _, a in g.probe.messages[STATUS]
-                     for k in ("primary_residual_1", "primary_residual_2")]
-        assert max(residuals) < 1e-6
-        # The reference never jumped: velocity steps within the acceleration limits.
-        # (consecutive messages only: under load the probe may drop some)
-        refs = [m for _, m in g.probe.messages["/whole_body/reference"]]
-        stamps = np.array([conversions.seconds_from_stamp(r.header.stamp) for r in refs])
-        v = np.array([r.points[0].velocities for r in refs])
-        limits = g.nodes["task_arbitration"].planner.acceleration_limits
-        dt = 1.0 / g.nodes["task_arbitration"].params["control_rate"]
-        # Not into a held reference: while the controller does not track (a brake under load), the planner holds
-        # its reference at the measured pose, at rest, and the motion restarts from there.
-        held = np.all(v[1:] == 0.0, axis=1)
-        consecutive = (np.diff(stamps) < 1.5 * dt) & ~held
-        assert consecutive.sum() > 100
-        assert np.all(np.abs(np.diff(v, axis=0))[consecutive] <= limits * dt * 1.001 + 1e-9)
-
-
-def test_goal_within_reach_is_reached_mostly_by_the_arm() -> None:
-    with sim_graph() as g:
-        publisher = start(g)
-        base0 = g.nodes["fake_hardware"].plant.state.base_pose.copy()
-        goal = true_tcp(g) + np.array([-0.1, -0.15, -0.1])
-        send_goal(g, publisher, goal)
-        wait_reached(g, 20.0)
-        assert np.linalg.norm(settled_tcp(g) - goal) < 0.005
-        assert np.linalg.norm(g.nodes["fake_hardware"].plant.state.base_pose[:2] - base0[:2]) < 0.03
 
 
 BAD_GOALS = (
@@ -175,23 +112,3 @@ def test_no_reference_holds_the_arm_where_it_is() -> None:
         time.sleep(2.0)
         assert controller.mode == "hold" and all(a.powered for a in fake._axes[4:])
         assert np.abs(fake.plant.state.q - q0).max() < 0.02, "gravity + PD hold keeps the arm in place"
-
-
-def test_slip_windows_keep_the_error_bounded_and_it_recovers() -> None:
-    with sim_graph(slip_windows=[2.0, 4.0], slip_ratio=[0.8] * 4) as g:
-        publisher = start(g)
-        goal = true_tcp(g) + np.array([1.5, 0.0, -0.1])
-        send_goal(g, publisher, goal)
-        wait_reached(g, 40.0)
-        fake = g.nodes["fake_hardware"]
-        assert fake.plant.state.time > 4.0
-        # Against odometry the goal is met; the slip's drift is invisible to the encoders and stays as the
-        # offset of the true TCP from where odometry puts it (what an external localisation would correct).
-        odom = g.nodes["wheel_odometry"].pose
-        kinematics = g.nodes["task_arbitration"].kinematics
-        tcp_by_odometry = kinematics.tcp_pose(odom, fake.plant.state.q).translation
-        drift = float(np.linalg.norm(odom[:2] - fake.plant.state.base_pose[:2]))
-        assert drift > 0.01, "the slip window must have cost the odometry something"
-        assert np.linalg.norm(tcp_by_odometry - goal) < 0.005
-        offset = np.linalg.norm(true_tcp(g) - tcp_by_odometry)
-        assert abs(np.linalg.norm(true_tcp(g) - goal) - offset) < 0.005

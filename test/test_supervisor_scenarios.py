@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import can
 import numpy as np
 import pytest
-import yaml
+from conftest import deployed_parameters
 
 from mobmanip_ros.control.platform_guard import STOPPED, PlatformGuard
 from mobmanip_ros.control.stack import StackOptions, stack_from_parameters
@@ -25,19 +25,14 @@ from mobmanip_ros.control.supervisor import (
     BRAKE,
     FAULT,
     HOLD,
-    Supervisor,
     SupervisorSettings,
     TimedReference,
 )
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.models import nominal_arm
-from mobmanip_ros.hardware.drive_set import DriveSet
 from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState
-from mobmanip_ros.resources import config_file
-from mobmanip_ros.ros.parameters import flattened
-from mobmanip_ros.sim.closed_loop import fake_hardware_plant
-from mobmanip_ros.sim.fake_drives import FakeDrives
-from mobmanip_ros.sim.plant import MobileManipulatorPlant
+from mobmanip_ros.ros.controller_parameters import SPECS as CONTROLLER_SPECS
+from mobmanip_ros.sim.supervised_loop import SupervisedRobot
 
 RATE = 250.0
 DT = 1.0 / RATE
@@ -60,10 +55,8 @@ GUARD_SILENCE = 0.06
 """s: platform_guard's default."""
 
 
-def deployed_parameters() -> dict:
-    """config/hybrid_controller.yaml's parameters, as the node reads them."""
-    section = yaml.safe_load(config_file("hybrid_controller.yaml").read_text())["/**/hybrid_controller"]
-    return flattened(section["ros__parameters"])
+def controller_parameters() -> dict:
+    return deployed_parameters("hybrid_controller", CONTROLLER_SPECS)
 
 
 def move(start: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,29 +81,20 @@ class Trace:
         return {k: np.asarray(v) for k, v in vars(self).items()}
 
 
-class Rig:
-    """Plant, drives and controller on one simulated clock. ``one_by_one`` runs a cycle per completed arm sample
-    of a backlog (how the node's receive thread ran before the fix), else one per delivery, on the newest."""
+class Rig(SupervisedRobot):
+    """Plant, drives and controller on one simulated clock (``sim.supervised_loop``), with the scenario's reference
+    and its fault injection. ``one_by_one`` runs a cycle per completed arm sample of a backlog (how the node's
+    receive thread ran before the fix), else one per delivery, on the newest."""
 
     def __init__(self, robot, layout, posture: np.ndarray | None, settings: SupervisorSettings | None = None,
                  one_by_one: bool = False, profile=move, guard: bool = False, reseed: bool = False) -> None:
-        home = robot.arm.home_posture if posture is None else posture
-        plant = MobileManipulatorPlant(robot, fake_hardware_plant(), np.zeros(3), home, max_step=DT)
-        self.fake = FakeDrives(layout, plant, robot.effort_limits)
         self.failures: dict[str, Exception] = {}
-        self.drives = DriveSet(layout, robot, {"wheels": "can0", "arm": "can1"}, self._send, DT)
-        self.stack = stack_from_parameters(robot, deployed_parameters())
-        self.logs: list[tuple[str, str]] = []
-        self.supervisor = Supervisor(self.stack, self.drives, settings or SupervisorSettings(),
-                                     lambda level, text: self.logs.append((level, text)))
-        self.one_by_one, self.profile, self.reseed = one_by_one, profile, reseed
         self.guard = PlatformGuard(layout.on_bus("wheels"), GUARD_SILENCE, 12.0) if guard else None
-        self.start = np.concatenate([np.zeros(4), home])
-        self.waiting: list[tuple[str, int, bytes, float]] = []
+        super().__init__(robot, layout, controller_parameters(), posture, settings or SupervisorSettings())
+        self.one_by_one, self.profile, self.reseed = one_by_one, profile, reseed
+        self.start = np.concatenate([np.zeros(4), self.fake.plant.state.q])
         self.trace = Trace()
-        self.t = 0.0
         self.move_start = float("inf")
-        self.supervisor.activate(self.t)
 
     def _send(self, bus: str, frames: list[tuple[int, bytes]]) -> None:
         if bus in self.failures:
@@ -124,10 +108,7 @@ class Rig:
                moving: bool = True) -> None:
         """One control period: the plant and drives advance, their feedback goes out, and (unless stalled) the
         controller takes what waits, with the planner's newest reference."""
-        self.t += DT
-        torque = self.fake.advance(self.t)
-        if feedback:
-            self.waiting += [(bus, can_id, data, self.t) for bus, can_id, data in self.fake.feedback(torque)]
+        torque = self.advance(feedback)
         if self.guard is not None:
             self._guard_period()
         if self.reseed and self.supervisor.mode != ACTIVE:     # as the planner does until the law tracks
@@ -513,7 +494,7 @@ def test_the_safe_state_stops_the_platform_by_the_drives_ramp(robot_config, robo
         rig.supervisor.deactivate(cut)
     rig.run_until(cut + 2.0, feedback=how != "feedback cut")
     distance = travel_after(rig, cut)
-    deceleration = StackOptions.from_parameters(deployed_parameters()).wheel_stop_deceleration   # rad/s^2
+    deceleration = StackOptions.from_parameters(controller_parameters()).wheel_stop_deceleration   # rad/s^2
     rim = deceleration * robot_config.platform.wheel_radius
     delay = rig.supervisor.settings.max_state_age + DT if how == "feedback cut" else DT
     assert distance <= 1.5 * (speed**2 / (2 * rim) + speed * delay), distance
@@ -598,7 +579,7 @@ def test_activate_during_the_guards_ramp_hands_the_wheels_back_without_idling_th
 def test_a_params_file_with_gains_beyond_the_actuators_is_refused_at_start(robot_config) -> None:
     """As at run time (before: a params file's hold.kp 1e5 built, and then refused every later change)."""
     with pytest.raises(ValueError, match="hold.kp"):
-        stack_from_parameters(robot_config, {**deployed_parameters(), "hold.kp": [0.0] * 4 + [1e5] * 6})
+        stack_from_parameters(robot_config, {**controller_parameters(), "hold.kp": [0.0] * 4 + [1e5] * 6})
 
 
 PLANNER_LATE = 1.75

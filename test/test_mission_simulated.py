@@ -1,0 +1,111 @@
+"""Goals to motion through the deployed controller and planner in simulated time (``sim.supervised_loop``).
+
+The controller (Supervisor, DriveSet and stack from config/hybrid_controller.yaml) and the planner (from
+config/task_arbitration.yaml) as the nodes build them, against the fake robot's drives and plant: what
+test_closed_loop reached through a live graph on the wall clock, where a loaded machine made it brake on stale
+state and miss its deadline. Judged against ground truth (the plant's TCP and platform), the planner's limits
+and the paper's null-space identities.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import deployed_parameters
+
+from mobmanip_ros.control.supervisor import ACTIVE
+from mobmanip_ros.nodes.task_arbitration import SPECS as PLANNER_SPECS
+from mobmanip_ros.ros.controller_parameters import SPECS as CONTROLLER_SPECS
+from mobmanip_ros.sim.disturbances import SlipSchedule
+from mobmanip_ros.sim.supervised_loop import SupervisedMission
+
+TCP_SPEED_LIMIT, PLATFORM_SPEED_LIMIT = 0.25, 0.4
+"""m/s: task_arbitration.yaml's tcp_max_speed and base_max_speed."""
+
+
+def mission(robot_config, robot_layout, **options) -> SupervisedMission:
+    """The robot, armed and tracking at rest."""
+    m = SupervisedMission(robot_config, robot_layout, deployed_parameters("hybrid_controller", CONTROLLER_SPECS),
+                          deployed_parameters("task_arbitration", PLANNER_SPECS), **options)
+    while m.supervisor.mode != ACTIVE:
+        assert m.t < 3.0, m.logs
+        m.period()
+    return m
+
+
+def settled_tcp(m: SupervisedMission, seconds: float = 0.5) -> np.ndarray:
+    """The true TCP's median position over ``seconds`` more (ripple aside)."""
+    start = len(m.trace.time)
+    while m.trace.time[-1] - m.trace.time[start - 1] < seconds:
+        m.period()
+    return np.median(m.trace.tcp[start:], axis=0)
+
+
+@pytest.fixture(scope="module")
+def far_goal(robot_config, robot_layout) -> dict:
+    m = mission(robot_config, robot_layout)
+    start, first = m.fake.plant.tcp_position(), len(m.trace.time)
+    goal = start + np.array([1.5, 0.0, -0.1])
+    took = m.go_to(goal, 45.0)
+    return {"m": m, "goal": goal, "took": took, "settled": settled_tcp(m)} | {
+        k: v[first:] for k, v in m.trace.arrays().items()}
+
+
+def test_a_far_goal_is_reached_by_the_platform_carrying_the_arm(far_goal) -> None:
+    assert far_goal["took"] is not None, "not reached and held within 45 s"
+    assert np.linalg.norm(far_goal["settled"] - far_goal["goal"]) < 0.005, "the TCP settles within 5 mm (ground truth)"
+    travel = np.linalg.norm(far_goal["base"][-1, :2] - far_goal["base"][0, :2])
+    assert travel > 1.0, f"the platform must carry the arm (moved {travel:.2f} m)"
+    assert set(far_goal["mode"]) == {ACTIVE}, "the controller tracked throughout"
+
+
+def true_speeds(run: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The true TCP's and platform's speeds (m/s), by finite differences of the plant's poses."""
+    dt = run["m"].dt
+    return (np.linalg.norm(np.diff(run["tcp"], axis=0), axis=1) / dt,
+            np.linalg.norm(np.diff(run["base"][:, :2], axis=0), axis=1) / dt)
+
+
+def test_the_far_goal_keeps_each_primary_task_exact_and_the_reference_smooth(far_goal) -> None:
+    """Eq. 24-25: each priority order kept its primary task exact; the reference never stepped beyond the
+    acceleration limits; the platform within its speed limit, and moving at speed (so the bound was tested)."""
+    assert far_goal["residual"].max() < 1e-6
+    m = far_goal["m"]
+    steps = np.abs(np.diff(far_goal["velocity"], axis=0))
+    assert np.all(steps <= m.planner.acceleration_limits * m.dt * 1.001 + 1e-9)
+    base_speed = true_speeds(far_goal)[1]
+    assert 0.5 * PLATFORM_SPEED_LIMIT < base_speed.max() < PLATFORM_SPEED_LIMIT * 1.02, base_speed.max()
+
+
+@pytest.mark.xfail(strict=True, reason="issue 21: the limit bounds the wanted rate, and the acceleration-limited "
+                   "reference lags it when the Jacobian turns (0.297 m/s at 3.4 s into this goal)")
+def test_the_far_goal_keeps_the_tcp_within_its_speed_limit(far_goal) -> None:
+    tcp_speed = true_speeds(far_goal)[0]
+    assert 0.5 * TCP_SPEED_LIMIT < tcp_speed.max() < TCP_SPEED_LIMIT * 1.02, tcp_speed.max()
+
+
+def test_a_goal_within_reach_is_reached_mostly_by_the_arm(robot_config, robot_layout) -> None:
+    m = mission(robot_config, robot_layout)
+    base0 = m.fake.plant.state.base_pose.copy()
+    goal = m.fake.plant.tcp_position() + np.array([-0.1, -0.15, -0.1])
+    assert m.go_to(goal, 20.0) is not None
+    assert np.linalg.norm(settled_tcp(m) - goal) < 0.005
+    assert np.linalg.norm(m.fake.plant.state.base_pose[:2] - base0[:2]) < 0.03
+
+
+def test_slip_costs_the_odometry_not_the_goal_against_it(robot_config, robot_layout) -> None:
+    """Wheels slipping by 0.8 from 2 to 4 s: the planner, on wheel odometry, meets the goal as odometry sees it;
+    the slip's drift is invisible to the encoders and stays as the true TCP's offset from where odometry puts it
+    (what an external localisation would correct)."""
+    slip = SlipSchedule(np.full(4, 0.8), [2.0, 4.0])
+    m = mission(robot_config, robot_layout, slip=slip.at)
+    goal = m.fake.plant.tcp_position() + np.array([1.5, 0.0, -0.1])
+    assert m.go_to(goal, 40.0) is not None
+    assert m.t > 4.0
+    plant = m.fake.plant.state
+    drift = float(np.linalg.norm(m.odometry[:2] - plant.base_pose[:2]))
+    assert drift > 0.01, "the slip window must have cost the odometry something"
+    tcp_by_odometry = m.planner.kin.tcp_pose(m.odometry, plant.q).translation
+    assert np.linalg.norm(tcp_by_odometry - goal) < 0.005
+    offset = np.linalg.norm(m.fake.plant.tcp_position() - tcp_by_odometry)
+    assert abs(np.linalg.norm(m.fake.plant.tcp_position() - goal) - offset) < 0.005
+    assert set(m.trace.mode[int(1.0 / m.dt):]) == {ACTIVE}, "slip is not a reason to stop tracking"
