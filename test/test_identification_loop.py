@@ -2,6 +2,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -27,8 +31,7 @@ from mobmanip_ros.ros.graph import params_from_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 from mobmanip_ros.tools import excite, identify
 
-pytestmark = pytest.mark.live
-
+ROOT = Path(__file__).resolve().parents[1]
 FAR_GOAL = np.array([2.29, 0.13, 0.74])
 
 
@@ -76,10 +79,16 @@ def identified(tmp_path_factory, robot_config, excitation):
     return out
 
 
-def test_excite_records_a_bag_identify_accepts(tmp_path) -> None:
-    # The real-time path: optimise, play on the fake hardware over ROS and CAN, record, identify.
-    assert excite.main(["-o", str(tmp_path), "--candidates", "10", "--periods", "3"]) == 0
-    assert identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "params.yaml"), "--held-out", "1"]) == 0
+@pytest.mark.live
+def test_excite_records_a_bag_identify_accepts(tmp_path, capsys) -> None:
+    """The real-time path, as a user runs it: ``excite`` in a process of its own (optimise, play on the fake
+    hardware over ROS and CAN, record), then identify."""
+    run = subprocess.run([sys.executable, "-m", "mobmanip_ros.tools.excite", "-o", str(tmp_path), "--candidates",
+                          "10", "--periods", "3"], env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-3000:]
+    code = identify.main([str(tmp_path / "bag"), "-o", str(tmp_path / "params.yaml"), "--held-out", "1"])
+    assert code == 0, f"{capsys.readouterr().err[-2000:]}\nexcite's log:\n{run.stderr[-3000:]}"
     assert yaml.safe_load((tmp_path / "params.yaml").read_text())["condition_number"] < 1e4
 
 

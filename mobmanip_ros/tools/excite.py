@@ -30,6 +30,7 @@ from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
+from mobmanip_ros.ros.realtime import use_fifo
 from mobmanip_ros.sim.true_robot import TRUTH_KEYS
 
 
@@ -41,6 +42,11 @@ def fake_truth_parameters(overrides: dict) -> dict:
     for key in ("torque_constant_scale", "torque_offset_error"):      # the arm's drives
         out[key] = list(values[key])[-6:]
     return out
+
+
+def controller_priority() -> int:
+    """The hybrid controller's SCHED_FIFO priority in the process stack (config/stack.yaml)."""
+    return int(params_from_file(str(config_file("stack.yaml")))[1]["hybrid_controller"]["realtime_priority"])
 
 
 def _stopped(elapsed: float, period: float, reason: str, out: Path) -> int:
@@ -92,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
                                 "discovery_period": 0.2}
     stack = [FakeHardware, WheelOdometry, ArmJointState, HybridControllerNode, BagRecorder, ExcitationPlayer]
     with RosGraph(stack, common, per_node) as g:
+        # The run is a real-time loop in this one process: at the controller's priority, as its own process
+        # runs on the robot (config/stack.yaml), so that other work on the machine cannot make its samples
+        # late and spoil periods of the recording; under the normal scheduler where that is refused.
+        print(f"excite: scheduling: {use_fifo(controller_priority())[1]}", file=sys.stderr)
         player, controller = g.nodes["excitation_player"], g.nodes["hybrid_controller"]
         deadline = time.monotonic() + length + 20.0
         while not player.finished and time.monotonic() < deadline:
