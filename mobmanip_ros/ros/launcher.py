@@ -37,6 +37,8 @@ NODE_CONFIGS = {"fake_hardware": "fake_hardware.yaml", "task_arbitration": "task
 """The package's own params file of each node that has one."""
 STACK_PARAMS = ("stack.yaml",)
 """The simulation's params files, after each node's own (config/stack.yaml)."""
+KILLED = "launcher: killed"
+"""The start of the line ``stop`` prints for a child it had to SIGKILL."""
 STOP_ORDER = ("hybrid_controller",)
 """Stopped first, alone: the controller brakes the drives before anything it depends on goes away."""
 
@@ -115,16 +117,17 @@ class NodeProcesses:
         their other ends), then the rest together; SIGKILL what outlives ``timeout``."""
         first = [n for n in STOP_ORDER[:1] if n in self.children]
         for group in (first, [n for n in self.children if n not in first]):
-            live = [self.children[n] for n in group if self.children[n].poll() is None]
-            for child in live:
+            live = [(n, self.children[n]) for n in group if self.children[n].poll() is None]
+            for _name, child in live:
                 child.send_signal(signal.SIGINT)
             deadline = time.monotonic() + timeout
-            for child in live:
+            for name, child in live:
                 try:
                     child.wait(max(deadline - time.monotonic(), 0.0))
                 except subprocess.TimeoutExpired:
                     child.kill()
                     child.wait()
+                    print(f"{KILLED}: {name} had not exited {timeout} s after SIGINT", file=sys.stderr, flush=True)
         for relay in self._relays:
             relay.join(timeout=1.0)
         return self.dead()
