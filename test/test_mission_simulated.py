@@ -109,3 +109,42 @@ def test_slip_costs_the_odometry_not_the_goal_against_it(robot_config, robot_lay
     offset = np.linalg.norm(m.fake.plant.tcp_position() - tcp_by_odometry)
     assert abs(np.linalg.norm(m.fake.plant.tcp_position() - goal) - offset) < 0.005
     assert set(m.trace.mode[int(1.0 / m.dt):]) == {ACTIVE}, "slip is not a reason to stop tracking"
+
+
+def tcp_speeds(trace: dict, window: float = 0.1) -> np.ndarray:
+    """The true TCP's speed (m/s) over ``window`` s, per period."""
+    n = int(round(window / (trace["time"][1] - trace["time"][0])))
+    return np.linalg.norm(trace["tcp"][n:] - trace["tcp"][:-n], axis=1) / window
+
+
+def resumed_speed(robot_config, robot_layout, interrupted: bool) -> float:
+    """A goal 0.6 m away, deactivated 1.5 s into it and activated 2 s later if ``interrupted``; the TCP's fastest
+    0.1 s from the resumption point (the same instant of the uninterrupted run) until the goal is reached."""
+    m = mission(robot_config, robot_layout)
+    start = m.fake.plant.tcp_position()
+    goal = start + np.array([0.6, 0.3, -0.1])
+    m.send_goal(goal)
+    m.run_until(m.t + 1.5)
+    assert np.linalg.norm(m.fake.plant.tcp_position() - start) > 0.05, "moving"
+    if interrupted:
+        m.supervisor.deactivate(m.t)
+        stop = len(m.trace.time)
+        m.run_until(m.t + 2.0)
+        plant = m.fake.plant.state
+        assert not m.planner.velocity.any(), "the reference is at rest while the controller does not track"
+        np.testing.assert_allclose(m.planner.position[4:], plant.q, atol=1e-3)
+        assert np.linalg.norm(m.trace.tcp[-1] - m.trace.tcp[stop + 250]) < 1e-3, "the robot stopped and stayed"
+        m.supervisor.activate(m.t)
+    resumed = len(m.trace.time)
+    assert m.go_to(goal, 20.0) is not None, "the goal is still reached for"
+    return float(tcp_speeds({k: v[resumed:] for k, v in m.trace.arrays().items()}).max())
+
+
+def test_no_lunge_after_deactivate_and_activate_mid_motion(robot_config, robot_layout) -> None:
+    """Deactivated mid-goal, the robot stops and the planner holds its reference on the measured pose at rest
+    instead of running on; activated again, the TCP sets off from rest no faster than the same goal's
+    uninterrupted run moves on from that instant. Before the planner waited for the controller, it lunged at
+    0.82 m/s."""
+    reference = resumed_speed(robot_config, robot_layout, interrupted=False)
+    after = resumed_speed(robot_config, robot_layout, interrupted=True)
+    assert after <= reference * 1.05 + 0.01, (after, reference)

@@ -26,7 +26,7 @@ from mobmanip_ros.ros.graph import RosGraph, params_from_file
 
 pytestmark = pytest.mark.live
 
-STAND_IN, CONTROLLER_TOPIC = "/test/tracking", "/hybrid_controller/tracking"
+CONTROLLER_TOPIC = "/hybrid_controller/tracking"
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 WHEEL_ACCELERATION, JOINT_ACCELERATION, RATE = 8.0, 2.0, 100.0     # rad/s^2, Hz: given to the node
 TRACKING_ALLOWANCE = 1.5
@@ -135,75 +135,66 @@ def tcp_speeds(samples: list[tuple[float, np.ndarray]], window: float = 0.05) ->
     return np.array(speeds)
 
 
-@pytest.mark.parametrize("source", ["stand-in", "hybrid_controller"])
-def test_no_lunge_after_deactivate_and_activate(source) -> None:
+def test_no_lunge_after_deactivate_and_activate() -> None:
     """Mid-motion, deactivating the controller brakes the robot; the planner must not run on meanwhile. On
-    activate the true TCP
-    (fake_hardware's plant) speeds up from rest and stays within tcp_max_speed, and the goal is still reached
-    for. The tracking flag from hybrid_controller itself, or from a stand-in that mirrors its mode."""
-    topic = STAND_IN if source == "stand-in" else CONTROLLER_TOPIC
-    with sim_graph(controller_tracking_topic=topic) as g:
+    activate the true TCP (fake_hardware's plant) speeds up from rest and stays within tcp_max_speed, and the
+    goal is still reached for: the tracking flag from hybrid_controller itself, over the graph (the same
+    behaviour in simulated time: test_mission_simulated)."""
+    with sim_graph(controller_tracking_topic=CONTROLLER_TOPIC) as g:
         fake, controller, node = g.nodes["fake_hardware"], g.nodes["hybrid_controller"], g.nodes["task_arbitration"]
-        stand_in = TrackingStandIn(g, STAND_IN, lambda: controller.mode == "active") if source == "stand-in" else None
-        try:
-            if stand_in is not None:
-                stand_in.running.set()
-            g.probe.record("/whole_body/status", DiagnosticArray)
-            g.probe.record(REFERENCE, JointTrajectory)
-            g.probe.record("/wheel_states", JointState)
-            g.wait_for(lambda: controller.mode == "active" and value(g, "state") == "idle"
-                       and value(g, "controller_tracking") == "yes", 15.0, "the stack to come up")
-            tcp0 = fake.plant.tcp_pose()
-            goal = tcp0.translation + np.array([0.6, 0.3, -0.1])
-            g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10).publish(conversions.pose_stamped(
-                "odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp0.rotation, goal)))
-            time.sleep(1.5)
-            assert np.linalg.norm(fake.plant.tcp_pose().translation - tcp0.translation) > 0.05, "moving"
-            assert deactivate(g)
-            g.wait_for(lambda: "controller not tracking" in status(g).message, 2.0, "the planner to hold")
-            # Held at the measured pose for as long as the robot is stopped: each reference is where the plant's
-            # arm is (ground truth) and where the wheels are measured, at rest. (Running on, the reference would
-            # drift up to resync_threshold = 0.2 from it, and the controller close that gap at once on activate.)
-            t_held = time.monotonic()
-            time.sleep(2.0)
-            for ref in g.probe.since(REFERENCE, t_held)[-50:]:
-                np.testing.assert_allclose(ref.points[0].positions[4:], fake.plant.state.q, atol=0.01)
-                np.testing.assert_allclose(ref.points[0].positions[:4], g.probe.latest("/wheel_states").position,
-                                           atol=0.01)
-                assert not np.any(ref.points[0].velocities)
-            tcp_stopped = fake.plant.tcp_pose().translation.copy()
-            samples: list[tuple[float, np.ndarray]] = []
-            done = threading.Event()
+        g.probe.record("/whole_body/status", DiagnosticArray)
+        g.probe.record(REFERENCE, JointTrajectory)
+        g.probe.record("/wheel_states", JointState)
+        g.wait_for(lambda: controller.mode == "active" and value(g, "state") == "idle"
+                   and value(g, "controller_tracking") == "yes", 15.0, "the stack to come up")
+        tcp0 = fake.plant.tcp_pose()
+        goal = tcp0.translation + np.array([0.6, 0.3, -0.1])
+        g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10).publish(conversions.pose_stamped(
+            "odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp0.rotation, goal)))
+        time.sleep(1.5)
+        assert np.linalg.norm(fake.plant.tcp_pose().translation - tcp0.translation) > 0.05, "moving"
+        assert deactivate(g)
+        g.wait_for(lambda: "controller not tracking" in status(g).message, 2.0, "the planner to hold")
+        # Held at the measured pose for as long as the robot is stopped: each reference is where the plant's
+        # arm is (ground truth) and where the wheels are measured, at rest. (Running on, the reference would
+        # drift up to resync_threshold = 0.2 from it, and the controller close that gap at once on activate.)
+        t_held = time.monotonic()
+        time.sleep(2.0)
+        for ref in g.probe.since(REFERENCE, t_held)[-50:]:
+            np.testing.assert_allclose(ref.points[0].positions[4:], fake.plant.state.q, atol=0.01)
+            np.testing.assert_allclose(ref.points[0].positions[:4], g.probe.latest("/wheel_states").position,
+                                       atol=0.01)
+            assert not np.any(ref.points[0].velocities)
+        tcp_stopped = fake.plant.tcp_pose().translation.copy()
+        samples: list[tuple[float, np.ndarray]] = []
+        done = threading.Event()
 
-            def sample() -> None:
-                while not done.is_set():
-                    with fake._lock:       # noqa: SLF001 - the plant between two of its steps, not mid-step
-                        samples.append((fake.plant.state.time, fake.plant.tcp_pose().translation.copy()))
-                    time.sleep(0.004)
+        def sample() -> None:
+            while not done.is_set():
+                with fake._lock:       # noqa: SLF001 - the plant between two of its steps, not mid-step
+                    samples.append((fake.plant.state.time, fake.plant.tcp_pose().translation.copy()))
+                time.sleep(0.004)
 
-            sampler = threading.Thread(target=sample, daemon=True)
-            sampler.start()
-            t_enable = time.monotonic()
-            assert activate(g)
-            time.sleep(4.0)
-            done.set()
-            sampler.join()
-            limit = node.params["tcp_max_speed"]
-            # What the planner commands: the TCP velocity J(q) q_dot of each reference (Eq. 17-18; its norm does
-            # not depend on the platform's pose, the whole robot turns with it).
-            commanded = [np.linalg.norm(node.kinematics.whole_body_jacobian(np.zeros(3), np.array(
-                r.points[0].positions[4:]))[:3] @ np.array(r.points[0].velocities))
-                for r in g.probe.since(REFERENCE, t_enable)]
-            assert len(commanded) > 100 and max(commanded) <= 1.01 * limit, max(commanded)
-            # What the TCP really does, over 0.1 s: a lunge is a sustained motion (the one this guards against
-            # was 0.82 m/s). Measured in six runs: 0.26-0.35 m/s over 50 ms, 0.26-0.28 over 0.2 s; before the
-            # controller compared each reference at its sample's instant with the coupled inertia, the
-            # one-process sim added jerks of up to 0.7 m/s over 50 ms.
-            speeds = tcp_speeds(samples, window=0.1)
-            assert speeds.max() <= TRACKING_ALLOWANCE * limit, \
-                f"lunge: {speeds.max():.3f} m/s against tcp_max_speed {limit}"
-            progress = np.linalg.norm(tcp_stopped - goal) - np.linalg.norm(fake.plant.tcp_pose().translation - goal)
-            assert progress > 0.1, f"motion must resume toward the goal (came {progress:.3f} m closer)"
-        finally:
-            if stand_in is not None:
-                stand_in.close()
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        t_enable = time.monotonic()
+        assert activate(g)
+        time.sleep(4.0)
+        done.set()
+        sampler.join()
+        limit = node.params["tcp_max_speed"]
+        # What the planner commands: the TCP velocity J(q) q_dot of each reference (Eq. 17-18; its norm does
+        # not depend on the platform's pose, the whole robot turns with it).
+        commanded = [np.linalg.norm(node.kinematics.whole_body_jacobian(np.zeros(3), np.array(
+            r.points[0].positions[4:]))[:3] @ np.array(r.points[0].velocities))
+            for r in g.probe.since(REFERENCE, t_enable)]
+        assert len(commanded) > 100 and max(commanded) <= 1.01 * limit, max(commanded)
+        # What the TCP really does, over 0.1 s: a lunge is a sustained motion (the one this guards against
+        # was 0.82 m/s). Measured in six runs: 0.26-0.35 m/s over 50 ms, 0.26-0.28 over 0.2 s; before the
+        # controller compared each reference at its sample's instant with the coupled inertia, the
+        # one-process sim added jerks of up to 0.7 m/s over 50 ms.
+        speeds = tcp_speeds(samples, window=0.1)
+        assert speeds.max() <= TRACKING_ALLOWANCE * limit, \
+            f"lunge: {speeds.max():.3f} m/s against tcp_max_speed {limit}"
+        progress = np.linalg.norm(tcp_stopped - goal) - np.linalg.norm(fake.plant.tcp_pose().translation - goal)
+        assert progress > 0.1, f"motion must resume toward the goal (came {progress:.3f} m closer)"

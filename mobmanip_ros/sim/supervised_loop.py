@@ -153,10 +153,18 @@ class SupervisedMission(SupervisedRobot):
                                              self.planner.status.primary_residual_2))):
             getattr(self.trace, name).append(value)
 
+    def send_goal(self, position: NDArray) -> None:
+        """A TCP goal at ``position`` (m, odom), the tool's orientation kept, as task_arbitration takes one."""
+        self.planner.set_goal(np.asarray(position, float), self.fake.plant.tcp_pose().rotation)
+
+    def run_until(self, t_end: float) -> None:
+        while self.t < t_end - 1e-9:
+            self.period()
+
     def go_to(self, position: NDArray, timeout: float, hold: float = 1.0) -> float | None:
         """Send the TCP to ``position`` (its orientation kept) and run until the planner has said "reached" for
         ``hold`` s; the simulated seconds that took, or None if not within ``timeout``."""
-        self.planner.set_goal(np.asarray(position, float), self.fake.plant.tcp_pose().rotation)
+        self.send_goal(position)
         start, reached_since = self.t, None
         while self.t - start < timeout:
             self.period()
