@@ -51,7 +51,8 @@ class PlatformGuardNode(Node):
         self.guard = PlatformGuard(layout.on_bus("wheels"), p["silence"], p["deceleration"])
         self._lock = threading.Lock()
         self._bus = open_bus(p["can_interface"], p["wheel_bus_channel"], layout.bitrate, message_ids=WATCHED)
-        self._listener = listen({"wheels": self._bus}, self._on_frame, self._failed)
+        self._batch: list[tuple[int, bytes, float, bool, bool, bool]] = []
+        self._listener = listen({"wheels": self._bus}, self._on_frame, self._failed, self._on_batch)
         self._ticker = PeriodicThread(1.0 / p["check_rate"], self._tick, self._failed, "platform guard")
         self._ticker.start()
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -59,9 +60,18 @@ class PlatformGuardNode(Node):
         self.context.on_shutdown(self._close)
 
     def _on_frame(self, _bus: str, msg: can.Message) -> None:
+        """A frame of this wake-up's batch (the receive thread's alone until ``_on_batch``)."""
+        self._batch.append((msg.arbitration_id, bytes(msg.data), time.monotonic(), msg.is_extended_id,
+                            msg.is_remote_frame, msg.is_error_frame))
+
+    def _on_batch(self) -> None:
+        """All that waited on the bus, taken at once: the check never sees the drives' frames of a backlog
+        without the host's commands queued beside them (after a stall of this process, that was a silent host
+        and a false takeover)."""
+        batch, self._batch = self._batch, []
         with self._lock:
-            self.guard.ingest(msg.arbitration_id, bytes(msg.data), time.monotonic(), is_extended=msg.is_extended_id,
-                              is_remote=msg.is_remote_frame, is_error_frame=msg.is_error_frame)
+            for can_id, data, arrival, extended, remote, error in batch:
+                self.guard.ingest(can_id, data, arrival, is_extended=extended, is_remote=remote, is_error_frame=error)
 
     def _tick(self) -> None:
         with self._lock:
