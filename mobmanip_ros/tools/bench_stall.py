@@ -152,7 +152,11 @@ def main(argv: list[str] | None = None) -> None:
     cases = [(f"SIGSTOP {ms:.0f} ms", ms / 1e3) for ms in args.stalls] + ([("SIGKILL", None)] if args.kill else [])
     print(f"{'case':16s} {'speed m/s':>9s} {'coast m':>8s}  kick per arm joint over {AFTER_PERIODS} periods (N m)")
     for name, stall in cases:
-        r = run_case(stall, args.trigger_speed)
+        try:
+            r = run_case(stall, args.trigger_speed)
+        except AssertionError as exc:       # the stack faulted before the signal (a start-up stall): say so, go on
+            print(f"{name:16s} not measured: {exc}", flush=True)
+            continue
         print(f"{name:16s} {r['speed']:9.3f} {r['coast_m']:8.3f}  {np.array2string(r['kick'], precision=1)}  "
               f"{r['mode']}", flush=True)
 
