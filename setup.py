@@ -47,6 +47,7 @@ setup(
             "bench_transport = mobmanip_ros.tools.bench_transport:main",
             "bench_realtime = mobmanip_ros.tools.bench_realtime:main",
             "bench_stall = mobmanip_ros.tools.bench_stall:main",
+            "bench_discovery = mobmanip_ros.tools.bench_discovery:main",
             "activate = mobmanip_ros.tools.activate:main",
         ],
         "can.interface": ["unix = mobmanip_ros.hardware.unix_can:UnixCanBus"],
