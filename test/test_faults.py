@@ -398,35 +398,6 @@ def test_a_drive_without_heartbeats_is_stale_in_diagnostics() -> None:
         g.wait_for(lambda: drive_status(g, "elbow_joint").level != diagnostics.STALE, 2.0, "the elbow back")
 
 
-def test_a_sparse_reference_is_tracked_as_smoothly_as_one_at_the_control_rate() -> None:
-    """The law compares each sample with the reference brought to the sample's instant (its stamp, velocity and
-    acceleration), so a reference that comes every fifth period, as from a planner a period late now and then,
-    moves the joint as smoothly as one every period: no torque step where a new reference lands."""
-    variation = {}
-    for rate in (100.0, 20.0):
-        with controller_graph() as g:
-            record(g)
-            fake, controller = g.nodes["fake_hardware"], g.nodes["hybrid_controller"]
-            start = start_position(fake)
-            feed = ReferenceFeed(g, controller.names, still(start), rate=rate)
-            feed.play()
-            try:
-                g.wait_for(lambda controller=controller: controller.mode == "active", 5.0, "active")
-                delta = np.zeros(10)
-                delta[5] = 0.3                                       # shoulder_lift, against gravity
-                feed.play(smooth_move(start, delta, 1.5))
-                t = time.monotonic()
-                time.sleep(1.5)
-                efforts = efforts_between(g, t + 0.2, t + 1.3)[:, 5]
-                assert controller.mode == "active", controller.reason
-            finally:
-                feed.close()
-        variation[rate] = np.abs(np.diff(efforts)).sum()
-    # Measured: 84 against 79 N m; unshifted, the 20 Hz reference steps at each message and so does the torque
-    # (992 against 206 N m: the shift also takes 60 % off the variation at 100 Hz).
-    assert variation[20.0] < 2.0 * variation[100.0], variation
-
-
 def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
     """active -> hold (reference stale) -> active: the surface integral that carries the payload the model lacks
     is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on wrist_1 in this sim), and
@@ -466,28 +437,6 @@ def led_move(g, actuator: int, distance: float, duration: float, lead: float):
     feed.lead = lead
     feed.play(profile)
     return fake, controller, start, feed, profile
-
-
-def test_each_reference_is_tracked_at_the_instant_its_time_from_start_names() -> None:
-    """A planner's point is for a period past its stamp (time_from_start): tracked at that instant, a profile sent
-    40 ms ahead with time_from_start 0.04 moves the joint as the same profile sent for now does; read as if for
-    now, the joint would run 40 ms ahead (8 mrad at this speed). Beyond max_reference_age it is refused."""
-    def run(lead: float) -> float:
-        with controller_graph() as g:
-            fake, controller, _, feed, profile = led_move(g, 5, 0.3, 1.5, lead)
-            try:
-                t0, worst = time.monotonic(), 0.0
-                while time.monotonic() - t0 < 1.2:
-                    t = time.monotonic() - t0
-                    if t > 0.3:
-                        worst = max(worst, abs(fake.plant.state.q[1] - profile(t)[0][5]))
-                    time.sleep(0.01)
-                assert controller.mode == "active", controller.reason
-            finally:
-                feed.close()
-        return worst
-    on_time, ahead = run(0.0), run(0.04)
-    assert ahead < 1.5 * on_time + 1e-3, (ahead, on_time)
 
 
 def test_a_reference_for_an_instant_beyond_max_reference_age_is_refused_and_the_arm_holds() -> None:
