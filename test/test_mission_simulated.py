@@ -18,14 +18,18 @@ from mobmanip_ros.ros.controller_parameters import SPECS as CONTROLLER_SPECS
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.supervised_loop import SupervisedMission
 
-TCP_SPEED_LIMIT, PLATFORM_SPEED_LIMIT = 0.25, 0.4
-"""m/s: task_arbitration.yaml's tcp_max_speed and base_max_speed."""
+PLANNER = deployed_parameters("task_arbitration", PLANNER_SPECS)
+TCP_SPEED_LIMIT, PLATFORM_SPEED_LIMIT = PLANNER["tcp_max_speed"], PLANNER["base_max_speed"]
+"""m/s, as config/task_arbitration.yaml gives them (0.25: ISO 10218's reduced speed; 0.4)."""
+ACCELERATION_LIMITS = np.concatenate([np.full(4, PLANNER["wheel_max_acceleration"]),
+                                      np.full(6, PLANNER["joint_max_acceleration"])])
+"""rad/s^2 per actuator, from the same file."""
 
 
 def mission(robot_config, robot_layout, **options) -> SupervisedMission:
     """The robot, armed and tracking at rest."""
     m = SupervisedMission(robot_config, robot_layout, deployed_parameters("hybrid_controller", CONTROLLER_SPECS),
-                          deployed_parameters("task_arbitration", PLANNER_SPECS), **options)
+                          PLANNER, **options)
     while m.supervisor.mode != ACTIVE:
         assert m.t < 3.0, m.logs
         m.period()
@@ -71,7 +75,7 @@ def test_the_far_goal_keeps_each_primary_task_exact_and_the_reference_smooth(far
     assert far_goal["residual"].max() < 1e-6
     m = far_goal["m"]
     steps = np.abs(np.diff(far_goal["velocity"], axis=0))
-    assert np.all(steps <= m.planner.acceleration_limits * m.dt * 1.001 + 1e-9)
+    assert np.all(steps <= ACCELERATION_LIMITS * m.dt * 1.001 + 1e-9)
     base_speed = true_speeds(far_goal)[1]
     assert 0.5 * PLATFORM_SPEED_LIMIT < base_speed.max() < PLATFORM_SPEED_LIMIT * 1.02, base_speed.max()
 
@@ -98,7 +102,7 @@ def test_slip_costs_the_odometry_not_the_goal_against_it(robot_config, robot_lay
     (what an external localisation would correct)."""
     slip = SlipSchedule(np.full(4, 0.8), [2.0, 4.0])
     m = mission(robot_config, robot_layout, slip=slip.at)
-    goal = m.fake.plant.tcp_position() + np.array([1.5, 0.0, -0.1])
+    goal, first = m.fake.plant.tcp_position() + np.array([1.5, 0.0, -0.1]), len(m.trace.time)
     assert m.go_to(goal, 40.0) is not None
     assert m.t > 4.0
     plant = m.fake.plant.state
@@ -108,7 +112,7 @@ def test_slip_costs_the_odometry_not_the_goal_against_it(robot_config, robot_lay
     assert np.linalg.norm(tcp_by_odometry - goal) < 0.005
     offset = np.linalg.norm(m.fake.plant.tcp_position() - tcp_by_odometry)
     assert abs(np.linalg.norm(m.fake.plant.tcp_position() - goal) - offset) < 0.005
-    assert set(m.trace.mode[int(1.0 / m.dt):]) == {ACTIVE}, "slip is not a reason to stop tracking"
+    assert set(m.trace.mode[first:]) == {ACTIVE}, "slip is not a reason to stop tracking"
 
 
 def tcp_speeds(trace: dict, window: float = 0.1) -> np.ndarray:
@@ -128,12 +132,13 @@ def resumed_speed(robot_config, robot_layout, interrupted: bool) -> float:
     assert np.linalg.norm(m.fake.plant.tcp_position() - start) > 0.05, "moving"
     if interrupted:
         m.supervisor.deactivate(m.t)
-        stop = len(m.trace.time)
+        stopped_by = m.t + 1.0
         m.run_until(m.t + 2.0)
         plant = m.fake.plant.state
         assert not m.planner.velocity.any(), "the reference is at rest while the controller does not track"
         np.testing.assert_allclose(m.planner.position[4:], plant.q, atol=1e-3)
-        assert np.linalg.norm(m.trace.tcp[-1] - m.trace.tcp[stop + 250]) < 1e-3, "the robot stopped and stayed"
+        after = int(np.searchsorted(m.trace.time, stopped_by))
+        assert np.linalg.norm(m.trace.tcp[-1] - m.trace.tcp[after]) < 1e-3, "the robot stopped and stayed"
         m.supervisor.activate(m.t)
     resumed = len(m.trace.time)
     assert m.go_to(goal, 20.0) is not None, "the goal is still reached for"

@@ -1,14 +1,15 @@
-"""The planner as task_arbitration runs it, without ROS: built from the node's parameters, and stepped on each
-measured sample (Eq. 24-26) the way the node steps it, so the node and the simulated-time loops share one copy.
+"""The planner as task_arbitration runs it, without ROS: built from the node's parameters, and one period on
+each measured sample (Eq. 24-26, ``PlannerFeed.period``), so the node and the simulated-time loops share one copy.
 
-While the controller does not track, the reference is re-seeded at rest on the measurement every period (the
-controller arms on where the robot is, and motion restarts from there within the planner's limits). While it
-tracks, a reference that strayed from the measurement by more than ``resync_threshold`` (rad or m) restarts
-from it, and a wheel far behind its reference angle gets the reference moved to it.
+On the first sample, on fresh state after stale, and while the controller does not track, the reference is
+re-seeded at rest on the measurement (the controller arms on where the robot is, and motion restarts from
+there within the planner's limits). While it tracks, a reference that strayed from the measurement by more
+than ``resync_threshold`` (rad or m) restarts from it, and a wheel far behind its reference angle gets the
+reference moved to it.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,15 @@ class PlannerFeed:
     def hold(self, position: NDArray, base: NDArray) -> None:
         """The reference at rest on the measurement (the controller does not track, or state was stale)."""
         self.planner.reset(position[:4], position[4:], base)
+
+    def period(self, dt: float, position: NDArray, base: NDArray, tracking: bool, restart: bool,
+               traction: Callable[[], float] = lambda: 1.0) -> float | None:
+        """One period on a measured sample: re-seeded at rest on it when ``restart`` (the first sample, fresh state
+        after stale) or while the controller does not track; stepped while it tracks (``traction()`` is asked only
+        then). The resync gap of ``step``, or None."""
+        if restart or not tracking:
+            self.hold(position, base)
+        return self.step(dt, position, base, traction()) if tracking else None
 
     def step(self, dt: float, position: NDArray, base: NDArray, traction: float = 1.0) -> float | None:
         """Advance the planner ``dt``; the measured gap (rad or m) if the reference had to restart from the

@@ -362,32 +362,30 @@ class TaskArbitration(Node):
         position, base = measured
         self._base_now = base
         hold = self._not_tracking()
-        if not self._initialized or self._stale or hold is not None:
-            # Re-seed at rest on the measurement: at start, on fresh state after stale, and while the
-            # controller does not track (so that when it does, motion starts from where the robot is).
-            if self._stale:
-                self._last_event = "measured state fresh again: reference restarted from it"
-                self.get_logger().info(self._last_event)
-            self.feed.hold(position, base)
-            self._initialized, self._stale = True, False
+        restart = not self._initialized or self._stale
+        if self._stale:
+            self._last_event = "measured state fresh again: reference restarted from it"
+            self.get_logger().info(self._last_event)
+        self._initialized, self._stale = True, False
         if hold != self._holding:     # rclpy wants one severity per call site: two calls
             if hold is None:
                 self.get_logger().info("controller tracking: the reference moves on from the measured pose")
             else:
                 self.get_logger().warning(hold)
             self._holding = hold
-        if hold is None:
-            self._plan(position, base)
-        self._publish_reference(position, base)
-
-    def _plan(self, position: np.ndarray, base: np.ndarray) -> None:
-        """One planner step from the measured state (Eq. 24-26, ``control.planning``)."""
-        traction = (self.traction.update(self.state.localization.value[1], self.state.odom_twist, self._dt)
-                    if self._localized else 1.0)
-        gap = self.feed.step(self._dt, position, base, traction)
+        # Eq. 24-26 from the measured state, re-seeded on it at start, after stale state and while the controller
+        # does not track (so that when it does, motion starts from where the robot is): control.planning.
+        gap = self.feed.period(self._dt, position, base, hold is None, restart, self._traction)
         if gap is not None:
             self.get_logger().warning(f"reference {gap:.3f} from the measured arm or platform: restarted from it",
                                       throttle_duration_sec=1.0)
+        self._publish_reference(position, base)
+
+    def _traction(self) -> float:
+        """The wheels' traction against an external localisation (1 without one)."""
+        if not self._localized:
+            return 1.0
+        return self.traction.update(self.state.localization.value[1], self.state.odom_twist, self._dt)
 
     def _publish_reference(self, position: np.ndarray, base: np.ndarray) -> None:
         """The reference, stamped when it is sent (its age) with the instant it is for in time_from_start: the

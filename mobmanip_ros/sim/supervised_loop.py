@@ -112,15 +112,19 @@ class SupervisedMission(SupervisedRobot):
         self.feed = PlannerFeed(planner_from_parameters(robot, planner_parameters, np.asarray(posture, float)),
                                 float(planner_parameters["resync_threshold"]))
         self.planner = self.feed.planner
+        self.planner_state_age = float(planner_parameters["max_state_age"])
+        self._restart = True         # the first sample, and the first fresh one after stale state
         self.mecanum = mecanum_kinematics(robot)
         self.odometry = np.zeros(3)
         self._wheels: NDArray | None = None
         self.trace = MissionTrace()
 
     def _measured(self) -> tuple[NDArray, NDArray] | None:
-        """The drives' newest positions and the odometry integrated up to them (None before both buses spoke)."""
-        state = self.drives.state(self.t, self.supervisor.settings.max_state_age)
+        """The drives' newest positions, if no older than task_arbitration's ``max_state_age``, and the odometry
+        integrated up to them; None otherwise (after which the planner restarts from the next fresh sample)."""
+        state = self.drives.state(self.t, self.planner_state_age)
         if state is None:
+            self._restart = True
             return None
         position = state[0]
         if self._wheels is not None:
@@ -129,19 +133,19 @@ class SupervisedMission(SupervisedRobot):
         return position, self.odometry.copy()
 
     def period(self) -> None:
-        """One control period: plant and drives, the planner on the measured sample, the controller."""
+        """One control period: plant and drives; the controller's cycle on the new sample with the reference the
+        planner sent on the one before (it comes from the planner after the sample, as over the graph); then the
+        planner's period on the new sample, its reference for the next sample's instant."""
         self.advance()
         self.ingest()
+        self.supervisor.cycle(self.t)
         measured = self._measured()
         if measured is not None:
             position, base = measured
-            if self.supervisor.mode == ACTIVE:
-                self.feed.step(self.dt, position, base)
-            else:
-                self.feed.hold(position, base)
+            self.feed.period(self.dt, position, base, self.supervisor.mode == ACTIVE, self._restart)
+            self._restart = False
             p = self.planner
             self.set_reference(ActuatorReference(p.position, p.velocity, p.acceleration))
-        self.supervisor.cycle(self.t)
         self._record()
 
     def _record(self) -> None:
