@@ -1,5 +1,6 @@
-"""Robots on one ROS domain, each stack under its own namespace (issue 12, item 6): a goal sent to one moves
-that robot alone, and each node still gets its own config sections under a namespace."""
+"""A namespaced stack on a shared ROS domain (issue 12, item 6): it takes the goals sent under its namespace
+only, not the root robot's or another robot's on the same names, and each node still gets its own config
+sections under a namespace."""
 from __future__ import annotations
 
 import os
@@ -45,6 +46,10 @@ def test_a_namespaced_stack_takes_its_own_goals_and_no_other_robots(tmp_path) ->
         g.probe.record(topics.resolved(topics.STATUS, ns), DiagnosticArray)
         g.probe.create_subscription(Bool, topics.resolved(topics.TRACKING, ns), lambda m: tracking.append(m.data),
                                     latched)
+        # Every endpoint of the probe before the stack starts: new endpoints while it runs are discovery work
+        # that can hold it up (docs/safety.md, the middleware's stall), which is not what is tested here.
+        publishers = {name: g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL, name), 10)
+                      for name in ("", ROBOTS[1], ns)}
         # config/sim.yaml's 100 Hz and softened gains under the stack's own settings: what is tested is the names.
         commands = stack_commands(overrides={"can_interface": "unix", **unique_stack_channels()}, namespace=ns,
                                   stack_params=("sim.yaml", "stack.yaml"))
@@ -66,9 +71,6 @@ def test_a_namespaced_stack_takes_its_own_goals_and_no_other_robots(tmp_path) ->
             rotation = conversions.se3_from_pose(g.probe.latest(topics.resolved(topics.GROUND_TRUTH_TCP, ns)).pose
                                                  ).rotation
             goal = start + np.array([0.0, 0.15, -0.1])
-            publishers = {name: g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL, name), 10)
-                          for name in ("", ROBOTS[1], ns)}
-            time.sleep(0.5)                     # discovery of the new publishers
 
             def send(name: str) -> None:
                 publishers[name].publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
@@ -82,5 +84,3 @@ def test_a_namespaced_stack_takes_its_own_goals_and_no_other_robots(tmp_path) ->
             assert np.linalg.norm(truth() - start) < 0.01, "the robot moved on another robot's goal"
             send(ns)
             g.wait_for(lambda: np.linalg.norm(truth() - goal) < 0.005, 30.0, f"{ns} at its goal")
-
-

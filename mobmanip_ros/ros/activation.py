@@ -94,19 +94,22 @@ class ServiceCaller:
         self.node = Node(name, context=self._context)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
+        self._service_clients: dict[tuple[type, str], Any] = {}
 
     def call(self, srv_type: type, name: str, request: Any, timeout: float) -> Any:
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout):
-                raise TimeoutError(f"service {name} not available")
-            future = client.call_async(request)
-            self._executor.spin_until_future_complete(future, timeout_sec=timeout)
-            if not future.done():
-                raise TimeoutError(f"service {name} did not answer")
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        """One client per service, kept until ``close``: a client made and destroyed per call is endpoints the
+        running stack must discover each time, and that discovery holds it up (docs/safety.md)."""
+        key = (srv_type, name)
+        client = self._service_clients.get(key)
+        if client is None:
+            client = self._service_clients[key] = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {name} not available")
+        future = client.call_async(request)
+        self._executor.spin_until_future_complete(future, timeout_sec=timeout)
+        if not future.done():
+            raise TimeoutError(f"service {name} did not answer")
+        return future.result()
 
     def close(self) -> None:
         self._executor.shutdown()

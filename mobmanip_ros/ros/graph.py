@@ -50,6 +50,7 @@ class Probe(Node):
         self.messages: dict[str, list[tuple[float, Any]]] = defaultdict(list)
         self.messages_wall: dict[str, list[tuple[float, Any]]] = defaultdict(list)
         self._lock = threading.Lock()
+        self._service_clients: dict[tuple[type, str], Any] = {}
 
     def record(self, topic: str, msg_type: type) -> None:
         """Keep every message of ``topic`` with its monotonic arrival time."""
@@ -74,7 +75,13 @@ class Probe(Node):
             return [m for t, m in self.messages[topic] if t >= t0]
 
     def call(self, srv_type: type, name: str, request: Any, timeout: float = 5.0) -> Any:
-        client = self.create_client(srv_type, name)
+        """``request`` to service ``name``: its answer, or TimeoutError. One client per service, kept: every new
+        one is endpoints the whole graph must discover, and that discovery holds a running stack up
+        (docs/safety.md, the middleware's stall), so polling a lifecycle state must not make a client per poll."""
+        key = (srv_type, name)
+        client = self._service_clients.get(key)
+        if client is None:
+            client = self._service_clients[key] = self.create_client(srv_type, name)
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {name} not available")
         future = client.call_async(request)
