@@ -41,6 +41,22 @@ def deployed_parameters(node: str, specs: Sequence[ParameterSpec] = ()) -> dict:
     return {spec.name: spec.default for spec in specs} | flattened(section["ros__parameters"])
 
 
+def still(position: np.ndarray):
+    """A reference profile that holds ``position`` (10 actuators)."""
+    zero = np.zeros(10)
+    return lambda t: (position, zero, zero)
+
+
+def smooth_move(start: np.ndarray, delta: np.ndarray, duration: float):
+    """From ``start`` by ``delta`` along a cosine in ``duration`` s, then still."""
+    def profile(t: float):
+        s = min(max(t / duration, 0.0), 1.0)
+        w = np.pi / duration
+        return (start + delta * 0.5 * (1 - np.cos(np.pi * s)), delta * 0.5 * w * np.sin(np.pi * s) * (s < 1),
+                delta * 0.5 * w * w * np.cos(np.pi * s) * (s < 1))
+    return profile
+
+
 @pytest.fixture
 def ros_domain() -> Iterator[int]:
     """A ROS domain ID no other session on this machine is using, for the test's lifetime."""

@@ -18,6 +18,7 @@ from dataclasses import replace
 import can
 import numpy as np
 import pytest
+from conftest import smooth_move, still
 from diagnostic_msgs.msg import DiagnosticArray
 from harness import ReferenceFeed, activate, deactivate, sim_graph
 from nav_msgs.msg import Odometry
@@ -44,22 +45,6 @@ HOLD_MARGIN = np.array([15.0, 15.0, 15.0, 3.0, 3.0, 3.0])
 WHEEL_MARGIN = 1.0
 """N m on a wheel at rest."""
 CODEC = CanSimpleCodec()
-
-
-def still(position: np.ndarray):
-    """A reference profile that holds ``position`` (10 actuators)."""
-    zero = np.zeros(10)
-    return lambda t: (position, zero, zero)
-
-
-def smooth_move(start: np.ndarray, delta: np.ndarray, duration: float):
-    """From ``start`` by ``delta`` along a cosine in ``duration`` s, then still."""
-    def profile(t: float):
-        s = min(max(t / duration, 0.0), 1.0)
-        w = np.pi / duration
-        return (start + delta * 0.5 * (1 - np.cos(np.pi * s)), delta * 0.5 * w * np.sin(np.pi * s) * (s < 1),
-                delta * 0.5 * w * w * np.cos(np.pi * s) * (s < 1))
-    return profile
 
 
 def start_position(fake) -> np.ndarray:

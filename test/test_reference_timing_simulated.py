@@ -7,8 +7,7 @@ an in-process graph on the wall clock (test_faults), comparing two live runs.
 from __future__ import annotations
 
 import numpy as np
-from conftest import deployed_parameters
-from test_faults import smooth_move
+from conftest import deployed_parameters, smooth_move
 
 from mobmanip_ros.control.supervisor import ACTIVE, TimedReference
 from mobmanip_ros.core.controllers import ActuatorReference

@@ -65,9 +65,9 @@ class PlatformGuardNode(Node):
                             msg.is_remote_frame, msg.is_error_frame))
 
     def _on_batch(self) -> None:
-        """All that waited on the bus, taken at once: the check never sees the drives' frames of a backlog
-        without the host's commands queued beside them (after a stall of this process, that was a silent host
-        and a false takeover)."""
+        """All that waited on the bus (up to the listener's MAX_BATCH, 1024 frames), taken at
+        once: the check never sees the drives' frames of a backlog without the host's commands queued beside
+        them (after a stall of this process, that was a silent host and a false takeover)."""
         batch, self._batch = self._batch, []
         with self._lock:
             for can_id, data, arrival, extended, remote, error in batch:

@@ -8,11 +8,12 @@ it every 0.3 s, as a user's ``ros2 topic list``, RViz or a test probe joins and 
 prints the longest gap of each phase, the gaps over 50 ms, and for the first of those the CPU each stack
 process used during it (10 ms ticks): an idle machine with a stalled controller is a wait, not starvation.
 
-Found with it (docs/safety.md, "Middleware stalls"): in about one trial in five the controller's torques stop
-for 270-330 ms with the machine idle. A backtrace taken during one showed the controller's CAN receive thread
-inside a DDS write (Fast-DDS ``DataWriterImpl::write``), waiting for a writer mutex held by the middleware's
-event thread, which slept in ``SharedMemGlobal::open_port_internal`` (opening the joining process's
-shared-memory port); the write holds the GIL, so every Python thread of the process waited.
+Found with it (docs/safety.md, "Open: the middleware can hold the controller up"): in about one trial in
+five the controller's torques stop for 240-390 ms with the machine idle. A backtrace taken during one showed
+the controller's CAN receive thread inside a DDS write (Fast-DDS ``DataWriterImpl::write``), waiting for a
+writer mutex held by the middleware's event thread, which slept in ``SharedMemGlobal::open_port_internal``
+(opening the joining process's shared-memory port); the write holds the GIL, so every Python thread of the
+process waited.
 
 One stack at a time: it runs under SCHED_FIFO and starves everything else on the machine.
 """
