@@ -10,7 +10,6 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 import pytest
-import yaml
 
 from mobmanip_ros.core.dynamics import ArmDynamics, PlatformDynamics
 from mobmanip_ros.core.kinematics import WholeBodyKinematics
@@ -19,8 +18,8 @@ from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.domains import DomainReservation
-from mobmanip_ros.ros.graph import RosGraph
-from mobmanip_ros.ros.parameters import ParameterSpec, flattened
+from mobmanip_ros.ros.graph import RosGraph, params_from_file
+from mobmanip_ros.ros.parameters import ParameterSpec
 
 
 @pytest.fixture(autouse=True)
@@ -37,8 +36,8 @@ def _graphs_only_in_live_tests(request: pytest.FixtureRequest, monkeypatch: pyte
 def deployed_parameters(node: str, specs: Sequence[ParameterSpec] = ()) -> dict:
     """``node``'s parameters as the node reads them: its declared defaults (``specs``), then
     config/<node>.yaml's."""
-    section = yaml.safe_load(config_file(f"{node}.yaml").read_text())[f"/**/{node}"]
-    return {spec.name: spec.default for spec in specs} | flattened(section["ros__parameters"])
+    common, per_node = params_from_file(str(config_file(f"{node}.yaml")))
+    return {spec.name: spec.default for spec in specs} | common | per_node[node]
 
 
 def still(position: np.ndarray):

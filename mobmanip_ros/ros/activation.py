@@ -85,6 +85,23 @@ def _state_or_error(call: Call, node: str) -> str:
         raise ActivationError(f"{node}: {exc}") from None
 
 
+class ServiceClients:
+    """One client per service of ``node``, made on first use and kept: a client made per call is new endpoints
+    that a running stack must discover each time, and that discovery holds it up (docs/safety.md), so polling
+    a lifecycle state must not make one per poll."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._clients: dict[tuple[type, str], Any] = {}
+
+    def get(self, srv_type: type, name: str) -> Any:
+        key = (srv_type, name)
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = self._node.create_client(srv_type, name)
+        return client
+
+
 class ServiceCaller:
     """A node of its own (own context, the environment's domain) for ``Call``s from a plain process."""
 
@@ -94,15 +111,11 @@ class ServiceCaller:
         self.node = Node(name, context=self._context)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
-        self._service_clients: dict[tuple[type, str], Any] = {}
+        self._clients = ServiceClients(self.node)
 
     def call(self, srv_type: type, name: str, request: Any, timeout: float) -> Any:
-        """One client per service, kept until ``close``: a client made and destroyed per call is endpoints the
-        running stack must discover each time, and that discovery holds it up (docs/safety.md)."""
-        key = (srv_type, name)
-        client = self._service_clients.get(key)
-        if client is None:
-            client = self._service_clients[key] = self.node.create_client(srv_type, name)
+        """``request`` to service ``name`` (its client kept until ``close``): the answer, or TimeoutError."""
+        client = self._clients.get(srv_type, name)
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {name} not available")
         future = client.call_async(request)

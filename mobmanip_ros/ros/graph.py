@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from mobmanip_ros.ros.activation import ServiceClients
 from mobmanip_ros.ros.domains import DomainReservation
 from mobmanip_ros.ros.managed import ACTIVE, INITIAL_STATE_SPEC, bring_up
 from mobmanip_ros.ros.parameters import flattened
@@ -50,7 +51,7 @@ class Probe(Node):
         self.messages: dict[str, list[tuple[float, Any]]] = defaultdict(list)
         self.messages_wall: dict[str, list[tuple[float, Any]]] = defaultdict(list)
         self._lock = threading.Lock()
-        self._service_clients: dict[tuple[type, str], Any] = {}
+        self._service_clients = ServiceClients(self)
 
     def record(self, topic: str, msg_type: type) -> None:
         """Keep every message of ``topic`` with its monotonic arrival time."""
@@ -75,13 +76,9 @@ class Probe(Node):
             return [m for t, m in self.messages[topic] if t >= t0]
 
     def call(self, srv_type: type, name: str, request: Any, timeout: float = 5.0) -> Any:
-        """``request`` to service ``name``: its answer, or TimeoutError. One client per service, kept: every new
-        one is endpoints the whole graph must discover, and that discovery holds a running stack up
-        (docs/safety.md, the middleware's stall), so polling a lifecycle state must not make a client per poll."""
-        key = (srv_type, name)
-        client = self._service_clients.get(key)
-        if client is None:
-            client = self._service_clients[key] = self.create_client(srv_type, name)
+        """``request`` to service ``name`` (one client per service, kept: ``ServiceClients``): its answer, or
+        TimeoutError."""
+        client = self._service_clients.get(srv_type, name)
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {name} not available")
         future = client.call_async(request)
