@@ -11,7 +11,7 @@
   ros__parameters:
     can_interface: unix
     initial_state: inactive      # each process configures itself; the launcher activates them, drives first
-# Real-time scheduling (ros/realtime.py): SCHED_FIFO for every process on the torque path, the fake
+# Real-time scheduling (control/realtime.py): SCHED_FIFO for every process on the torque path, the fake
 # drives highest (on the robot they are the drives' own firmware), then the controller (ros2_control's
 # default, 50) and the state nodes. Refused without CAP_SYS_NICE / an rtprio limit: a warning. The planner
 # stays under the normal scheduler: it is the outer loop (a late step costs accuracy, not safety), and at

@@ -25,6 +25,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from mobmanip_ros.control.loop_health import MIN_RATE_FRACTION
 from mobmanip_ros.hardware.protocol import (
     AXIS_ERROR_ESTOP_REQUESTED,
     AxisState,
@@ -35,7 +36,6 @@ from mobmanip_ros.hardware.protocol import (
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
 from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.ros import diagnostics
-from mobmanip_ros.ros.loop_health import MIN_RATE_FRACTION
 
 pytestmark = pytest.mark.live
 

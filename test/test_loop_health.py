@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from mobmanip_ros.ros.loop_health import LoopMonitor
+from mobmanip_ros.control.loop_health import LoopMonitor
 
 
 def run(monitor: LoopMonitor, times: list[float]) -> None:

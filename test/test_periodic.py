@@ -1,4 +1,4 @@
-"""ros/periodic.PeriodicThread: a drift-free schedule, stalls skipped rather than run in a burst, errors reported
+"""control/periodic.PeriodicThread: a drift-free schedule, stalls skipped rather than run in a burst, errors reported
 and survived, stop waits for the running callback."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from mobmanip_ros.ros.periodic import PeriodicThread
+from mobmanip_ros.control.periodic import PeriodicThread
 
 PERIOD = 0.01
 

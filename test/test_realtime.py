@@ -1,4 +1,4 @@
-"""Real-time scheduling (ros/realtime.py): all of a process's threads or none, and a node process takes the
+"""Real-time scheduling (control/realtime.py): all of a process's threads or none, and a node process takes the
 priority it is given, not its launcher's."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from mobmanip_ros.ros import realtime
+from mobmanip_ros.control import realtime
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands
 
 pytestmark = pytest.mark.live

@@ -13,7 +13,7 @@ from mobmanip_ros.ros import diagnostics
 pytestmark = pytest.mark.live
 
 # 100 cycles per status window: one cycle late by a load spike on the shared machine is within the loop's
-# allowance (ros/loop_health), so a healthy node reports OK.
+# allowance (control/loop_health), so a healthy node reports OK.
 RATES = {"control_rate": 100.0, "status_rate": 1.0}
 
 

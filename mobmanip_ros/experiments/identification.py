@@ -23,13 +23,13 @@ from mobmanip_ros.core.identification.pipeline import IdentificationResult, iden
 from mobmanip_ros.core.identified_model import save_identified_arm
 from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.core.robot_config import RobotConfig
+from mobmanip_ros.experiments.identification_report import fake_truth, report, true_model_nmse
 from mobmanip_ros.experiments.scenarios import CONTROL_RATE, LATENCY, PHYSICS_STEP
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 from mobmanip_ros.sim.plant import PlantParameters
 from mobmanip_ros.sim.true_robot import true_robot
-from mobmanip_ros.tools.identification_report import fake_truth, report, true_model_nmse
 
 START_DELAY = 1.0
 """s at rest before the excitation, as excitation_player waits."""

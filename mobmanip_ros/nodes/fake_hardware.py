@@ -39,6 +39,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from std_srvs.srv import SetBool
 
+from mobmanip_ros.control.loop_health import LoopMonitor
+from mobmanip_ros.control.periodic import PeriodicThread
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.bus import TIMESTAMP_PRESERVING_INTERFACES, drain, open_buses, send_frames
 from mobmanip_ros.hardware.bus_load import check_bus_load
@@ -46,10 +48,8 @@ from mobmanip_ros.hardware.drive_emulator import DriveBusEmulator
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, MessageId
 from mobmanip_ros.ros import conversions, diagnostics, topics
-from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
-from mobmanip_ros.ros.periodic import PeriodicThread
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.fake_drives import applied_torques, feedback_frames, step_plant
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters

@@ -28,6 +28,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from mobmanip_ros.control.loop_health import LoopMonitor
 from mobmanip_ros.control.stack import sampling_problem, stack_from_parameters
 from mobmanip_ros.control.supervisor import (
     ACTIVE,
@@ -50,7 +51,6 @@ from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import AxisState, MessageId
 from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.controller_parameters import RENAMED, SPECS
-from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import config_path, declare, on_tunable_change
 

@@ -14,6 +14,7 @@ import can
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
+from mobmanip_ros.control.periodic import PeriodicThread
 from mobmanip_ros.control.platform_guard import STOPPING, WATCHING, PlatformGuard
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.bus import listen, open_bus, send_frames
@@ -21,7 +22,6 @@ from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import MessageId
 from mobmanip_ros.ros import diagnostics, topics
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
-from mobmanip_ros.ros.periodic import PeriodicThread
 
 SPECS = [spec for spec in CAN_SPECS if spec.name != "arm_bus_channel"] + [
     ParameterSpec("silence", 0.06, "s without a host command to the armed wheels before the guard stops them: "

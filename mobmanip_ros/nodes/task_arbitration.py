@@ -52,6 +52,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Bool
 from trajectory_msgs.msg import JointTrajectory
 
+from mobmanip_ros.control.loop_health import LoopMonitor
 from mobmanip_ros.control.planning import PlannerFeed, planner_from_parameters
 from mobmanip_ros.core.arbitration import (
     GoalBounds,
@@ -65,7 +66,6 @@ from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.core.traction import TractionEstimator
 from mobmanip_ros.ros import conversions, diagnostics, topics
-from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.parameters import REALTIME_SPEC, ParameterSpec, config_path, declare
 from mobmanip_ros.ros.state_cache import StateCache, unit_quaternion
 

@@ -11,7 +11,7 @@ published until every drive reports again. Implausible encoder estimates
 are rejected by the tracker against the joints' velocity limits (robot.yaml).
 ``/diagnostics`` carries the bus health (frames, rejected frames by reason, re-baselined,
 stale and faulted drives) and the loop health of the samples against ``control_rate``
-(``ros.loop_health``; WARN when the rate is missed and nothing worse applies).
+(``control.loop_health``; WARN when the rate is missed and nothing worse applies).
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ import time
 import can
 from diagnostic_msgs.msg import DiagnosticArray
 
+from mobmanip_ros.control.loop_health import LoopMonitor
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.bus import BusListener, listen, open_bus
 from mobmanip_ros.hardware.bus_load import check_bus_load
@@ -28,7 +29,6 @@ from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, MessageId
 from mobmanip_ros.ros import diagnostics, topics
-from mobmanip_ros.ros.loop_health import LoopMonitor
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 

@@ -170,7 +170,7 @@ def config_path(value: str, default_name: str) -> str:
 
 REALTIME_SPEC = ParameterSpec("realtime_priority", 0, "SCHED_FIFO priority of the node's process, 1-98 (0: the "
                               "normal scheduler); needs CAP_SYS_NICE or an rtprio limit, else a warning; see "
-                              "ros/realtime.py", 0, 98)
+                              "control/realtime.py", 0, 98)
 """Declared by every node on the real-time path; ``spin_nodes`` applies it when the node runs as a process."""
 
 CAN_SPECS = [REALTIME_SPEC,

@@ -26,10 +26,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.ros.managed import bring_up
 from mobmanip_ros.ros.parameters import REALTIME_SPEC
-from mobmanip_ros.ros.realtime import use_fifo
 
 STARTUP_ERRORS = (ValueError, OSError, can.CanError, _rclpy.RCLError, _rclpy.UnknownROSArgsError)
 """Raised by rclpy.init (arguments, params files), by ``declare`` and the config loaders (ConfigError, a

@@ -45,6 +45,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.core.kinematics import N_ARM
 from mobmanip_ros.experiments.metrics import chattering_index
 from mobmanip_ros.hardware.bus import open_bus
@@ -55,7 +56,6 @@ from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.activation import MANAGED, activate_in_order
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
-from mobmanip_ros.ros.realtime import use_fifo
 
 TRUTH_TCP = "/fake_hardware/ground_truth/tcp_pose"
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")

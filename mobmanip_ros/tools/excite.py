@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.core.identification.design import HELD_OUT, PERIODS, design_excitation, excitation_condition
 from mobmanip_ros.core.identification.estimation import base_parameters
 from mobmanip_ros.core.identification.excitation import load_excitation, save_excitation
@@ -30,7 +31,6 @@ from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
-from mobmanip_ros.ros.realtime import use_fifo
 from mobmanip_ros.sim.true_robot import TRUTH_KEYS
 
 

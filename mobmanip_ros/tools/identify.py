@@ -39,10 +39,10 @@ from mobmanip_ros.core.identification.pipeline import (
 from mobmanip_ros.core.identified_model import save_identified_arm
 from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.experiments.identification_report import fake_truth, report, true_model_nmse
 from mobmanip_ros.hardware.drives import DriveLayout, load_drive_layout
 from mobmanip_ros.recording.bag_reader import BagContentError, read_joint_states, resample_uniform
 from mobmanip_ros.resources import config_file
-from mobmanip_ros.tools.identification_report import fake_truth, report, true_model_nmse
 
 
 def calibration_report(calibration: DriveCalibration, layout: DriveLayout, used: np.ndarray,
