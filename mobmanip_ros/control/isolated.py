@@ -1,0 +1,259 @@
+"""An object run in a child process that makes no middleware call: calls and events over a local socket.
+
+Why: a Python process that is also a DDS participant can be held up by the middleware for 240-390 ms when
+another participant joins (docs/safety.md): a blocking Fast-DDS write holds the GIL, and every thread of the
+process waits, the CAN receive thread too. The real-time loop therefore runs in a process of its own that
+imports no ROS; the node beside it keeps the ROS surface and talks to it here.
+
+``IsolatedObject.start(factory, ...)`` spawns ``python -m mobmanip_ros.control.isolated``, which imports
+``factory`` ("module:attribute"), builds the object with the arguments and an ``emit(kind, *args)`` callable,
+and then serves:
+
+* ``call(name, *args)``: runs the method, returns its result or raises what it raised (pickled);
+* ``cast(name, *args)``: runs it with no answer (what it raises is reported as a ``log`` event);
+* events the object emits reach ``on_event(kind, args)`` on the parent's reader thread. The child never waits
+  for the parent: an event that does not fit in the socket's buffer is dropped and counted (``dropped``).
+
+The child ends when the parent closes its end or dies (end of file on the socket, the kernel's doing), and on
+SIGTERM: it first calls the object's ``close()``, which is where the controller stops the motors. SIGINT is
+ignored (a terminal's Ctrl-C reaches the whole process group; the parent leads the shutdown).
+Messages are pickles: both ends are this package, on one machine, over a socketpair nobody else holds.
+"""
+from __future__ import annotations
+
+import importlib
+import itertools
+import os
+import pickle
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Callable
+from typing import Any
+
+MAX_MESSAGE = 1 << 20
+"""Largest message either end reads (a diagnostics report is a few kB)."""
+START_TIMEOUT = 60.0
+"""s the parent waits for the child's imports and build (about 1 s here; a Jetson core is half as fast)."""
+Emit = Callable[..., None]
+EventHandler = Callable[[str, tuple], None]
+
+
+class IsolatedProcessError(OSError):
+    """The child process is gone, or did not answer in time (an OSError: a lifecycle transition's failure)."""
+
+
+class _Closing(BaseException):
+    """Raised by the child's SIGTERM handler to leave its serve loop (not an Exception: no call may take it as
+    its own failure)."""
+
+
+class IsolatedObject:
+    """The parent's handle on an object served by a child process (see the module's docstring)."""
+
+    def __init__(self, on_event: EventHandler, on_exit: Callable[[str], None]) -> None:
+        self._on_event, self._on_exit = on_event, on_exit
+        self._sock: socket.socket | None = None
+        self.process: subprocess.Popen | None = None
+        self._ids = itertools.count()
+        self._pending: dict[int, list] = {}
+        self._send_lock, self._pending_lock = threading.Lock(), threading.Lock()
+        self._reader: threading.Thread | None = None
+        self.closing = False
+        self.ended = False                  # the child's end of the socket closed: it exited, or is exiting
+
+    @property
+    def pid(self) -> int | None:
+        return self.process.pid if self.process else None
+
+    def start(self, factory: str, *args: Any, **kwargs: Any) -> None:
+        """Spawn the child and build the object there; raises what the build raised, or IsolatedProcessError."""
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            self.process = subprocess.Popen([sys.executable, "-m", __name__, str(theirs.fileno())],
+                                            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+        finally:
+            theirs.close()
+        self._sock = ours
+        self._reader = threading.Thread(target=self._read, name="isolated reader", daemon=True)
+        self._reader.start()
+        self.call("__build__", factory, args, kwargs, timeout=START_TIMEOUT)
+
+    def call(self, name: str, *args: Any, timeout: float = 5.0) -> Any:
+        """The method's result; raises what it raised in the child, or IsolatedProcessError."""
+        call_id = next(self._ids)
+        slot: list = [threading.Event(), None, None]
+        with self._pending_lock:
+            self._pending[call_id] = slot
+        try:
+            self._send(("call", call_id, name, args))
+            if not slot[0].wait(timeout):
+                raise IsolatedProcessError(f"{name}: no answer from process {self.pid} within {timeout} s")
+        finally:
+            with self._pending_lock:
+                self._pending.pop(call_id, None)
+        if slot[2] is not None:
+            raise slot[2]
+        return slot[1]
+
+    def cast(self, name: str, *args: Any) -> None:
+        """Run the method with no answer (fire and forget)."""
+        self._send(("cast", name, args))
+
+    def _send(self, message: tuple) -> None:
+        if self._sock is None:
+            raise IsolatedProcessError("the isolated process is not running")
+        with self._send_lock:
+            try:
+                self._sock.send(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
+            except OSError as exc:
+                raise IsolatedProcessError(f"the isolated process {self.pid} is gone: {exc}") from exc
+
+    def _read(self) -> None:
+        sock = self._sock
+        while True:
+            try:
+                data = sock.recv(MAX_MESSAGE)
+            except OSError:
+                data = b""
+            if not data:
+                break
+            kind, *rest = pickle.loads(data)
+            if kind == "event":
+                self._on_event(*rest)
+            else:
+                call_id, value, error = rest
+                with self._pending_lock:
+                    slot = self._pending.get(call_id)
+                if slot is not None:
+                    slot[1], slot[2] = value, error
+                    slot[0].set()
+        self.ended = True
+        self._fail_pending()
+        if not self.closing:
+            self._on_exit(self._exit_description())
+
+    def _exit_description(self) -> str:
+        code = self.process.wait(timeout=5.0) if self.process else None
+        return f"the isolated process {self.pid} exited with code {code}"
+
+    def _fail_pending(self) -> None:
+        with self._pending_lock:
+            for slot in self._pending.values():
+                slot[2] = IsolatedProcessError(f"the isolated process {self.pid} ended during the call")
+                slot[0].set()
+
+    def close(self, timeout: float) -> int | None:
+        """End the child (it runs the object's ``close()`` first) and wait ``timeout`` s, then kill it.
+        Returns its exit code."""
+        self.closing = True
+        if self._sock is not None:
+            try:
+                self._sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        if self.process is None:
+            return None
+        try:
+            code = self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            code = self.process.wait()
+        if self._reader is not None:
+            self._reader.join(1.0)
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        return code
+
+
+class _Server:
+    """The child's side: builds the object, serves calls and casts, emits its events."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.target: Any = None
+        self.dropped = 0
+
+    def emit(self, kind: str, *args: Any) -> None:
+        try:
+            self.sock.send(pickle.dumps(("event", kind, args), pickle.HIGHEST_PROTOCOL), socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            self.dropped += 1
+        except OSError:
+            pass                     # the parent is gone: the serve loop sees the end of file
+
+    def _reply(self, call_id: int, value: Any, error: BaseException | None) -> None:
+        try:
+            data = pickle.dumps(("reply", call_id, value, error), pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:  # noqa: BLE001 - an unpicklable answer still answers
+            data = pickle.dumps(("reply", call_id, None, RuntimeError(f"{error or value!r} ({exc})")))
+        try:
+            self.sock.send(data)
+        except OSError:
+            pass
+
+    def _run(self, name: str, args: tuple) -> Any:
+        if name == "__build__":
+            factory, build_args, build_kwargs = args
+            module, attribute = factory.split(":")
+            self.target = getattr(importlib.import_module(module), attribute)(*build_args, emit=self.emit,
+                                                                              **build_kwargs)
+            return None
+        if name.startswith("_"):
+            raise AttributeError(f"{name}: not a public method")
+        return getattr(self.target, name)(*args)
+
+    def serve(self) -> None:
+        while True:
+            data = self.sock.recv(MAX_MESSAGE)
+            if not data:
+                return
+            kind, *rest = pickle.loads(data)
+            if kind == "call":
+                call_id, name, args = rest
+                try:
+                    self._reply(call_id, self._run(name, args), None)
+                except Exception as exc:  # noqa: BLE001 - the caller gets it
+                    self._reply(call_id, None, exc)
+            else:
+                name, args = rest
+                try:
+                    self._run(name, args)
+                except Exception as exc:  # noqa: BLE001 - reported, the server carries on
+                    self.emit("log", "error", f"{name} failed: {exc!r}")
+
+    def close(self) -> None:
+        """The object's ``close()``, once, with SIGTERM ignored from here: a second one may not cut the stop."""
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        close = getattr(self.target, "close", None)
+        if close is not None:
+            close()
+
+
+def _on_sigterm(_signum: int, _frame: object) -> None:
+    raise _Closing
+
+
+def main(fd: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    server = _Server(socket.socket(fileno=fd))
+    code = 0
+    try:
+        try:
+            server.serve()
+        except (_Closing, OSError):
+            pass
+        finally:
+            server.close()
+    except BaseException as exc:  # noqa: BLE001 - said, and the exit code says it
+        print(f"isolated process: close failed: {exc!r}", file=sys.stderr, flush=True)
+        code = 1
+    os._exit(code)        # no interpreter teardown: the object's threads are daemons that may hold locks
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]))
