@@ -106,7 +106,7 @@ def test_a_reference_step_is_slewed_within_limits_and_reported(arm_dynamics) -> 
                 time.sleep(0.01)
             efforts = efforts_between(g, t0, time.monotonic())
             assert abs(fake.plant.state.q[1] - stepped[5]) < 0.01, "the step is reached, slewed"
-            limit = controller.stack.effort_limits[5]
+            limit = controller.loop.stack.effort_limits[5]
             print(f"+1 rad step: shoulder_lift torque at most {np.abs(efforts[:, 5]).max():.1f} N m, speed at most "
                   f"{max(speeds):.2f} rad/s")
             assert np.abs(efforts[:, 5]).max() < 0.8 * limit, f"shoulder torque {np.abs(efforts[:, 5]).max():.1f}"
@@ -225,7 +225,8 @@ def test_a_drive_reporting_an_estop_keeps_the_controller_from_activating() -> No
         try:
             other.send(can.Message(arbitration_id=CODEC.encode_estop(3)[0], data=b"", is_extended_id=False))
             g.wait_for(lambda: fake._axes[7].error & AXIS_ERROR_ESTOP_REQUESTED, 1.0, "wrist_1 estopped")
-            g.wait_for(lambda: any(error & AXIS_ERROR_ESTOP_REQUESTED for tracker in controller.drives.trackers.values()
+            trackers = controller.loop.drives.trackers.values()
+            g.wait_for(lambda: any(error & AXIS_ERROR_ESTOP_REQUESTED for tracker in trackers
                                    for _j, _s, error, _t in tracker.axis_status()), 2.0, "its heartbeat seen")
         finally:
             other.shutdown()
@@ -254,7 +255,7 @@ def test_a_started_controller_leaves_the_drives_idle_until_activated() -> None:
             g.wait_for(lambda: controller.mode == "active", 2.0, "active after activate")
             g.wait_for(lambda: all(a.powered for a in fake._axes), 1.0, "every drive armed")
             # A real drive keeps its last input_torque across IDLE: each gets a zero setpoint before closed loop.
-            assert all(counter.zeroed_before_closed_loop(d.node_id) for d in controller.drives.layout.drives[4:])
+            assert all(counter.zeroed_before_closed_loop(d.node_id) for d in controller.loop.drives.layout.drives[4:])
         finally:
             feed.close()
             counter.close()
@@ -341,7 +342,7 @@ def test_error_and_remote_frames_change_nothing(arm_dynamics) -> None:
                 time.sleep(0.002)
             assert controller.mode == "active"
             assert_holding_torques(g, efforts_between(g, t0, time.monotonic()), arm_dynamics, "under junk frames")
-            tracker = controller.drives.trackers["arm"]
+            tracker = controller.loop.drives.trackers["arm"]
             g.wait_for(lambda: tracker.health().rejected["error_frame"] >= 1000
                        and tracker.health().rejected["remote_frame"] >= 1000, 2.0, "every junk frame counted")
         finally:
@@ -390,13 +391,13 @@ def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
     rad/s on every joint: kept, it moved the arm 44 mrad)."""
     with armed_controller(recorded=False) as (g, fake, controller, feed, start):
         time.sleep(2.0)
-        law = controller.stack.controller
-        with controller._lock:                                # noqa: SLF001 - between two control cycles
+        law = controller.loop.stack.controller
+        with controller.loop.lock:  # between two control cycles
             held = law.gains.integral_gain * law.integral.sigma
         assert np.abs(held).max() > 0.5, held
         feed.pause()
         g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
-        with controller._lock:                                # noqa: SLF001
+        with controller.loop.lock:
             law.gains = replace(law.gains, error_rate_filter=0.02)
             law.rate_filter.rate = np.full(10, 3.0)
         feed.play(still(start))
@@ -405,7 +406,7 @@ def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
         for _ in range(40):                                   # 0.4 s of tracking again
             worst = max(worst, float(np.abs(fake.plant.state.q - start[4:]).max()))
             time.sleep(0.01)
-        with controller._lock:                                # noqa: SLF001
+        with controller.loop.lock:
             np.testing.assert_allclose(law.gains.integral_gain * law.integral.sigma, held, rtol=0.2, atol=0.2)
         assert worst < 2e-3, worst
 
@@ -445,13 +446,13 @@ def test_arming_through_a_hold_starts_the_law_afresh(arm_dynamics) -> None:
         time.sleep(0.5)
         feed.pause()
         assert deactivate(g)
-        law = controller.stack.controller
-        with controller._lock:                                # noqa: SLF001 - between two control cycles
+        law = controller.loop.stack.controller
+        with controller.loop.lock:  # between two control cycles
             law.integral.sigma[:] = 1e3                        # far past the limit: clamped on first use
         t = time.monotonic()
         assert activate(g)
         g.wait_for(lambda: controller.mode == "hold", 2.0, "armed into hold")
-        with controller._lock:                                # noqa: SLF001
+        with controller.loop.lock:
             assert not law.integral.sigma.any(), law.integral.sigma
         time.sleep(0.4)
         assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "armed into hold")
@@ -471,10 +472,10 @@ def test_the_holds_wheel_damping_is_scaled_to_the_mode_that_moves_only_the_wheel
         kd = controller.get_parameter("hold.kd").value[:4]
         assert np.ptp(kd) == 0.0 and kd[0] > 0.0, kd
         internal, forward = np.array([1.0, -1.0, -1.0, 1.0]) / 2, np.ones(4) / 2
-        with controller._lock:                                # noqa: SLF001 - between two control cycles
-            target = controller.stack.stop_from(start, np.zeros(10)).sample(0.0)
-            at_rest = controller.stack.hold_torque(start, np.zeros(10), target)
-            kicked = {name: controller.stack.hold_torque(start, np.concatenate([3.0 * mode, np.zeros(6)]), target)
+        with controller.loop.lock:  # between two control cycles
+            target = controller.loop.stack.stop_from(start, np.zeros(10)).sample(0.0)
+            at_rest = controller.loop.stack.hold_torque(start, np.zeros(10), target)
+            kicked = {name: controller.loop.stack.hold_torque(start, np.concatenate([3.0 * mode, np.zeros(6)]), target)
                       for name, mode in (("internal", internal), ("forward", forward))}
         np.testing.assert_allclose(kicked["internal"][:4] - at_rest[:4],
                                    -kd[0] * j_w / (diagonal + j_w) * 3.0 * internal, rtol=1e-9, atol=1e-12)

@@ -103,7 +103,7 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         controller, fake = g.nodes["hybrid_controller"], g.nodes["fake_hardware"]
         g.wait_for(lambda: controller.mode == "active", 10.0, "the stack to come up")
         transitions: list[tuple[float, str, str, np.ndarray]] = []    # (time, from, to, true arm posture)
-        supervisor = controller.supervisor
+        supervisor = controller.loop.supervisor
         enter = supervisor._enter
 
         def observed_enter(mode, reason, now, state):             # observation only: when the controller arms
@@ -146,12 +146,12 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         for topic in ("/effort_command", "/whole_body/reference", "/joint_states", "/wheel_states",
                       "/whole_body/status"):
             assert g.probe.since(topic, t1 - 0.5), f"{topic} stopped"
-        assert controller.callback_errors == 0
+        assert controller.loop.callback_errors == 0
         assert g.nodes["wheel_odometry"]._callback_errors == 0 and g.nodes["arm_joint_state"]._callback_errors == 0
         assert g.nodes["task_arbitration"]._callback_errors == 0
         # Nothing non-finite went out; every torque within the limits.
         efforts = np.array([m.effort for m in g.probe.since("/effort_command", t0)])
-        assert np.isfinite(efforts).all() and np.all(np.abs(efforts) <= controller.stack.effort_limits + 1e-9)
+        assert np.isfinite(efforts).all() and np.all(np.abs(efforts) <= controller.loop.stack.effort_limits + 1e-9)
         for m in g.probe.since("/whole_body/reference", t0):
             if m.header.frame_id == ROGUE:
                 continue                                  # the fuzz's own

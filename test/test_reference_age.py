@@ -41,7 +41,7 @@ def test_a_reference_from_the_future_is_refused() -> None:
         try:
             feed.play()
             time.sleep(1.5)
-            assert controller.supervisor._reference is None      # noqa: SLF001 - nothing was taken
+            assert controller.loop.supervisor._reference is None      # noqa: SLF001 - nothing was taken
             assert controller.mode in ("brake", "hold")
         finally:
             feed.close()
@@ -58,7 +58,7 @@ def test_a_reference_without_a_stamp_is_refused() -> None:
             publisher.publish(msg)
             time.sleep(0.02)
         time.sleep(0.3)
-        assert controller.supervisor._reference is None          # noqa: SLF001
+        assert controller.loop.supervisor._reference is None          # noqa: SLF001
 
 
 @pytest.mark.parametrize("lead", [0.004, -0.0123, -1.5, 0.0])

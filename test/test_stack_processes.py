@@ -4,6 +4,7 @@ controller or fake hardware leaves the rest safe and reporting it (issue 11, ite
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 import time
@@ -26,7 +27,7 @@ from mobmanip_ros.ros import conversions, diagnostics
 from mobmanip_ros.ros.activation import MANAGED, activate_in_order, lifecycle_state, reactivate
 from mobmanip_ros.ros.conversions import planar_pose
 from mobmanip_ros.ros.graph import RosGraph
-from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
+from mobmanip_ros.ros.launcher import NodeProcesses, child_pids, stack_commands, unique_stack_channels
 
 pytestmark = pytest.mark.live
 
@@ -123,6 +124,40 @@ class ClosedLoopRequests:
         return self.count
 
 
+class TorqueFrames:
+    """The stamps of the controller's torque commands to the first arm drive, read as they come."""
+
+    def __init__(self, channel: str) -> None:
+        self.stamps: list[float] = []
+        self._bus = open_bus("unix", channel, 1e6)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._bus.recv(0.05)
+            if msg is not None and split_arbitration_id(msg.arbitration_id) == (0, MessageId.SET_INPUT_TORQUE):
+                self.stamps.append(msg.timestamp)
+
+    def between(self, t0: float, t1: float) -> int:
+        return sum(t0 <= t < t1 for t in self.stamps)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._bus.shutdown()
+
+
+def control_process(pid: int) -> int:
+    """The pid of the controller node's control process (its only child)."""
+    [child] = child_pids(pid)
+    return child
+
+
+DDS_LIBRARIES = re.compile(r"lib(fastrtps|fastdds|rcl|rmw)\w*\.so")
+
+
 def true_tcp(g: RosGraph) -> np.ndarray:
     return conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose).translation
 
@@ -150,10 +185,35 @@ def send_goal(g: RosGraph, offset) -> np.ndarray:
 
 
 def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path) -> None:
+    """Also: the control loop runs in a child of the controller node that maps no middleware library, and it
+    keeps commanding the drives while the node's own process is stopped for a second (before the split, the
+    loop stopped with it: the drives' watchdog tripped and the controller latched a fault)."""
+    channels = unique_stack_channels()
     with RosGraph([]) as g:
-        processes = stack(g, str(tmp_path))
+        processes = stack(g, str(tmp_path), channels)
         with processes:
             wait_tracking(g, processes)
+            node = processes.pids()["hybrid_controller"]
+            loop = control_process(node)
+            assert DDS_LIBRARIES.search(open(f"/proc/{node}/maps").read()), "the check sees the node's DDS"
+            assert not DDS_LIBRARIES.search(open(f"/proc/{loop}/maps").read())
+            torques = TorqueFrames(channels["arm_bus_channel"])
+            try:
+                time.sleep(0.2)
+                t0 = time.time()
+                os.kill(node, signal.SIGSTOP)
+                time.sleep(1.0)
+                os.kill(node, signal.SIGCONT)
+                t1 = time.time()
+            finally:
+                os.kill(node, signal.SIGCONT)
+                torques.close()
+            sent = torques.between(t0, t1)
+            print(f"torque commands while the controller node was stopped for {t1 - t0:.2f} s: {sent}")
+            assert sent >= 0.5 * 250.0 * (t1 - t0), "the control process stopped with its node"
+            resumed = time.monotonic()
+            g.wait_for(lambda: (s := status_of(g, "hybrid_controller: control loop", resumed)) is not None
+                       and diagnostics.value(s, "mode") == "active", 5.0, "the controller still tracking")
             if permitted():
                 wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[f"/**/{name}"]["ros__parameters"]
                           ["realtime_priority"] for name in processes.pids()}
@@ -179,16 +239,17 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
             g.wait_for(lambda: any(d.name == "hybrid_controller" for d in processes.dead()), 3.0, "the controller out")
         exited = {e.name: e.returncode for e in processes.dead()}
         assert exited == dict.fromkeys(pids, 0), exited
-        assert not any(alive(pid) for pid in pids.values())
+        assert not any(alive(pid) for pid in [*pids.values(), loop])
         for name in pids:
             assert "Traceback" not in (tmp_path / f"{name}.log").read_text(), name
 
 
-def test_a_killed_controller_leaves_the_drives_to_their_watchdog_and_a_restart_arms_nothing(tmp_path) -> None:
-    """SIGKILL mid-motion: no IDLE frames go out; the drives' 100 ms watchdog must stop them by itself. The
-    controller started again (as a supervisor would respawn it) configures itself and stays inactive with
-    the drives idle, however fresh its inputs; only activating it re-arms them (Clear_Errors first: the
-    watchdog errors are latched in the drives)."""
+def test_a_killed_controller_node_leaves_its_control_process_to_stop_the_drives_and_a_restart_arms_nothing(
+        tmp_path) -> None:
+    """SIGKILL of the node mid-motion: no code of it runs, but its control process hears the end of file, stops
+    the drives as a shutdown does (arm on its brakes, wheels ramped, every axis IDLE) and exits. The controller
+    started again (as a supervisor would respawn it) configures itself and stays inactive with the drives idle,
+    however fresh its inputs; only activating it re-arms them."""
     channels = unique_stack_channels()
     with RosGraph([]) as g:
         processes = stack(g, str(tmp_path), channels)
@@ -196,10 +257,13 @@ def test_a_killed_controller_leaves_the_drives_to_their_watchdog_and_a_restart_a
             wait_tracking(g, processes)
             send_goal(g, [1.0, 0.0, 0.0])
             time.sleep(2.0)
-            os.kill(processes.pids()["hybrid_controller"], signal.SIGKILL)
+            node = processes.pids()["hybrid_controller"]
+            loop = control_process(node)
+            os.kill(node, signal.SIGKILL)
             t0 = time.monotonic()
             g.wait_for(lambda: (s := plant_status(g, t0 + 0.15)) is not None
-                       and diagnostics.value(s, "drives_powered") == "0", 2.0, "every drive unpowered")
+                       and diagnostics.value(s, "drives_powered") == "0", 4.0, "every drive unpowered")
+            g.wait_for(lambda: not alive(loop), 5.0, "the control process out after its stop")
             assert [d.name for d in processes.dead()] == ["hybrid_controller"]
             (tmp_path / "restart").mkdir()
             [command] = [c for c in processes.commands if c.name == "hybrid_controller"]
@@ -222,6 +286,28 @@ def test_a_killed_controller_leaves_the_drives_to_their_watchdog_and_a_restart_a
                 g.wait_for(lambda: (s := plant_status(g, time.monotonic() - 0.3)) is not None
                            and diagnostics.value(s, "drives_powered") == "10", 5.0, "every drive armed on activate")
                 assert requests.close() >= 10, "the counter sees the requests activate sends (one per drive)"
+
+
+def test_a_killed_control_process_is_a_fault_of_its_node_and_the_drives_stop_by_their_watchdog(tmp_path) -> None:
+    """SIGKILL of the control process: nothing commands the drives; their 100 ms watchdog idles them (and
+    platform_guard ramps the wheels). The node stays up, reports the fault with the exit and deactivates."""
+    with RosGraph([]) as g:
+        processes = stack(g, str(tmp_path))
+        with processes:
+            wait_tracking(g, processes)
+            node = processes.pids()["hybrid_controller"]
+            loop = control_process(node)
+            os.kill(loop, signal.SIGKILL)
+            t0 = time.monotonic()
+            g.wait_for(lambda: (s := plant_status(g, t0 + 0.15)) is not None
+                       and diagnostics.value(s, "drives_powered") == "0", 2.0, "every drive unpowered")
+
+            def reported() -> bool:
+                s = status_of(g, "hybrid_controller: control loop", t0)
+                return (s is not None and s.level == diagnostics.ERROR and "exited with code -9" in s.message
+                        and diagnostics.value(s, "lifecycle") == "inactive")
+            g.wait_for(reported, 3.0, "the node reporting the fault, deactivated")
+            assert processes.dead() == [] and alive(node)
 
 
 def test_a_killed_fake_hardware_is_reported_stale_and_nothing_unsafe_is_commanded(tmp_path) -> None:

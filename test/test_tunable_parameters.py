@@ -43,11 +43,11 @@ def test_accepted_gains_reach_the_running_law(tracking) -> None:
     g, controller = tracking
     [k0, kp] = set_parameters(g, {"smc.k0": 12.0, "smc.kp": 14.0})
     assert k0.successful and kp.successful
-    assert (controller.stack.controller.gains.k0, controller.stack.controller.gains.kp) == (12.0, 14.0)
+    assert (controller.loop.stack.controller.gains.k0, controller.loop.stack.controller.gains.kp) == (12.0, 14.0)
     assert controller.get_parameter("smc.k0").value == 12.0
     hold = [0.0] * 4 + [700.0, 700.0, 450.0, 90.0, 90.0, 50.0]
     assert set_parameters(g, {"hold.kp": hold})[0].successful
-    assert list(controller.stack.hold_kp) == hold
+    assert list(controller.loop.stack.hold_kp) == hold
     time.sleep(0.5)
     assert controller.mode == "active", controller.reason
 
@@ -65,11 +65,11 @@ def test_accepted_gains_reach_the_running_law(tracking) -> None:
 ])
 def test_refused_changes_say_why_and_leave_the_law_as_it_was(tracking, values, reason) -> None:
     g, controller = tracking
-    gains = controller.stack.controller.gains
+    gains = controller.loop.stack.controller.gains
     [result] = set_parameters(g, values)
     assert not result.successful
     assert reason in result.reason and result.reason, result.reason
-    assert controller.stack.controller.gains == gains
+    assert controller.loop.stack.controller.gains == gains
     [name] = values
     assert controller.get_parameter(name).value != values[name]
 
@@ -100,10 +100,10 @@ def test_the_packages_params_file_sets_the_grouped_names_as_rclpy_reads_it(ros_d
 
 def test_the_surface_integral_retunes_bumplessly_and_is_not_dropped_while_it_holds_the_payload(tracking) -> None:
     g, controller = tracking
-    law = controller.stack.controller
+    law = controller.loop.stack.controller
 
     def held() -> np.ndarray:
-        with controller._lock:                                # noqa: SLF001 - between two control cycles
+        with controller.loop.lock:  # between two control cycles
             return law.gains.integral_gain * law.integral.sigma
 
     time.sleep(2.0)                                           # the fake's payload: the integral has taken it up

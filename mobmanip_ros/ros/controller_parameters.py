@@ -87,6 +87,9 @@ SPECS = CAN_SPECS + [
     ParameterSpec("max_failed_send_periods", S.max_failed_send_periods, "consecutive periods with a failed CAN "
                   "send that make a fault", 1, 100000),
     ParameterSpec("diagnostics_rate", 5.0, "rate of /diagnostics (Hz)", 0.1, 100.0),
+    ParameterSpec("control_process", True, "run the control loop in a child process that makes no middleware call "
+                  "(control/isolated.py; needs a bus another process can open: socketcan or unix); false, or the "
+                  "in-process virtual bus, runs it on this node's threads"),
     ParameterSpec("watchdog_rate", 50.0, "rate of the check that runs the safe command when feedback stops (Hz)",
                   1.0, 2000.0),
 ]

@@ -43,6 +43,14 @@ STOP_ORDER = ("hybrid_controller",)
 """Stopped first, alone: the controller brakes the drives before anything it depends on goes away."""
 
 
+def child_pids(pid: int) -> list[int]:
+    """The processes ``pid`` started (the controller's control process, control/isolated.py), from /proc."""
+    try:
+        return [int(c) for c in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+    except FileNotFoundError:
+        return []
+
+
 @dataclass(frozen=True)
 class NodeCommand:
     """One node: the ``mobmanip_ros.nodes`` module of its console script and its ROS arguments."""

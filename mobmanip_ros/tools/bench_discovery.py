@@ -84,12 +84,16 @@ class CpuSampler:
 
 
 def gaps(stamps: list[float], t0: float, t1: float) -> tuple[float, list[tuple[float, float]]]:
-    """The longest gap (s) between torque frames in [t0, t1) and the stalls: (start, length) of each."""
+    """The longest gap (s) between frames in [t0, t1) and the stalls: (start, length) of each."""
     t = np.array([s for s in stamps if t0 <= s < t1])
     if t.size < 2:
         return float("nan"), []
     d = np.diff(t)
     return float(d.max()), [(float(t[i]), float(d[i])) for i in np.flatnonzero(d >= STALL)]
+
+
+def milliseconds(stalls: list[tuple[float, float]]) -> list[int]:
+    return [round(length * 1e3) for _, length in stalls]
 
 
 def trial(seconds: float) -> str:
@@ -110,7 +114,9 @@ def trial(seconds: float) -> str:
             return "no torque frames: the controller never armed (a start-up fault)"
         quiet, _ = gaps(bus.torque, t0, t1)
         busy, stalls = gaps(bus.torque, t1, t2)
-        line = f"quiet {quiet * 1e3:6.1f} ms, churn {busy * 1e3:6.1f} ms, stalls {[round(d * 1e3) for _, d in stalls]}"
+        feedback, feedback_stalls = gaps(bus.encoder, t1, t2)
+        line = (f"quiet {quiet * 1e3:6.1f} ms, churn {busy * 1e3:6.1f} ms, stalls {milliseconds(stalls)}; "
+                f"feedback under churn {feedback * 1e3:6.1f} ms, stalls {milliseconds(feedback_stalls)}")
         if stalls:
             start_, length = stalls[0]
             used = sampler.used(start_, start_ + length)

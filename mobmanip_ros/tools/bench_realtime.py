@@ -55,7 +55,7 @@ from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.activation import MANAGED, activate_in_order
 from mobmanip_ros.ros.graph import RosGraph, params_from_file
-from mobmanip_ros.ros.launcher import NodeProcesses, stack_commands, unique_stack_channels
+from mobmanip_ros.ros.launcher import NodeProcesses, child_pids, stack_commands, unique_stack_channels
 
 TRUTH_TCP = "/fake_hardware/ground_truth/tcp_pose"
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -175,7 +175,9 @@ def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[Ros
     processes = stack.enter_context(NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)},
                                                   logs))
     activate_in_order(g.probe.call, MANAGED)
-    return g, processes.pids(), "unix", channels["arm_bus_channel"]
+    pids = processes.pids()
+    pids.update({f"{name} loop": child for name, pid in list(pids.items()) for child in child_pids(pid)})
+    return g, pids, "unix", channels["arm_bus_channel"]
 
 
 def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offset: np.ndarray,

@@ -1,8 +1,9 @@
 """``bench_stall``: the process stack's answer to a stalled or killed controller, measured from outside.
 
 The stack runs as ``sim`` runs it (every node its own process at 250 Hz); a 1.5 m goal sets the platform
-moving, and once it drives at ``--trigger-speed`` the hybrid_controller process is stopped (SIGSTOP for each of
-``--stalls`` ms, then SIGCONT) or killed (``--kill``). Per case it prints:
+moving, and once it drives at ``--trigger-speed`` the controller is stopped (SIGSTOP for each of ``--stalls``
+ms, then SIGCONT) or killed (``--kill``): with ``--target loop`` (the default) its control process, the one
+that runs the loop (control/isolated.py), with ``--target node`` the ROS node's process. Per case it prints:
 
 * the kick: per arm joint, the largest change of the commanded torque (/effort_command) over the first 10
   periods after the stall against the last command before it, N m;
@@ -34,6 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics, topics
+from mobmanip_ros.ros.launcher import child_pids
 from mobmanip_ros.tools.bench_realtime import START_TIMEOUT, TRUTH_TCP, Extras, start
 
 TRUTH_ODOM = "/fake_hardware/ground_truth/odom"
@@ -57,8 +59,16 @@ def platform_speed(msg: Odometry) -> float:
     return float(np.hypot(msg.twist.twist.linear.x, msg.twist.twist.linear.y))
 
 
-def run_case(stall: float | None, trigger_speed: float) -> dict:
-    """One stack: drive, then stop the controller for ``stall`` s (None: kill it); the figures."""
+def target_pid(node: int, target: str) -> int:
+    """The node's pid, or its control process's (its only child)."""
+    if target == "node":
+        return node
+    [child] = child_pids(node)
+    return child
+
+
+def run_case(stall: float | None, trigger_speed: float, target: str) -> dict:
+    """One stack: drive, then stop ``target`` for ``stall`` s (None: kill it); the figures."""
     with ExitStack() as stack:
         g, pids, _, _ = start(stack, "processes", 250.0, Extras())
         for topic, kind in (("/diagnostics", DiagnosticArray), (TRUTH_TCP, PoseStamped)):
@@ -76,7 +86,7 @@ def run_case(stall: float | None, trigger_speed: float) -> dict:
                                                    pin.SE3(tcp.rotation, tcp.translation + GOAL_OFFSET)))
         g.wait_for(lambda: (m := latest_wall(g, TRUTH_ODOM)) is not None and platform_speed(m) >= trigger_speed,
                    20.0, f"the platform at {trigger_speed} m/s (controller {controller_mode(g)})")
-        pid = pids["hybrid_controller"]
+        pid = target_pid(pids["hybrid_controller"], target)
         signalled = time.time()
         at = latest_wall(g, TRUTH_ODOM)
         if stall is None:
@@ -137,7 +147,9 @@ def startup_offset(settle: float = 2.0, window: float = 0.5) -> dict:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--stalls", type=float, nargs="*", default=[30.0, 40.0], help="SIGSTOP durations, ms")
-    parser.add_argument("--kill", action="store_true", help="also a case that SIGKILLs the controller")
+    parser.add_argument("--kill", action="store_true", help="also a case that SIGKILLs the target")
+    parser.add_argument("--target", choices=("loop", "node"), default="loop",
+                        help="the controller's control process (loop) or its ROS node's process (node)")
     parser.add_argument("--trigger-speed", type=float, default=0.3, help="platform speed (m/s) at the signal")
     parser.add_argument("--startups", type=int, default=0, help="instead: N start-ups, the arm's offset after 2 s")
     args = parser.parse_args(argv)
@@ -150,10 +162,11 @@ def main(argv: list[str] | None = None) -> None:
                   f"largest {r['largest']:.2f}", flush=True)
         return
     cases = [(f"SIGSTOP {ms:.0f} ms", ms / 1e3) for ms in args.stalls] + ([("SIGKILL", None)] if args.kill else [])
+    print(f"target: the controller's {'control process' if args.target == 'loop' else 'node process'}")
     print(f"{'case':16s} {'speed m/s':>9s} {'coast m':>8s}  kick per arm joint over {AFTER_PERIODS} periods (N m)")
     for name, stall in cases:
         try:
-            r = run_case(stall, args.trigger_speed)
+            r = run_case(stall, args.trigger_speed, args.target)
         except AssertionError as exc:       # the stack faulted before the signal (a start-up stall): say so, go on
             print(f"{name:16s} not measured: {exc}", flush=True)
             continue
