@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import replace
 
 import can
 import numpy as np
@@ -195,7 +194,7 @@ def test_estop_mid_motion_disarms_every_drive_and_it_stays_so_until_reset(mecanu
             assert reply.success, reply.message
             # The frames went out before the reply; every drive is off by the drives' next period after it,
             # counted in the drives' own periods (whenever this machine runs them), not in wall time.
-            g.wait_for(lambda: all(not a.powered for a in fake._axes), 3 * controller.dt + 0.1, "every drive off")
+            g.wait_for(lambda: all(not a.powered for a in fake._axes), 3 * controller.loop.dt + 0.1, "every drive off")
             assert all(before < p <= at_reply + 1 for p in fake.disarmed_in_period), \
                 (before, at_reply, fake.disarmed_in_period)
             assert all(a.error & AXIS_ERROR_ESTOP_REQUESTED for a in fake._axes)
@@ -384,33 +383,6 @@ def test_a_drive_without_heartbeats_is_stale_in_diagnostics() -> None:
         g.wait_for(lambda: drive_status(g, "elbow_joint").level != diagnostics.STALE, 2.0, "the elbow back")
 
 
-def test_the_laws_integral_holds_the_payload_through_a_hold() -> None:
-    """active -> hold (reference stale) -> active: the surface integral that carries the payload the model lacks
-    is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on wrist_1 in this sim), and
-    the error-rate filter restarts from the measured rate, not from the one it had before the hold (here made 3
-    rad/s on every joint: kept, it moved the arm 44 mrad)."""
-    with armed_controller(recorded=False) as (g, fake, controller, feed, start):
-        time.sleep(2.0)
-        law = controller.loop.stack.controller
-        with controller.loop.lock:  # between two control cycles
-            held = law.gains.integral_gain * law.integral.sigma
-        assert np.abs(held).max() > 0.5, held
-        feed.pause()
-        g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
-        with controller.loop.lock:
-            law.gains = replace(law.gains, error_rate_filter=0.02)
-            law.rate_filter.rate = np.full(10, 3.0)
-        feed.play(still(start))
-        g.wait_for(lambda: controller.mode == "active", 1.0, "active again")
-        worst = 0.0
-        for _ in range(40):                                   # 0.4 s of tracking again
-            worst = max(worst, float(np.abs(fake.plant.state.q - start[4:]).max()))
-            time.sleep(0.01)
-        with controller.loop.lock:
-            np.testing.assert_allclose(law.gains.integral_gain * law.integral.sigma, held, rtol=0.2, atol=0.2)
-        assert worst < 2e-3, worst
-
-
 def led_move(g, actuator: int, distance: float, duration: float, lead: float):
     """Armed on a still reference, then ``actuator`` moved ``distance`` along a cosine in ``duration`` s by a feed
     that sends each point ``lead`` s ahead: (fake, controller, start, feed, profile)."""
@@ -436,47 +408,3 @@ def test_a_reference_for_an_instant_beyond_max_reference_age_is_refused_and_the_
             assert abs(fake.plant.state.q[0] - start[4]) < 5e-3      # the refused motion did not happen
         finally:
             feed.close()
-
-
-def test_arming_through_a_hold_starts_the_law_afresh(arm_dynamics) -> None:
-    """deactivate, then activate with no fresh reference: the node arms into hold. The law's integral from
-    before (here forced past its limit, as a collision could have wound it) must not come back with it: the
-    torques the drives get are what holding the arm needs (with it back: a 122 N m step on shoulder_lift)."""
-    with armed_controller() as (g, fake, controller, feed, _):
-        time.sleep(0.5)
-        feed.pause()
-        assert deactivate(g)
-        law = controller.loop.stack.controller
-        with controller.loop.lock:  # between two control cycles
-            law.integral.sigma[:] = 1e3                        # far past the limit: clamped on first use
-        t = time.monotonic()
-        assert activate(g)
-        g.wait_for(lambda: controller.mode == "hold", 2.0, "armed into hold")
-        with controller.loop.lock:
-            assert not law.integral.sigma.any(), law.integral.sigma
-        time.sleep(0.4)
-        assert_holding_torques(g, efforts_between(g, t, time.monotonic()), arm_dynamics, "armed into hold")
-
-
-def test_the_holds_wheel_damping_is_scaled_to_the_mode_that_moves_only_the_wheels(mecanum, platform_dynamics) -> None:
-    """In hold, the wheels' PD damps the mode that turns them against each other, n = (1, -1, -1, 1) / 2 with
-    J_c n = 0, with its gain scaled to that mode's inertia, J_w / ((R/4)^2 (2 m + J_z / (W+L)^2) + J_w) from the
-    robot's numbers (before: the full per-wheel damping, which limit-cycles the mode), and a wheel rate along
-    the platform's forward mode p = (1, 1, 1, 1) / 2 with the full gain."""
-    with armed_controller(recorded=False) as (g, fake, controller, feed, start):
-        feed.pause()
-        g.wait_for(lambda: controller.mode == "hold", 1.0, "hold")
-        platform = platform_dynamics                          # robot.yaml's, built by the test's own fixture
-        m, j_z, j_w = platform.translating_mass, platform.yaw_inertia, platform.wheel_inertia
-        diagonal = (mecanum.wheel_radius / 4) ** 2 * (2 * m + j_z / (mecanum.half_track + mecanum.half_wheelbase) ** 2)
-        kd = controller.get_parameter("hold.kd").value[:4]
-        assert np.ptp(kd) == 0.0 and kd[0] > 0.0, kd
-        internal, forward = np.array([1.0, -1.0, -1.0, 1.0]) / 2, np.ones(4) / 2
-        with controller.loop.lock:  # between two control cycles
-            target = controller.loop.stack.stop_from(start, np.zeros(10)).sample(0.0)
-            at_rest = controller.loop.stack.hold_torque(start, np.zeros(10), target)
-            kicked = {name: controller.loop.stack.hold_torque(start, np.concatenate([3.0 * mode, np.zeros(6)]), target)
-                      for name, mode in (("internal", internal), ("forward", forward))}
-        np.testing.assert_allclose(kicked["internal"][:4] - at_rest[:4],
-                                   -kd[0] * j_w / (diagonal + j_w) * 3.0 * internal, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(kicked["forward"][:4] - at_rest[:4], -kd[0] * 3.0 * forward, rtol=1e-9)

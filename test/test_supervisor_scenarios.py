@@ -613,3 +613,83 @@ def test_start_up_tracks_once_the_law_holds_the_armed_pose(robot_config, robot_l
         unsettled, _ = startup_offsets(robot_config, robot_layout, POSES[pose], SupervisorSettings(settle_timeout=0.0),
                                        planner_late)
         assert unsettled > 1e-3, unsettled
+
+
+def held_still(start: np.ndarray, _t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A reference that keeps the start pose."""
+    return start, np.zeros(10), np.zeros(10)
+
+
+HOLD_MARGIN = np.array([15.0, 15.0, 15.0, 3.0, 3.0, 3.0])
+"""N m: 10 % of each arm joint's effort limit, over the nominal gravity, is what holding still may take."""
+
+
+def test_the_laws_integral_holds_the_payload_through_a_hold(robot_config, robot_layout) -> None:
+    """active -> hold (reference stale) -> active: the surface integral that carries the payload the model lacks
+    (the fake's 1.5 kg) is kept, so the arm does not sag when tracking resumes (reset, it sagged 8 mrad on
+    wrist_1 on the live graph), and the error-rate filter restarts from the measured rate, not from the one it
+    had before the hold (made 3 rad/s on every joint here: kept, it moved the arm 44 mrad)."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=held_still))
+    rig.run_until(2.0)
+    law = rig.stack.controller
+    held = law.gains.integral_gain * law.integral.sigma
+    assert np.abs(held).max() > 0.5, held
+    rig.run_until(2.3, reference=False)
+    assert rig.supervisor.mode == HOLD
+    law.gains = replace(law.gains, error_rate_filter=0.02)
+    law.rate_filter.rate = np.full(10, 3.0)
+    rig.run_until(2.8)
+    trace = rig.trace.arrays()
+    after = trace["time"] > 2.3
+    assert trace["mode"][-1] == ACTIVE
+    worst = float(np.abs(trace["q"][after] - rig.start[4:]).max())
+    assert worst < 2e-3, worst
+    np.testing.assert_allclose(law.gains.integral_gain * law.integral.sigma, held, rtol=0.2, atol=0.2)
+
+
+def test_arming_through_a_hold_starts_the_law_afresh(robot_config, robot_layout) -> None:
+    """deactivate, then activate with no fresh reference: the supervisor arms into hold. The law's integral from
+    before (forced far past its limit here, as a collision could have wound it) must not come back with it: the
+    arm gets what holding it needs (with it back: a 122 N m step on shoulder_lift on the live graph)."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=held_still))
+    rig.run_until(1.5)
+    rig.supervisor.deactivate(rig.t)
+    rig.run_until(2.5, reference=False)
+    law = rig.stack.controller
+    law.integral.sigma[:] = 1e3
+    rig.supervisor.activate(rig.t)
+    rig.run_until(3.0, reference=False)
+    trace = rig.trace.arrays()
+    armed_into = (trace["time"] > 2.5) & (trace["mode"] == HOLD)
+    assert armed_into.sum() >= 50 and trace["mode"][-1] == HOLD
+    # Reset on arming: what it holds now it gathered in this hold (the payload's, about 1e-2), not the 1e3.
+    assert np.abs(law.integral.sigma).max() < 0.1, law.integral.sigma
+    arm = nominal_arm_cache()
+    rows = np.flatnonzero(armed_into)[1:]               # a period's torque is what the period before applied
+    excess = np.array([np.abs(trace["torque"][i, 4:] - arm.gravity(trace["q"][i])) for i in rows]).max(axis=0)
+    assert np.all(excess <= HOLD_MARGIN), excess
+    assert np.abs(trace["torque"][rows, :4]).max() <= 1.0
+
+
+def test_the_holds_wheel_damping_is_scaled_to_the_mode_that_moves_only_the_wheels(mecanum, platform_dynamics,
+                                                                                   robot_config) -> None:
+    """In hold, the wheels' PD damps the mode that turns them against each other, n = (1, -1, -1, 1) / 2 with
+    J_c n = 0, with its gain scaled to that mode's inertia, J_w / ((R/4)^2 (2 m + J_z / (W+L)^2) + J_w) from the
+    robot's numbers (before: the full per-wheel damping, which limit-cycles the mode), and a wheel rate along
+    the platform's forward mode p = (1, 1, 1, 1) / 2 with the full gain. The deployed stack, as the node
+    builds it."""
+    params = controller_parameters()
+    stack = stack_from_parameters(robot_config, params)
+    m, j_z, j_w = platform_dynamics.translating_mass, platform_dynamics.yaw_inertia, platform_dynamics.wheel_inertia
+    diagonal = (mecanum.wheel_radius / 4) ** 2 * (2 * m + j_z / (mecanum.half_track + mecanum.half_wheelbase) ** 2)
+    kd = np.asarray(params["hold.kd"][:4])
+    assert np.ptp(kd) == 0.0 and kd[0] > 0.0, kd
+    start = np.concatenate([np.zeros(4), robot_config.arm.home_posture])
+    internal, forward = np.array([1.0, -1.0, -1.0, 1.0]) / 2, np.ones(4) / 2
+    target = stack.stop_from(start, np.zeros(10)).sample(0.0)
+    at_rest = stack.hold_torque(start, np.zeros(10), target)
+    kicked = {name: stack.hold_torque(start, np.concatenate([3.0 * mode, np.zeros(6)]), target)
+              for name, mode in (("internal", internal), ("forward", forward))}
+    np.testing.assert_allclose(kicked["internal"][:4] - at_rest[:4], -kd[0] * j_w / (diagonal + j_w) * 3.0 * internal,
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(kicked["forward"][:4] - at_rest[:4], -kd[0] * 3.0 * forward, rtol=1e-9)
