@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -41,6 +42,10 @@ KILLED = "launcher: killed"
 """The start of the line ``stop`` prints for a child it had to SIGKILL."""
 STOP_ORDER = ("hybrid_controller",)
 """Stopped first, alone: the controller brakes the drives before anything it depends on goes away."""
+
+
+STACKS_SHOWN = 6000
+"""Characters of a killed node's thread stacks the launcher prints."""
 
 
 def child_pids(pid: int) -> list[int]:
@@ -135,10 +140,23 @@ class NodeProcesses:
                 except subprocess.TimeoutExpired:
                     child.kill()
                     child.wait()
-                    print(f"{KILLED}: {name} had not exited {timeout} s after SIGINT", file=sys.stderr, flush=True)
+                    print(f"{KILLED}: {name} had not exited {timeout} s after SIGINT{self._stacks(name)}",
+                          file=sys.stderr, flush=True)
         for relay in self._relays:
             relay.join(timeout=1.0)
         return self.dead()
+
+    def _stacks(self, name: str) -> str:
+        """What the node's log says after its thread stacks were dumped (ros/spin.py, SLOW_STOP_REPORT): where
+        its shutdown waited. Empty without a log file or a dump."""
+        if not self.log_dir:
+            return ""
+        try:
+            text = open(os.path.join(self.log_dir, f"{name}.log"), errors="replace").read()
+        except OSError:
+            return ""
+        dump = re.search(r"(Current t|T)hread 0x", text)
+        return "; its threads then:\n" + text[dump.start():][-STACKS_SHOWN:] if dump else ""
 
     def __enter__(self) -> NodeProcesses:
         self._previous = {s: signal.signal(s, self._forward) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -10,6 +10,7 @@ then rclpy shuts down and the exit code is 0. A second signal during that shutdo
 """
 from __future__ import annotations
 
+import faulthandler
 import gc
 import re
 import signal
@@ -36,6 +37,9 @@ STARTUP_ERRORS = (ValueError, OSError, can.CanError, _rclpy.RCLError, _rclpy.Unk
 ValueError), and by python-can (unknown interface, absent channel): one ``error:`` line and exit code 2."""
 STOP_POLL = 0.05
 """s: longest the spin loop waits before it looks at a stop request (timers usually wake it sooner)."""
+SLOW_STOP_REPORT = 2.0
+"""s after a stop signal when a process still shutting down prints every thread's Python stack to stderr (the
+launcher kills it at 3 s; the stacks say where it waited)."""
 _RCL_LOCATION = re.compile(r", at \S+:\d+")
 
 
@@ -153,7 +157,9 @@ def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> in
         except ExternalShutdownException:
             pass
         finally:
+            faulthandler.dump_traceback_later(SLOW_STOP_REPORT)
             destroy(executor, nodes)
+            faulthandler.cancel_dump_traceback_later()
     if failure is not None:
         print(f"error: {failure}", file=sys.stderr)
         return 2
