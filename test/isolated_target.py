@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 
@@ -24,6 +25,17 @@ class Target:
     def shout(self, count: int) -> None:
         for i in range(count):
             self.emit("number", i)
+
+    def slow(self, seconds: float) -> str:
+        time.sleep(seconds)
+        self.emit("slow done")
+        return "done"
+
+    def arm(self) -> None:
+        self.armed = True
+
+    def is_armed(self) -> bool:
+        return getattr(self, "armed", False)
 
     def pid(self) -> int:
         return os.getpid()

@@ -57,11 +57,13 @@ def started(tmp_path: Path, events: Events) -> IsolatedObject:
 
 
 def wait_gone(pid: int, timeout: float = 10.0) -> bool:
+    """The process has exited (a zombie nobody reaped has: an orphan's reaper may be slow or absent)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
+            if open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] in ("Z", "X"):
+                return True
+        except FileNotFoundError:
             return True
         time.sleep(0.02)
     return False
@@ -85,7 +87,8 @@ def test_calls_casts_and_events_cross_the_process_boundary(tmp_path: Path) -> No
         with pytest.raises(AttributeError):
             served.call("_private")
     finally:
-        assert served.close(5.0) == 0
+        code = served.close(5.0)
+    assert code == 0
     assert (tmp_path / "closed").read_text() == "closed"
     assert events.exits == []                            # an asked-for end is not reported as a death
 
@@ -153,3 +156,67 @@ def test_a_failing_build_raises_its_error_in_the_parent(tmp_path: Path) -> None:
     pid = served.pid
     served.close(5.0)
     assert wait_gone(pid)
+
+
+def test_a_call_the_parent_gave_up_on_never_takes_effect(tmp_path: Path) -> None:
+    """An arming request that timed out (the child busy) must not arm the drives when the child gets to it."""
+    events = Events()
+    served = started(tmp_path, events)
+    try:
+        served.cast("slow", 1.0)
+        with pytest.raises(IsolatedProcessError, match="no answer"):
+            served.call("arm", timeout=0.2)
+        assert served.call("is_armed", timeout=5.0) is False
+        assert served.call("add", 1, 2) == 3                 # and the child serves on
+    finally:
+        served.close(5.0)
+
+
+def test_casts_never_wait_for_a_child_that_does_not_read(tmp_path: Path) -> None:
+    events = Events()
+    served = started(tmp_path, events)
+    try:
+        served.cast("slow", 3.0)
+        for i in range(2000):
+            served.cast("store", i)
+        assert ("slow done", ()) not in events.received      # the casts did not wait for the child to read
+        assert served.casts_dropped > 0                      # what did not fit was dropped and counted
+        with pytest.raises(IsolatedProcessError):            # a call waits at most its timeout, sending too
+            served.call("add", 1, 2, timeout=0.2)
+    finally:
+        served.close(5.0)
+
+
+def test_the_reader_survives_a_handler_that_raises(tmp_path: Path) -> None:
+    calls = []
+
+    def on_event(kind: str, args: tuple) -> None:
+        calls.append(args)
+        raise RuntimeError("a handler's bug")
+    served = IsolatedObject(on_event, lambda _d: None)
+    served.start(FACTORY, str(tmp_path / "closed"))
+    try:
+        served.cast("shout", 3)
+        assert served.call("add", 2, 2) == 4
+        deadline = time.monotonic() + 5.0
+        while len(calls) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert calls == [(0,), (1,), (2,)]
+        assert served.dropped() == 0
+    finally:
+        served.close(5.0)
+
+
+def test_sigterm_during_a_call_lets_it_finish_then_closes(tmp_path: Path) -> None:
+    events = Events()
+    served = started(tmp_path, events)
+    result: list = []
+    caller = threading.Thread(target=lambda: result.append(served.call("slow", 0.5, timeout=5.0)))
+    caller.start()
+    time.sleep(0.2)
+    os.kill(served.pid, signal.SIGTERM)
+    caller.join(5.0)
+    assert result == ["done"]
+    assert events.wait(lambda: events.exits)
+    assert (tmp_path / "closed").read_text() == "closed"
+    served.close(1.0)

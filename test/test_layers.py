@@ -3,7 +3,8 @@
 ``control`` runs in a process of its own that must never become a DDS participant (control/isolated.py), so
 it and everything it imports (core, hardware) may not import rclpy or a message package, at any depth of a
 module (a function-level import counts too). No library module imports a tool, and ``ros`` does not import a
-node. The child's process is also checked from outside in test_control_process.py (the libraries it maps).
+node. Relative imports are refused (the package uses absolute ones, which these checks can read). The control
+process is also checked from outside in test_stack_processes.py (the libraries it maps).
 """
 from __future__ import annotations
 
@@ -34,8 +35,8 @@ def imports(path: Path) -> set[str]:
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
+        elif isinstance(node, ast.ImportFrom):
+            names.add(node.module if node.level == 0 else "." * node.level + (node.module or ""))
     return names
 
 
@@ -52,6 +53,12 @@ def test_a_layer_imports_only_what_lies_inside_it(layer: str) -> None:
     assert wrong == []
 
 
+def test_no_module_imports_relatively() -> None:
+    wrong = sorted(f"{path.relative_to(PACKAGE)}: {module}" for path in PACKAGE.rglob("*.py")
+                   for module in imports(path) if module.startswith("."))
+    assert wrong == []
+
+
 @pytest.mark.parametrize("layer", ROS_FREE)
 def test_the_control_side_imports_no_ros(layer: str) -> None:
     wrong = sorted(f"{path.relative_to(PACKAGE)}: {module}" for path in (PACKAGE / layer).rglob("*.py")
@@ -62,6 +69,8 @@ def test_the_control_side_imports_no_ros(layer: str) -> None:
 def test_the_checks_see_a_violation(tmp_path: Path) -> None:
     """The reader finds function-level imports (a check that could not fail would be no check)."""
     source = tmp_path / "m.py"
-    source.write_text("def f():\n    from rclpy.node import Node\n    import mobmanip_ros.tools.run\n")
+    source.write_text("def f():\n    from rclpy.node import Node\n    import mobmanip_ros.tools.run\n"
+                      "    from ..ros import x\n")
     found = imports(source)
-    assert {"rclpy.node", "mobmanip_ros.tools.run"} <= found and is_ros("rclpy.node") and is_ros("sensor_msgs.msg")
+    assert {"rclpy.node", "mobmanip_ros.tools.run", "..ros"} <= found
+    assert is_ros("rclpy.node") and is_ros("sensor_msgs.msg")

@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from test_realtime import permitted, policies
 
 from mobmanip_ros.hardware.bus import drain, open_bus
@@ -33,13 +34,14 @@ pytestmark = pytest.mark.live
 
 TRUTH_TCP, TRUTH_ODOM, STATUS, DIAG = ("/fake_hardware/ground_truth/tcp_pose", "/fake_hardware/ground_truth/odom",
                                        "/whole_body/status", "/diagnostics")
+TRACKING = "/hybrid_controller/tracking"
 
 
 def stack(g: RosGraph, log_dir: str, channels: dict[str, str] | None = None) -> NodeProcesses:
     channels = channels or unique_stack_channels()
     commands = stack_commands(overrides={"can_interface": "unix", **channels})
     for topic, kind in ((TRUTH_TCP, PoseStamped), (TRUTH_ODOM, Odometry), (STATUS, DiagnosticArray),
-                        (DIAG, DiagnosticArray), ("/effort_command", JointState)):
+                        (DIAG, DiagnosticArray), ("/effort_command", JointState), (TRACKING, Bool)):
         g.probe.record(topic, kind)
     return NodeProcesses(commands, {**os.environ, "ROS_DOMAIN_ID": str(g.domain_id)}, log_dir)
 
@@ -96,12 +98,12 @@ def wait_tracking(g: RosGraph, processes: NodeProcesses) -> None:
                              f"{log_tails(processes)}") from None
 
 
-class ClosedLoopRequests:
-    """Counts the Set_Axis_State CLOSED_LOOP_CONTROL frames on the stack's two unix buses, read as they come
+class AxisStateRequests:
+    """Counts the Set_Axis_State frames asking for ``state`` on the stack's two unix buses, read as they come
     (a listener that stops reading would fill its socket)."""
 
-    def __init__(self, channels: dict[str, str]) -> None:
-        self.count = 0
+    def __init__(self, channels: dict[str, str], state: AxisState = AxisState.CLOSED_LOOP_CONTROL) -> None:
+        self.count, self.state = 0, state
         self._buses = [open_bus("unix", channels[k], 1e6) for k in ("wheel_bus_channel", "arm_bus_channel")]
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -113,7 +115,7 @@ class ClosedLoopRequests:
                 for msg in drain(bus):
                     message = split_arbitration_id(msg.arbitration_id)[1]
                     self.count += (message == MessageId.SET_AXIS_STATE and len(msg.data) >= 4
-                                   and int.from_bytes(msg.data[:4], "little") == AxisState.CLOSED_LOOP_CONTROL)
+                                   and int.from_bytes(msg.data[:4], "little") == self.state)
             time.sleep(0.005)
 
     def close(self) -> int:
@@ -156,6 +158,15 @@ def control_process(pid: int) -> int:
 
 
 DDS_LIBRARIES = re.compile(r"lib(fastrtps|fastdds|rcl|rmw)\w*\.so")
+
+
+def kill_until_unpowered(g: RosGraph, pid: int, timeout: float) -> float:
+    """SIGKILL ``pid`` and wait until the fake hardware reports every drive unpowered; the kill's instant."""
+    os.kill(pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    g.wait_for(lambda: (s := plant_status(g, t0 + 0.15)) is not None
+               and diagnostics.value(s, "drives_powered") == "0", timeout, "every drive unpowered")
+    return t0
 
 
 def true_tcp(g: RosGraph) -> np.ndarray:
@@ -212,8 +223,13 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
             print(f"torque commands while the controller node was stopped for {t1 - t0:.2f} s: {sent}")
             assert sent >= 0.5 * 250.0 * (t1 - t0), "the control process stopped with its node"
             resumed = time.monotonic()
-            g.wait_for(lambda: (s := status_of(g, "hybrid_controller: control loop", resumed)) is not None
-                       and diagnostics.value(s, "mode") == "active", 5.0, "the controller still tracking")
+
+            def tracking_again() -> bool:
+                s = status_of(g, "hybrid_controller: control loop", resumed)
+                tracking = g.probe.latest(TRACKING)
+                return (s is not None and diagnostics.value(s, "mode") == "active"
+                        and diagnostics.value(s, "events_dropped") == "0" and tracking is not None and tracking.data)
+            g.wait_for(tracking_again, 5.0, "the controller tracking, on its topic too, with no event lost")
             if permitted():
                 wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[f"/**/{name}"]["ros__parameters"]
                           ["realtime_priority"] for name in processes.pids()}
@@ -259,17 +275,17 @@ def test_a_killed_controller_node_leaves_its_control_process_to_stop_the_drives_
             time.sleep(2.0)
             node = processes.pids()["hybrid_controller"]
             loop = control_process(node)
-            os.kill(node, signal.SIGKILL)
-            t0 = time.monotonic()
-            g.wait_for(lambda: (s := plant_status(g, t0 + 0.15)) is not None
-                       and diagnostics.value(s, "drives_powered") == "0", 4.0, "every drive unpowered")
+            idled = AxisStateRequests(channels, AxisState.IDLE)
+            t0 = kill_until_unpowered(g, node, 4.0)
             g.wait_for(lambda: not alive(loop), 5.0, "the control process out after its stop")
+            # Its own stop, not the drives' watchdog (which idles them with no frame on the bus).
+            assert idled.close() >= 10, "the control process sent no IDLE request after its node died"
             assert [d.name for d in processes.dead()] == ["hybrid_controller"]
             (tmp_path / "restart").mkdir()
             [command] = [c for c in processes.commands if c.name == "hybrid_controller"]
             # What the new controller asks the drives for, on both buses (the drives' own state proves nothing:
             # their watchdog errors are latched and would refuse closed loop anyway).
-            requests = ClosedLoopRequests(channels)
+            requests = AxisStateRequests(channels)
             with NodeProcesses([command], processes.env, str(tmp_path / "restart")) as restarted:
                 g.wait_for(lambda: (s := status_of(g, "hybrid_controller: control loop", t0 + 0.5)) is not None
                            and diagnostics.value(s, "lifecycle") == "inactive", 20.0, "the new controller inactive")
@@ -297,10 +313,7 @@ def test_a_killed_control_process_is_a_fault_of_its_node_and_the_drives_stop_by_
             wait_tracking(g, processes)
             node = processes.pids()["hybrid_controller"]
             loop = control_process(node)
-            os.kill(loop, signal.SIGKILL)
-            t0 = time.monotonic()
-            g.wait_for(lambda: (s := plant_status(g, t0 + 0.15)) is not None
-                       and diagnostics.value(s, "drives_powered") == "0", 2.0, "every drive unpowered")
+            t0 = kill_until_unpowered(g, loop, 2.0)
 
             def reported() -> bool:
                 s = status_of(g, "hybrid_controller: control loop", t0)

@@ -693,3 +693,23 @@ def test_the_holds_wheel_damping_is_scaled_to_the_mode_that_moves_only_the_wheel
     np.testing.assert_allclose(kicked["internal"][:4] - at_rest[:4], -kd[0] * j_w / (diagonal + j_w) * 3.0 * internal,
                                rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(kicked["forward"][:4] - at_rest[:4], -kd[0] * 3.0 * forward, rtol=1e-9)
+
+
+def test_a_shutdown_stop_begun_again_goes_on_with_the_one_running(robot_config, robot_layout) -> None:
+    """The shutdown's stop at 0.4 m/s (receiving already stopped, so the last state is the one before it), and
+    0.3 s into the ramp a second shutdown (a control process told to end while it stops): the ramp goes on.
+    Started again from that last state, it commanded the wheels back up to the speed before the stop."""
+    rig = armed(Rig(robot_config, robot_layout, None, profile=cruise))
+    rig.run_until(MOVE_START + 2.5)
+    rates = []
+
+    def shutdown_periods(n: int) -> None:
+        for _ in range(n):                   # the shutdown's loop: no feedback cycles, the stop stepped
+            rig.period(controller_runs=False)
+            rig.supervisor.continue_shutdown_stop(rig.t)
+            rates.append(float(np.abs(rig.fake.plant.state.wheel_rate).max()))
+    rig.supervisor.begin_shutdown_stop(rig.t)
+    shutdown_periods(75)
+    rig.supervisor.begin_shutdown_stop(rig.t)
+    shutdown_periods(50)
+    assert rates[0] > 3.0 and max(rates[75:]) <= rates[74] + 0.05, (rates[0], rates[74], max(rates[75:]))

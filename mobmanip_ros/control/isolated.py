@@ -7,47 +7,52 @@ imports no ROS; the node beside it keeps the ROS surface and talks to it here.
 
 ``IsolatedObject.start(factory, ...)`` spawns ``python -m mobmanip_ros.control.isolated``, which imports
 ``factory`` ("module:attribute"), builds the object with the arguments and an ``emit(kind, *args)`` callable,
-and then serves:
+and then serves, in order:
 
-* ``call(name, *args)``: runs the method, returns its result or raises what it raised (pickled);
-* ``cast(name, *args)``: runs it with no answer (what it raises is reported as a ``log`` event);
+* ``call(name, *args, timeout=...)``: runs the method, returns its result or raises what it raised (pickled).
+  The call carries its deadline: one that reaches the child after it is refused there, so a call the parent
+  gave up on never takes effect later. Sending waits at most until the deadline too.
+* ``cast(name, *args)``: runs it with no answer; never waits (dropped and counted, ``casts_dropped``, when
+  the child is not reading). What a cast raises comes back as a ``log`` event.
 * events the object emits reach ``on_event(kind, args)`` on the parent's reader thread. The child never waits
-  for the parent: an event that does not fit in the socket's buffer is dropped and counted (``dropped``).
+  for the parent: an event that does not fit in the socket's buffer is dropped and counted (``dropped()``).
 
 The child ends when the parent closes its end or dies (end of file on the socket, the kernel's doing), and on
-SIGTERM: it first calls the object's ``close()``, which is where the controller stops the motors. SIGINT is
-ignored (a terminal's Ctrl-C reaches the whole process group; the parent leads the shutdown).
-Messages are pickles: both ends are this package, on one machine, over a socketpair nobody else holds.
+SIGTERM once the call it is running returns: each time it calls the object's ``close()`` first, which is
+where the controller stops the motors. SIGINT is ignored (a terminal's Ctrl-C reaches the whole process
+group; the parent leads the shutdown). Messages are pickles: both ends are this package, on one machine, over
+a socketpair nobody else holds. Deadlines are ``time.monotonic()``, one clock for every process of a machine.
 """
 from __future__ import annotations
 
+import errno
 import importlib
 import itertools
 import os
 import pickle
+import select
 import signal
 import socket
 import subprocess
 import sys
 import threading
+import time
+import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-MAX_MESSAGE = 1 << 20
-"""Largest message either end reads (a diagnostics report is a few kB)."""
+MAX_MESSAGE = 1 << 16
+"""Largest message either end reads (a diagnostics report is about 3 kB)."""
 START_TIMEOUT = 60.0
 """s the parent waits for the child's imports and build (about 1 s here; a Jetson core is half as fast)."""
-Emit = Callable[..., None]
+PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])
+"""Where this package was imported from: the child imports the same copy (it runs with ``-P``)."""
 EventHandler = Callable[[str, tuple], None]
 
 
 class IsolatedProcessError(OSError):
     """The child process is gone, or did not answer in time (an OSError: a lifecycle transition's failure)."""
-
-
-class _Closing(BaseException):
-    """Raised by the child's SIGTERM handler to leave its serve loop (not an Exception: no call may take it as
-    its own failure)."""
 
 
 class IsolatedObject:
@@ -63,6 +68,7 @@ class IsolatedObject:
         self._reader: threading.Thread | None = None
         self.closing = False
         self.ended = False                  # the child's end of the socket closed: it exited, or is exiting
+        self.casts_dropped = 0
 
     @property
     def pid(self) -> int | None:
@@ -71,9 +77,11 @@ class IsolatedObject:
     def start(self, factory: str, *args: Any, **kwargs: Any) -> None:
         """Spawn the child and build the object there; raises what the build raised, or IsolatedProcessError."""
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (PACKAGE_ROOT, os.environ.get("PYTHONPATH"))
+                                                           if p)}
         try:
-            self.process = subprocess.Popen([sys.executable, "-m", __name__, str(theirs.fileno())],
-                                            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+            self.process = subprocess.Popen([sys.executable, "-P", "-m", __name__, str(theirs.fileno())],
+                                            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
         finally:
             theirs.close()
         self._sock = ours
@@ -83,13 +91,13 @@ class IsolatedObject:
 
     def call(self, name: str, *args: Any, timeout: float = 5.0) -> Any:
         """The method's result; raises what it raised in the child, or IsolatedProcessError."""
-        call_id = next(self._ids)
+        call_id, deadline = next(self._ids), time.monotonic() + timeout
         slot: list = [threading.Event(), None, None]
         with self._pending_lock:
             self._pending[call_id] = slot
         try:
-            self._send(("call", call_id, name, args))
-            if not slot[0].wait(timeout):
+            self._send(("call", call_id, deadline, name, args), deadline)
+            if not slot[0].wait(max(deadline - time.monotonic(), 0.0)):
                 raise IsolatedProcessError(f"{name}: no answer from process {self.pid} within {timeout} s")
         finally:
             with self._pending_lock:
@@ -99,44 +107,72 @@ class IsolatedObject:
         return slot[1]
 
     def cast(self, name: str, *args: Any) -> None:
-        """Run the method with no answer (fire and forget)."""
-        self._send(("cast", name, args))
+        """Run the method with no answer; dropped (and counted) when the child's socket is full."""
+        if not self._send(("cast", name, args), None):
+            self.casts_dropped += 1
 
-    def _send(self, message: tuple) -> None:
-        if self._sock is None:
-            raise IsolatedProcessError("the isolated process is not running")
+    def dropped(self) -> int:
+        """Events the child dropped because this end did not read them in time."""
+        return self.call("__dropped__", timeout=1.0)
+
+    def _send(self, message: tuple, deadline: float | None) -> bool:
+        """Send, waiting at most until ``deadline`` (None: not at all); False if it did not fit in time."""
+        if self._sock is None or self.ended:
+            raise IsolatedProcessError(f"the isolated process {self.pid} is not running")
+        data = pickle.dumps(message, pickle.HIGHEST_PROTOCOL)
         with self._send_lock:
-            try:
-                self._sock.send(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
-            except OSError as exc:
-                raise IsolatedProcessError(f"the isolated process {self.pid} is gone: {exc}") from exc
+            while True:
+                try:
+                    self._sock.send(data, socket.MSG_DONTWAIT)
+                    return True
+                except BlockingIOError:
+                    wait = -1.0 if deadline is None else deadline - time.monotonic()
+                    if wait <= 0.0:
+                        if deadline is None:
+                            return False
+                        raise IsolatedProcessError(f"process {self.pid} takes no message: {message[3]} not "
+                                                   "sent in time") from None
+                    select.select([], [self._sock], [], wait)
+                except OSError as exc:
+                    raise IsolatedProcessError(f"the isolated process {self.pid} is gone: {exc}") from exc
 
     def _read(self) -> None:
-        sock = self._sock
-        while True:
-            try:
-                data = sock.recv(MAX_MESSAGE)
-            except OSError:
-                data = b""
-            if not data:
-                break
-            kind, *rest = pickle.loads(data)
-            if kind == "event":
-                self._on_event(*rest)
-            else:
-                call_id, value, error = rest
-                with self._pending_lock:
-                    slot = self._pending.get(call_id)
-                if slot is not None:
-                    slot[1], slot[2] = value, error
-                    slot[0].set()
-        self.ended = True
-        self._fail_pending()
-        if not self.closing:
-            self._on_exit(self._exit_description())
+        try:
+            while (data := self._receive()) is not None:
+                try:
+                    self._dispatch(pickle.loads(data))
+                except Exception:  # noqa: BLE001 - one bad message or handler must not end the reading
+                    print(f"isolated reader: {traceback.format_exc()}", file=sys.stderr, flush=True)
+        finally:
+            self.ended = True
+            self._fail_pending()
+            if not self.closing:
+                self._on_exit(self._exit_description())
+
+    def _receive(self) -> bytes | None:
+        try:
+            data = self._sock.recv(MAX_MESSAGE)
+        except OSError:
+            return None
+        return data or None
+
+    def _dispatch(self, message: tuple) -> None:
+        kind, *rest = message
+        if kind == "event":
+            self._on_event(*rest)
+            return
+        call_id, value, error = rest
+        with self._pending_lock:
+            slot = self._pending.get(call_id)
+        if slot is not None:
+            slot[1], slot[2] = value, error
+            slot[0].set()
 
     def _exit_description(self) -> str:
-        code = self.process.wait(timeout=5.0) if self.process else None
+        try:
+            code = self.process.wait(timeout=5.0) if self.process else None
+        except subprocess.TimeoutExpired:
+            return f"the isolated process {self.pid} closed its connection and has not exited"
         return f"the isolated process {self.pid} exited with code {code}"
 
     def _fail_pending(self) -> None:
@@ -170,7 +206,7 @@ class IsolatedObject:
 
 
 class _Server:
-    """The child's side: builds the object, serves calls and casts, emits its events."""
+    """The child's side: builds the object, serves calls and casts in order, emits its events."""
 
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
@@ -188,12 +224,15 @@ class _Server:
     def _reply(self, call_id: int, value: Any, error: BaseException | None) -> None:
         try:
             data = pickle.dumps(("reply", call_id, value, error), pickle.HIGHEST_PROTOCOL)
-        except Exception as exc:  # noqa: BLE001 - an unpicklable answer still answers
-            data = pickle.dumps(("reply", call_id, None, RuntimeError(f"{error or value!r} ({exc})")))
+            if len(data) > MAX_MESSAGE:
+                raise ValueError(f"an answer of {len(data)} bytes (at most {MAX_MESSAGE})")
+        except Exception as exc:  # noqa: BLE001 - an answer that cannot go still answers
+            data = pickle.dumps(("reply", call_id, None, IsolatedProcessError(f"{error or value!r:.200}: {exc}")))
         try:
             self.sock.send(data)
-        except OSError:
-            pass
+        except OSError as exc:
+            if exc.errno == errno.EMSGSIZE:
+                self.sock.send(pickle.dumps(("reply", call_id, None, IsolatedProcessError(str(exc)))))
 
     def _run(self, name: str, args: tuple) -> Any:
         if name == "__build__":
@@ -202,18 +241,20 @@ class _Server:
             self.target = getattr(importlib.import_module(module), attribute)(*build_args, emit=self.emit,
                                                                               **build_kwargs)
             return None
+        if name == "__dropped__":
+            return self.dropped
         if name.startswith("_"):
             raise AttributeError(f"{name}: not a public method")
         return getattr(self.target, name)(*args)
 
     def serve(self) -> None:
-        while True:
-            data = self.sock.recv(MAX_MESSAGE)
-            if not data:
-                return
+        while data := self.sock.recv(MAX_MESSAGE):
             kind, *rest = pickle.loads(data)
             if kind == "call":
-                call_id, name, args = rest
+                call_id, deadline, name, args = rest
+                if time.monotonic() > deadline:       # the parent gave up on it: it must not act now
+                    self._reply(call_id, None, IsolatedProcessError(f"{name}: came after its deadline"))
+                    continue
                 try:
                     self._reply(call_id, self._run(name, args), None)
                 except Exception as exc:  # noqa: BLE001 - the caller gets it
@@ -226,26 +267,27 @@ class _Server:
                     self.emit("log", "error", f"{name} failed: {exc!r}")
 
     def close(self) -> None:
-        """The object's ``close()``, once, with SIGTERM ignored from here: a second one may not cut the stop."""
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         close = getattr(self.target, "close", None)
         if close is not None:
             close()
 
-
-def _on_sigterm(_signum: int, _frame: object) -> None:
-    raise _Closing
+    def end_after_this_call(self, _signum: int, _frame: object) -> None:
+        """SIGTERM: no more calls (the serve loop then reads an end of file); the one running finishes."""
+        try:
+            self.sock.shutdown(socket.SHUT_RD)
+        except OSError:
+            pass
 
 
 def main(fd: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _on_sigterm)
     server = _Server(socket.socket(fileno=fd))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, server.end_after_this_call)
     code = 0
     try:
         try:
             server.serve()
-        except (_Closing, OSError):
+        except OSError:
             pass
         finally:
             server.close()

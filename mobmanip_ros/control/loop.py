@@ -6,8 +6,9 @@ torque goes out with the least delay; a watchdog thread runs the cycle when feed
 wall clock, the one socketcan stamps frames with. It reports through ``emit(kind, *args)``:
 
 * ``("log", level, message)``: info, warning or error lines;
-* ``("mode", mode, reason)``: on every mode change of the supervisor;
-* ``("torque", stamp, torques)``: each cycle's command (wall time s, N m), while ``stream_torques(True)``.
+* ``("mode", mode, reason, changes)``: on every mode change of the supervisor (``changes`` counts them);
+* ``("torques", [(stamp, torques), ...])``: the commands sent (wall time s, N m), ``torque_batch`` cycles at a
+  time, while ``stream_torques(True)``.
 
 The node runs it in a process of its own (``control.isolated``) so that the middleware can never hold it up,
 or on its own threads when the bus is python-can's in-process ``virtual`` one (tests, one-process sim).
@@ -17,7 +18,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import can
@@ -28,7 +29,7 @@ from mobmanip_ros.control.loop_health import LoopMonitor, LoopReport
 from mobmanip_ros.control.periodic import PeriodicThread
 from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.control.stack import sampling_problem, stack_from_parameters
-from mobmanip_ros.control.supervisor import ARMED_MODES, Supervisor, SupervisorSettings, TimedReference
+from mobmanip_ros.control.supervisor import ARMED_MODES, FAULT, Supervisor, SupervisorSettings, TimedReference
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.core.robot_config import load_robot_config
@@ -42,6 +43,9 @@ SHUTDOWN_STOP_LIMIT = 3.0
 """s a stop waits at most for the wheels' ramp (30 rad/s at the slowest deceleration allowed takes longer)."""
 LOG_THROTTLE = 1.0
 """s between two lines of the same repeating error."""
+TORQUE_BATCH = 10
+"""Cycles of commands per ``torques`` event from a control process: 25 events a second, so a node that does
+not read for 10 s still finds every command in the socket's buffer (one a cycle: about 1 s)."""
 FEEDBACK_IDS = (MessageId.GET_ENCODER_ESTIMATES, MessageId.HEARTBEAT, MessageId.SET_CONTROLLER_MODE)
 Emit = Callable[..., None]
 
@@ -65,6 +69,7 @@ class ControlReport:
 
     mode: str
     reason: str
+    mode_changes: int
     latch: str
     loop: LoopReport
     values: dict[str, str]
@@ -75,8 +80,8 @@ class ControlLoop:
     """Buses, drives, supervisor and stack from hybrid_controller's parameters (see the module's docstring).
     Methods are the node's lifecycle and services; each takes the loop's lock."""
 
-    def __init__(self, params: Mapping[str, Any], emit: Emit = lambda *_event: None) -> None:
-        p, self._emit = dict(params), emit
+    def __init__(self, params: Mapping[str, Any], emit: Emit = lambda *_event: None, torque_batch: int = 1) -> None:
+        p, self._emit, self._torque_batch = dict(params), emit, torque_batch
         robot = load_robot_config(p["robot_config"])
         layout = load_drive_layout(p["drives_config"], robot.actuator_names)
         for warning in check_bus_load(layout, p["control_rate"]):
@@ -105,11 +110,13 @@ class ControlLoop:
         self.lock = threading.RLock()
         self._new_sample = False
         self._streaming = False
+        self._torques: list[tuple[float, list[float]]] = []
         self.callback_errors = 0                 # exceptions caught in the receive thread (a bug if not 0)
         self._cycle_times: list[float] = []
         self._monitor = LoopMonitor(p["control_rate"])
         self._last_cycle = time.monotonic()
         self._logged: dict[str, float] = {}
+        self._mode_changes = 0
 
     def _log(self, level: str, message: str) -> None:
         self._emit("log", level, message)
@@ -122,7 +129,8 @@ class ControlLoop:
             self._log("error", message)
 
     def _mode_changed(self) -> None:
-        self._emit("mode", self.supervisor.mode, self.supervisor.reason)
+        self._mode_changes += 1
+        self._emit("mode", self.supervisor.mode, self.supervisor.reason, self._mode_changes)
 
     def use_realtime_priority(self) -> None:
         """This process's threads to the node's ``realtime_priority`` (when it runs in a process of its own)."""
@@ -163,6 +171,8 @@ class ControlLoop:
         deadline = time.monotonic() + SHUTDOWN_STOP_LIMIT
         while self.supervisor.stopping and time.monotonic() < deadline:
             time.sleep(self.dt)
+            if time.monotonic() - self._last_cycle > 1.5 * self.dt:    # the feedback stopped: step it here
+                self._cycle()
         with self.lock:
             self.supervisor.disarm_all()
 
@@ -199,13 +209,14 @@ class ControlLoop:
         with self.lock:
             self.supervisor.set_reference(reference)
 
-    def retune(self, params: Mapping[str, Any]) -> None:
-        """New gains, checked as a whole (``ValueError`` refuses), applied between two cycles and in place: the
-        law keeps its state, a PID its integral's torque."""
+    def retune(self, changes: Mapping[str, Any]) -> None:
+        """New gains, checked with the rest as a whole (``ValueError`` refuses), applied between two cycles and
+        in place: the law keeps its state, a PID its integral's torque."""
+        p = {**self.params, **changes}
         with self.lock:
-            self.stack.retune(ControllerSettings.from_parameters(params), np.array(params["hold.kp"]),
-                              np.array(params["hold.kd"]), armed=self.mode in ARMED_MODES)
-            self.params.update(params)
+            self.stack.retune(ControllerSettings.from_parameters(p), np.array(p["hold.kp"]), np.array(p["hold.kd"]),
+                              armed=self.mode in ARMED_MODES)
+            self.params = p
 
     def estop(self) -> list[str]:
         """ODrive's Estop to every drive, brake latched; the drives that could not be told."""
@@ -217,7 +228,8 @@ class ControlLoop:
             return self.supervisor.clear_estop(time.time())
 
     def stream_torques(self, on: bool) -> None:
-        self._streaming = on
+        with self.lock:
+            self._streaming, self._torques = on, []
 
     def _on_frame(self, bus: str, msg: can.Message) -> None:
         """Receive thread: decode feedback (the cycle runs once the wake-up's frames are all taken)."""
@@ -256,7 +268,10 @@ class ControlLoop:
             now = time.time()
             torque = self.supervisor.cycle(now)
             if self._streaming:
-                self._emit("torque", now, torque.tolist())
+                self._torques.append((now, torque.tolist()))
+                if len(self._torques) >= self._torque_batch:
+                    self._emit("torques", self._torques)
+                    self._torques = []
             self._cycle_times.append(time.perf_counter() - start)
 
     # -- reports ---------------------------------------------------------------------------------------------
@@ -275,7 +290,7 @@ class ControlLoop:
                 "cycle_ms_max": f"{times.max():.3f}" if times.size else "nan"}
             c.largest_excess = 0.0
             drives = tuple(self._drive_report(*status) for status in self.drives.drive_status())
-            return ControlReport(s.mode, s.reason, s.latch or "", self._monitor.report(),
+            return ControlReport(s.mode, s.reason, self._mode_changes, s.latch or "", self._monitor.report(),
                                  {k: str(v) for k, v in values.items()}, drives)
 
     def _drive_report(self, drive, state: int, error: int, heartbeat: float) -> DriveReport:
@@ -305,10 +320,12 @@ class IsolatedControlLoop:
     def __init__(self, params: Mapping[str, Any], on_event: Callable[..., None],
                  on_exit: Callable[[str], None]) -> None:
         self.mode, self.reason = "brake", "starting"
+        self._changes = -1                       # the mode's sequence number (reports and events may cross)
+        self._mode_lock = threading.Lock()
         self._on_event = on_event
         self.process = IsolatedObject(self._event, on_exit)
         try:
-            self.process.start(f"{__name__}:ControlLoop", dict(params))
+            self.process.start(f"{__name__}:ControlLoop", dict(params), torque_batch=TORQUE_BATCH)
             self.process.call("use_realtime_priority")
             report = self.process.call("report")
         except BaseException:
@@ -316,9 +333,21 @@ class IsolatedControlLoop:
             raise
         self.mode, self.reason = report.mode, report.reason
 
+    def _adopt(self, report: ControlReport) -> None:
+        self._set_mode(report.mode, report.reason, report.mode_changes)
+
+    def _set_mode(self, mode: str, reason: str, changes: int) -> None:
+        with self._mode_lock:
+            if changes >= self._changes:
+                self.mode, self.reason, self._changes = mode, reason, changes
+
+    def gone(self, reason: str) -> None:
+        """The process ended unasked: a fault, for good."""
+        self._set_mode(FAULT, reason, 1 << 62)
+
     def _event(self, kind: str, args: tuple) -> None:
         if kind == "mode":
-            self.mode, self.reason = args
+            self._set_mode(*args)
         self._on_event(kind, *args)
 
     def configure(self) -> None:
@@ -340,8 +369,8 @@ class IsolatedControlLoop:
     def set_reference(self, reference: TimedReference) -> None:
         self.process.cast("set_reference", reference)
 
-    def retune(self, params: Mapping[str, Any]) -> None:
-        self.process.call("retune", dict(params))
+    def retune(self, changes: Mapping[str, Any]) -> None:
+        self.process.call("retune", dict(changes))
 
     def estop(self) -> list[str]:
         return self.process.call("estop")
@@ -353,7 +382,12 @@ class IsolatedControlLoop:
         self.process.cast("stream_torques", on)
 
     def report(self) -> ControlReport:
-        return self.process.call("report", timeout=self.CALL_TIMEOUT)
+        """The loop's report, with what the two ends dropped (events, casts); the mode is taken from it too (a
+        mode event the node did not read in time is not lost for longer than a report)."""
+        report = self.process.call("report", timeout=self.CALL_TIMEOUT)
+        self._adopt(report)
+        dropped = {"events_dropped": str(self.process.dropped()), "casts_dropped": str(self.process.casts_dropped)}
+        return replace(report, values={**report.values, **dropped})
 
     def close(self) -> None:
         """End the process: it stops the motors and closes its buses first (``ControlLoop.close``)."""

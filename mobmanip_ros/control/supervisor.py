@@ -313,8 +313,9 @@ class Supervisor:
         return self._brake.running
 
     def begin_shutdown_stop(self, now: float) -> None:
-        """Before the buses close: the arm on its brakes, the wheels ramped to rest by their own loop."""
-        if self.drives.armed["wheels"]:
+        """Before the buses close: the arm on its brakes, the wheels ramped to rest by their own loop. A stop
+        already running goes on (started again it would ramp from the speed measured before it began)."""
+        if self.drives.armed["wheels"] and not self._brake.running:
             position, velocity = self._last_state
             self._brake.start(now, position, velocity, arm_controlled=False)
 

@@ -8,9 +8,12 @@ CAN receive thread. With ``control_process`` (the default) that loop runs in a c
 the graph, and the motors must not wait for it. If this process dies, the child stops the motors itself; if the
 child dies, the drives' watchdog and platform_guard stop them, and this node reports the fault. On the
 in-process ``virtual`` bus (tests, the one-process sim) the loop runs on this node's threads.
-/effort_command carries what was sent, /hybrid_controller/tracking (std_msgs/Bool, latched) whether the law
-tracks the reference. The loop's clock is the wall clock, the one socketcan stamps frames with; a reference's
-stamp (the node's ROS clock) is mapped onto it when it arrives.
+/effort_command carries what was sent (stamped with its cycle's instant, mapped onto the node's ROS clock),
+/hybrid_controller/tracking (std_msgs/Bool, latched) whether the law tracks the reference. The loop's clock is
+the wall clock, the one socketcan stamps frames with; a reference's stamp (the node's ROS clock) is mapped
+onto it when it arrives. While this node's process is stopped (a debugger, the middleware) the loop holds on
+the stale reference; the ROS ~/estop cannot be reached then, which is one reason the robot's hardware Estop
+chain must not depend on this software (docs/safety.md).
 
 A managed node (``ros.managed``): configure opens the buses and follows the feedback, drives idle; activate
 clears the drives' errors and arms on trusted inputs; deactivate brakes and returns once every drive is IDLE;
@@ -19,6 +22,7 @@ cleanup closes the buses. ``~/estop`` sends ODrive's Estop to every drive and de
 """
 from __future__ import annotations
 
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -65,6 +69,7 @@ class HybridControllerNode(ManagedNode):
         self.names = load_robot_config(loop_params["robot_config"]).actuator_names
         self._configured = False
         self._streaming = False
+        self._tracking_lock = threading.Lock()
         self.isolated = p["control_process"] and p["can_interface"] in CROSS_PROCESS_INTERFACES
         if self.isolated:
             self.loop: ControlLoop | IsolatedControlLoop = IsolatedControlLoop(loop_params, self._on_event,
@@ -98,10 +103,11 @@ class HybridControllerNode(ManagedNode):
             self._log(*args)
         elif kind == "mode":
             self._publish_tracking()
-        elif kind == "torque" and self._streaming:
-            stamp, torque = args
-            self._effort_pub.publish(conversions.joint_state(conversions.stamp_from_seconds(stamp), self.names,
-                                                             effort=torque))
+        elif kind == "torques" and self._streaming:
+            to_ros = self._ros_now() - time.time()
+            for stamp, torque in args[0]:
+                self._effort_pub.publish(conversions.joint_state(conversions.stamp_from_seconds(stamp + to_ros),
+                                                                 self.names, effort=torque))
 
     def _log(self, level: str, message: str) -> None:
         """The loop's log lines (one call site per severity: rclpy refuses a site that changes it)."""
@@ -116,8 +122,11 @@ class HybridControllerNode(ManagedNode):
     def _on_loop_exit(self, description: str) -> None:
         """The isolated control process ended unasked: nothing commands the drives now (their watchdog idles
         them, platform_guard stops the platform). Reported as a fault; restarting the node is the way back."""
-        self.loop.mode, self.loop.reason = FAULT, f"{description}: restart hybrid_controller"
-        self.get_logger().error(self.loop.reason)
+        loop = getattr(self, "loop", None)
+        if not isinstance(loop, IsolatedControlLoop):         # it died while being built: start-up's error
+            return
+        loop.gone(f"{description}: restart hybrid_controller")
+        self.get_logger().error(loop.reason)
         self._publish_tracking()
 
     # -- lifecycle ---------------------------------------------------------------------------------------------
@@ -137,14 +146,17 @@ class HybridControllerNode(ManagedNode):
         self.loop.cleanup()
         self._configured = False
 
-    def destroy_node(self) -> None:
-        super().destroy_node()
+    def release(self) -> None:
+        """The control process ends (it stops what is still armed) before this node's publishers go."""
         if self.isolated:
             self.loop.close()
 
     def _retune(self, changes: dict) -> None:
         """New gains from ``ros2 param set``, checked as a whole by the loop (``ValueError`` refuses)."""
-        self.loop.retune({**self.params, **changes})
+        try:
+            self.loop.retune(changes)
+        except IsolatedProcessError as exc:
+            raise ValueError(f"the control process did not take it: {exc}") from exc
 
     # -- inputs ------------------------------------------------------------------------------------------------
     def _on_reference(self, msg: JointTrajectory) -> None:
@@ -212,14 +224,17 @@ class HybridControllerNode(ManagedNode):
 
     # -- output ------------------------------------------------------------------------------------------------
     def _publish_tracking(self) -> None:
-        self._tracking_pub.publish(Bool(data=self.mode == ACTIVE))
+        """The mode read and published under one lock: an older mode cannot overwrite a newer one."""
+        with self._tracking_lock:
+            self._tracking_pub.publish(Bool(data=self.mode == ACTIVE))
 
     def _publish_diagnostics(self) -> None:
         try:
             statuses = self._statuses(self.loop.report())
         except IsolatedProcessError as exc:
             statuses = [diagnostics.status(f"{self.get_name()}: control loop", diagnostics.ERROR,
-                                           f"{self.mode}: {self.reason} ({exc})", lifecycle=self.lifecycle_state)]
+                                           f"{self.mode}: {self.reason} ({exc})", lifecycle=self.lifecycle_state,
+                                           mode=self.mode, law=self.params[LAW], latched=self.reason)]
         self._publish_tracking()
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), *statuses))
 

@@ -123,9 +123,13 @@ class ManagedNode(LifecycleNode):
         except Exception as exc:  # noqa: BLE001 - the steps after it must still run
             self.get_logger().error(f"{what} failed: {exc!r}")
 
+    def release(self) -> None:
+        """After the shutdown transitions, before the node's endpoints are destroyed (a child process's end)."""
+
     def destroy_node(self) -> None:
         if self.lifecycle_state in (UNCONFIGURED, INACTIVE, ACTIVE):
             self.trigger_shutdown()
+        self.release()
         super().destroy_node()
 
 
