@@ -27,6 +27,7 @@ class Target:
             self.emit("number", i)
 
     def slow(self, seconds: float) -> str:
+        self.emit("slow started")
         time.sleep(seconds)
         self.emit("slow done")
         return "done"

@@ -213,7 +213,7 @@ def test_sigterm_during_a_call_lets_it_finish_then_closes(tmp_path: Path) -> Non
     result: list = []
     caller = threading.Thread(target=lambda: result.append(served.call("slow", 0.5, timeout=5.0)))
     caller.start()
-    time.sleep(0.2)
+    assert events.wait(lambda: ("slow started", ()) in events.received)   # a call not yet read is not run
     os.kill(served.pid, signal.SIGTERM)
     caller.join(5.0)
     assert result == ["done"]

@@ -150,11 +150,15 @@ class IsolatedObject:
                 self._on_exit(self._exit_description())
 
     def _receive(self) -> bytes | None:
-        try:
-            data = self._sock.recv(MAX_MESSAGE)
-        except OSError:
-            return None
-        return data or None
+        """The next message, or None at the end. A child that exits with messages of ours unread makes the
+        kernel report ECONNRESET once, ahead of what it sent before it exited: that is read on."""
+        while True:
+            try:
+                return self._sock.recv(MAX_MESSAGE) or None
+            except ConnectionResetError:
+                continue
+            except OSError:
+                return None
 
     def _dispatch(self, message: tuple) -> None:
         kind, *rest = message
