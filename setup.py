@@ -48,6 +48,7 @@ setup(
             "bench_realtime = mobmanip_ros.tools.bench_realtime:main",
             "bench_stall = mobmanip_ros.tools.bench_stall:main",
             "bench_discovery = mobmanip_ros.tools.bench_discovery:main",
+            "profile_stack = mobmanip_ros.tools.profile_stack:main",
             "activate = mobmanip_ros.tools.activate:main",
         ],
         "can.interface": ["unix = mobmanip_ros.hardware.unix_can:UnixCanBus"],
