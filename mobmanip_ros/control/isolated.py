@@ -167,7 +167,7 @@ class IsolatedObject:
             return
         call_id, value, error = rest
         with self._pending_lock:
-            slot = self._pending.get(call_id)
+            slot = self._pending.pop(call_id, None)     # answered: no end of the child can fail it now
         if slot is not None:
             slot[1], slot[2] = value, error
             slot[0].set()
@@ -184,6 +184,7 @@ class IsolatedObject:
             for slot in self._pending.values():
                 slot[2] = IsolatedProcessError(f"the isolated process {self.pid} ended during the call")
                 slot[0].set()
+            self._pending.clear()
 
     def close(self, timeout: float) -> int | None:
         """End the child (it runs the object's ``close()`` first) and wait ``timeout`` s, then kill it.
