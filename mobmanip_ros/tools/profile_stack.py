@@ -2,9 +2,10 @@
 
 The stack runs as ``sim`` runs it (every node its own process at 250 Hz, SCHED_FIFO, the controller's loop in
 its control process), holding still. For ``--seconds`` every
-process is sampled by ``py-spy record`` (100 samples a second, ``--nonblocking``: the process is not paused
-to be read, so the loop's timing is what it is without the profiler; ``--idle`` off: only samples where a
-thread runs count). Printed per process: its CPU over the window (/proc) and the functions with the largest
+process is sampled by ``py-spy record`` (100 samples a second; ``--nonblocking``: the process is not paused
+to be read, so the loop's timing is what it is without the profiler, but py-spy then cannot always tell a
+thread blocked in a native wait from one that runs; ``--native``: paused per sample, C and C++ frames too,
+idle threads left out). Printed per process: its CPU over the window (/proc) and the functions with the largest
 share of its running samples, self (the frame on top) and inclusive. ``-o DIR`` keeps each process's raw
 collapsed stacks (flame graphs with any collapsed-stack viewer, or speedscope).
 
@@ -61,14 +62,15 @@ def shares(stacks: list[tuple[list[str], int]], top: int) -> tuple[list[tuple[st
             [(n, c / total) for n, c in inclusive.most_common(top)])
 
 
-def profile(seconds: float, out: Path, top: int) -> None:
+def profile(seconds: float, out: Path, top: int, native: bool) -> None:
     spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     with ExitStack() as stack:
         _, pids, _, _ = start(stack, "processes", 250.0, Extras())
         time.sleep(3.0)
         cpu0, t0 = {n: cpu_seconds(p) for n, p in pids.items()}, time.monotonic()
+        how = ["--native"] if native else ["--nonblocking"]
         spies = {name: subprocess.Popen([spy, "record", "--pid", str(pid), "--duration", str(int(seconds)),
-                                         "--rate", str(RATE), "--nonblocking", "--format", "raw", "--output",
+                                         "--rate", str(RATE), *how, "--format", "raw", "--output",
                                          str(out / f"{name.replace(' ', '_')}.txt")],
                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
                  for name, pid in pids.items()}
@@ -93,6 +95,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--top", type=int, default=8, help="functions shown per process")
     parser.add_argument("-o", "--output", default=None, help="keep the collapsed stacks here")
+    parser.add_argument("--native", action="store_true", help="native frames too (C, C++: rclpy's executor, DDS, "
+                        "numpy, pinocchio); the process is paused for each sample, and idle threads are told "
+                        "apart reliably")
     args = parser.parse_args(argv)
     if os.geteuid() != 0:
         print("profile_stack: py-spy reads other processes' memory: run as root (or with CAP_SYS_PTRACE)",
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as scratch:
         out = Path(args.output or scratch)
         out.mkdir(parents=True, exist_ok=True)
-        profile(args.seconds, out, args.top)
+        profile(args.seconds, out, args.top, args.native)
 
 
 if __name__ == "__main__":
