@@ -324,6 +324,7 @@ def test_a_killed_control_process_is_a_fault_of_its_node_and_the_drives_stop_by_
 
 
 def test_a_killed_fake_hardware_is_reported_stale_and_nothing_unsafe_is_commanded(tmp_path) -> None:
+    """Also the launcher's report of a dead node (a test of its own before, on a stack of its own)."""
     with RosGraph([]) as g:
         processes = stack(g, str(tmp_path))
         with processes:
@@ -339,20 +340,12 @@ def test_a_killed_fake_hardware_is_reported_stale_and_nothing_unsafe_is_commande
                         and arm is not None and arm.level == diagnostics.STALE
                         and wheels is not None and wheels.level == diagnostics.STALE)
             g.wait_for(reported, 3.0, "the controller braking and the state nodes STALE")
-            later = [m.effort for t, m in g.probe.messages["/effort_command"] if t > t0 + 0.3]
-            assert later and np.all(np.array(later) == 0.0), "no torque once the drives are gone"
-            assert sorted(d.name for d in processes.dead()) == ["fake_hardware"]
-
-
-@pytest.mark.parametrize("victim", ["task_arbitration"])
-def test_the_launcher_names_a_dead_node(tmp_path, victim) -> None:
-    with RosGraph([]) as g:
-        processes = stack(g, str(tmp_path))
-        with processes:
-            wait_tracking(g, processes)
-            os.kill(processes.pids()[victim], signal.SIGKILL)
-            g.wait_for(lambda: processes.dead(), 2.0, "the death noticed")
-            assert [(d.name, d.returncode) for d in processes.dead()] == [(victim, -signal.SIGKILL)]
+            def later() -> list:
+                return [m.effort for t, m in g.probe.messages["/effort_command"] if t > t0 + 0.3]
+            g.wait_for(lambda: len(later()) >= 5, 3.0, "commands after the drives are gone")
+            assert np.all(np.array(later()) == 0.0), "no torque once the drives are gone"
+            # The launcher names the dead node and how it died.
+            assert [(d.name, d.returncode) for d in processes.dead()] == [("fake_hardware", -signal.SIGKILL)]
 
 
 def test_sigint_of_the_controller_while_driving_stops_the_platform(tmp_path, robot_config) -> None:

@@ -46,6 +46,9 @@ LOG_THROTTLE = 1.0
 TORQUE_BATCH = 10
 """Cycles of commands per ``torques`` event from a control process: 25 events a second, so a node that does
 not read for 10 s still finds every command in the socket's buffer (one a cycle: about 1 s)."""
+TORQUE_BATCH_AGE = 0.04
+"""s: a batch goes out once its first command is this old, however few it holds (watchdog cycles come at
+50 Hz): /effort_command stays within 40 ms and a cycle of the drives."""
 FEEDBACK_IDS = (MessageId.GET_ENCODER_ESTIMATES, MessageId.HEARTBEAT, MessageId.SET_CONTROLLER_MODE)
 Emit = Callable[..., None]
 
@@ -269,7 +272,7 @@ class ControlLoop:
             torque = self.supervisor.cycle(now)
             if self._streaming:
                 self._torques.append((now, torque.tolist()))
-                if len(self._torques) >= self._torque_batch:
+                if len(self._torques) >= self._torque_batch or now - self._torques[0][0] >= TORQUE_BATCH_AGE:
                     self._emit("torques", self._torques)
                     self._torques = []
             self._cycle_times.append(time.perf_counter() - start)

@@ -101,9 +101,12 @@ def run_case(stall: float | None, trigger_speed: float, target: str) -> dict:
         rest = next((m for t, m in odom if t > resumed and platform_speed(m) < 0.01), odom[-1][1])
         start_xy = np.array([at.pose.pose.position.x, at.pose.pose.position.y])
         rest_xy = np.array([rest.pose.pose.position.x, rest.pose.pose.position.y])
-        efforts = g.probe.messages_wall["/effort_command"]
-        before = [np.array(m.effort) for t, m in efforts if t < signalled]
-        after = [np.array(m.effort) for t, m in efforts if t > resumed][:AFTER_PERIODS]
+        # By each command's own stamp (its cycle's instant): the node passes them on in batches, so the time
+        # one arrives says little about when it was sent.
+        efforts = sorted(((conversions.seconds_from_stamp(m.header.stamp), np.array(m.effort))
+                          for _, m in g.probe.messages_wall["/effort_command"]), key=lambda row: row[0])
+        before = [effort for stamp, effort in efforts if stamp < signalled]
+        after = [effort for stamp, effort in efforts if stamp > resumed][:AFTER_PERIODS]
         kick = (np.abs(np.array(after) - before[-1]).max(axis=0)[4:] if after and before else np.full(6, np.nan))
         return {"speed": platform_speed(at), "coast_m": float(np.linalg.norm(rest_xy - start_xy)),
                 "kick": kick, "mode": controller_mode(g) if stall is not None else "killed"}
