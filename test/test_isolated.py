@@ -50,6 +50,16 @@ class Events:
             return self.changed.wait_for(predicate, timeout)
 
 
+def until(predicate, timeout: float = 10.0) -> bool:
+    """Poll ``predicate`` (for state no event announces)."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def started(tmp_path: Path, events: Events) -> IsolatedObject:
     served = IsolatedObject(events.on_event, events.on_exit)
     served.start(FACTORY, str(tmp_path / "closed"))
@@ -166,6 +176,7 @@ def test_a_call_the_parent_gave_up_on_never_takes_effect(tmp_path: Path) -> None
         served.cast("slow", 1.0)
         with pytest.raises(IsolatedProcessError, match="no answer"):
             served.call("arm", timeout=0.2)
+        assert until(lambda: served.unanswered_since is None)     # heard again (its refusal of "arm")
         assert served.call("is_armed", timeout=5.0) is False
         assert served.call("add", 1, 2) == 3                 # and the child serves on
     finally:
@@ -220,3 +231,31 @@ def test_sigterm_during_a_call_lets_it_finish_then_closes(tmp_path: Path) -> Non
     assert events.wait(lambda: events.exits)
     assert (tmp_path / "closed").read_text() == "closed"
     served.close(1.0)
+
+
+def test_a_stopped_child_is_refused_at_once_then_killed_and_reported(tmp_path: Path) -> None:
+    """A child that does not answer (SIGSTOP: hung): the first call waits its timeout, the next ones fail at
+    once instead of blocking the caller again, and past ``kill_after`` the next call kills it; its end is
+    reported as such. An answer in between (SIGCONT) makes it trusted again."""
+    events = Events()
+    served = IsolatedObject(events.on_event, events.on_exit, kill_after=1.0)
+    served.start(FACTORY, str(tmp_path / "closed"))
+    try:
+        os.kill(served.pid, signal.SIGSTOP)
+        with pytest.raises(IsolatedProcessError, match="no answer"):
+            served.call("add", 1, 1, timeout=0.2)
+        with pytest.raises(IsolatedProcessError, match="has not answered"):
+            served.call("add", 1, 1, timeout=30.0)          # at once, not after 30 s
+        os.kill(served.pid, signal.SIGCONT)
+        assert until(lambda: served.unanswered_since is None)     # its late answer arrived
+        assert served.call("add", 2, 2) == 4
+        os.kill(served.pid, signal.SIGSTOP)
+        with pytest.raises(IsolatedProcessError, match="no answer"):
+            served.call("add", 1, 1, timeout=1.1)
+        with pytest.raises(IsolatedProcessError, match="killed"):
+            served.call("add", 1, 1)
+        assert events.wait(lambda: events.exits)
+        assert events.exits == [f"the isolated process {served.pid} exited with code -9 (killed: it had not "
+                                f"answered for {events.exits[0].split('for ')[1]}"]
+    finally:
+        served.close(5.0)

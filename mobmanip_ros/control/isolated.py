@@ -58,8 +58,13 @@ class IsolatedProcessError(OSError):
 class IsolatedObject:
     """The parent's handle on an object served by a child process (see the module's docstring)."""
 
-    def __init__(self, on_event: EventHandler, on_exit: Callable[[str], None]) -> None:
-        self._on_event, self._on_exit = on_event, on_exit
+    def __init__(self, on_event: EventHandler, on_exit: Callable[[str], None], kill_after: float | None = None
+                 ) -> None:
+        """``kill_after``: s a child may leave a call unanswered, with nothing heard from it since, before the
+        next call kills it (None: never). Until then, calls after a timed-out one fail at once."""
+        self._on_event, self._on_exit, self.kill_after = on_event, on_exit, kill_after
+        self.unanswered_since: float | None = None   # a call timed out then, and nothing was heard since
+        self._killed = ""
         self._sock: socket.socket | None = None
         self.process: subprocess.Popen | None = None
         self._ids = itertools.count()
@@ -90,7 +95,9 @@ class IsolatedObject:
         self.call("__build__", factory, args, kwargs, timeout=START_TIMEOUT)
 
     def call(self, name: str, *args: Any, timeout: float = 5.0) -> Any:
-        """The method's result; raises what it raised in the child, or IsolatedProcessError."""
+        """The method's result; raises what it raised in the child, or IsolatedProcessError (at once while the
+        child has not answered since a call timed out; killing it after ``kill_after``)."""
+        self._refuse_if_unresponsive(name)
         call_id, deadline = next(self._ids), time.monotonic() + timeout
         slot: list = [threading.Event(), None, None]
         with self._pending_lock:
@@ -98,6 +105,8 @@ class IsolatedObject:
         try:
             self._send(("call", call_id, deadline, name, args), deadline)
             if not slot[0].wait(max(deadline - time.monotonic(), 0.0)):
+                if self.unanswered_since is None:
+                    self.unanswered_since = time.monotonic() - timeout
                 raise IsolatedProcessError(f"{name}: no answer from process {self.pid} within {timeout} s")
         finally:
             with self._pending_lock:
@@ -105,6 +114,17 @@ class IsolatedObject:
         if slot[2] is not None:
             raise slot[2]
         return slot[1]
+
+    def _refuse_if_unresponsive(self, name: str) -> None:
+        since = self.unanswered_since
+        if since is None or self.ended:
+            return
+        silent = time.monotonic() - since
+        if self.kill_after is not None and silent > self.kill_after and self.process is not None:
+            self._killed = f"killed: it had not answered for {silent:.1f} s"
+            self.process.kill()
+            raise IsolatedProcessError(f"{name}: process {self.pid} {self._killed}")
+        raise IsolatedProcessError(f"{name}: process {self.pid} has not answered for {silent:.1f} s")
 
     def cast(self, name: str, *args: Any) -> None:
         """Run the method with no answer; dropped (and counted) when the child's socket is full."""
@@ -139,6 +159,7 @@ class IsolatedObject:
     def _read(self) -> None:
         try:
             while (data := self._receive()) is not None:
+                self.unanswered_since = None          # it is alive: calls may wait for it again
                 try:
                     self._dispatch(pickle.loads(data))
                 except Exception:  # noqa: BLE001 - one bad message or handler must not end the reading
@@ -177,7 +198,8 @@ class IsolatedObject:
             code = self.process.wait(timeout=5.0) if self.process else None
         except subprocess.TimeoutExpired:
             return f"the isolated process {self.pid} closed its connection and has not exited"
-        return f"the isolated process {self.pid} exited with code {code}"
+        killed = f" ({self._killed})" if self._killed else ""
+        return f"the isolated process {self.pid} exited with code {code}{killed}"
 
     def _fail_pending(self) -> None:
         with self._pending_lock:

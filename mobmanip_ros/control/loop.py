@@ -317,8 +317,13 @@ class IsolatedControlLoop:
     """A ``ControlLoop`` in a process of its own (``control.isolated``), with the same methods. ``on_event(kind,
     *args)`` gets its events on a reader thread; ``on_exit(description)`` if that process ends unasked."""
 
-    CALL_TIMEOUT = 2.0
-    """s a call waits for its answer (a cycle takes well under 1 ms; the lock is held longest by a stop)."""
+    CALL_TIMEOUT = 0.5
+    """s a call waits for its answer (a cycle takes well under 1 ms; only deactivate and cleanup, which wait for
+    the stop, wait longer): the node's single executor must stay responsive."""
+    KILL_AFTER = 2.0
+    """s a control process may leave a call unanswered, hearing nothing from it since, before the node kills it
+    (a hung or stopped loop: the drives' watchdog and platform_guard then stop the motors, and the node
+    reports the fault)."""
 
     def __init__(self, params: Mapping[str, Any], on_event: Callable[..., None],
                  on_exit: Callable[[str], None]) -> None:
@@ -326,7 +331,7 @@ class IsolatedControlLoop:
         self._changes = -1                       # the mode's sequence number (reports and events may cross)
         self._mode_lock = threading.Lock()
         self._on_event = on_event
-        self.process = IsolatedObject(self._event, on_exit)
+        self.process = IsolatedObject(self._event, on_exit, kill_after=self.KILL_AFTER)
         try:
             self.process.start(f"{__name__}:ControlLoop", dict(params), torque_batch=TORQUE_BATCH)
             self.process.call("use_realtime_priority")
@@ -354,10 +359,10 @@ class IsolatedControlLoop:
         self._on_event(kind, *args)
 
     def configure(self) -> None:
-        self.process.call("configure")
+        self.process.call("configure", timeout=self.CALL_TIMEOUT)
 
     def activate(self) -> str:
-        return self.process.call("activate")
+        return self.process.call("activate", timeout=self.CALL_TIMEOUT)
 
     def deactivate(self) -> None:
         """Brake and return once every drive is IDLE; nothing to do once the process is gone (so the node can
@@ -373,13 +378,13 @@ class IsolatedControlLoop:
         self.process.cast("set_reference", reference)
 
     def retune(self, changes: Mapping[str, Any]) -> None:
-        self.process.call("retune", dict(changes))
+        self.process.call("retune", dict(changes), timeout=self.CALL_TIMEOUT)
 
     def estop(self) -> list[str]:
-        return self.process.call("estop")
+        return self.process.call("estop", timeout=self.CALL_TIMEOUT)
 
     def clear_estop(self) -> str:
-        return self.process.call("clear_estop")
+        return self.process.call("clear_estop", timeout=self.CALL_TIMEOUT)
 
     def stream_torques(self, on: bool) -> None:
         self.process.cast("stream_torques", on)
@@ -389,7 +394,8 @@ class IsolatedControlLoop:
         mode event the node did not read in time is not lost for longer than a report)."""
         report = self.process.call("report", timeout=self.CALL_TIMEOUT)
         self._adopt(report)
-        dropped = {"events_dropped": str(self.process.dropped()), "casts_dropped": str(self.process.casts_dropped)}
+        events = self.process.call("__dropped__", timeout=self.CALL_TIMEOUT)
+        dropped = {"events_dropped": str(events), "casts_dropped": str(self.process.casts_dropped)}
         return replace(report, values={**report.values, **dropped})
 
     def close(self) -> None:
