@@ -131,9 +131,9 @@ class IsolatedObject:
         if not self._send(("cast", name, args), None):
             self.casts_dropped += 1
 
-    def dropped(self) -> int:
+    def dropped(self, timeout: float = 1.0) -> int:
         """Events the child dropped because this end did not read them in time."""
-        return self.call("__dropped__", timeout=1.0)
+        return self.call("__dropped__", timeout=timeout)
 
     def _send(self, message: tuple, deadline: float | None) -> bool:
         """Send, waiting at most until ``deadline`` (None: not at all); False if it did not fit in time."""

@@ -394,7 +394,7 @@ class IsolatedControlLoop:
         mode event the node did not read in time is not lost for longer than a report)."""
         report = self.process.call("report", timeout=self.CALL_TIMEOUT)
         self._adopt(report)
-        events = self.process.call("__dropped__", timeout=self.CALL_TIMEOUT)
+        events = self.process.dropped(self.CALL_TIMEOUT)
         dropped = {"events_dropped": str(events), "casts_dropped": str(self.process.casts_dropped)}
         return replace(report, values={**report.values, **dropped})
 
