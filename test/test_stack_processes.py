@@ -138,16 +138,22 @@ class TorqueFrames:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            msg = self._bus.recv(0.05)
-            if msg is not None and split_arbitration_id(msg.arbitration_id) == (0, MessageId.SET_INPUT_TORQUE):
-                self.stamps.append(msg.timestamp)
+            self._take(self._bus.recv(0.05))
+
+    def _take(self, msg) -> None:
+        if msg is not None and split_arbitration_id(msg.arbitration_id) == (0, MessageId.SET_INPUT_TORQUE):
+            self.stamps.append(msg.timestamp)
 
     def between(self, t0: float, t1: float) -> int:
         return sum(t0 <= t < t1 for t in self.stamps)
 
     def close(self) -> None:
+        """Stop, then take what still waits in the socket: this thread runs under the normal scheduler beside
+        a FIFO stack and may be far behind (the stamps are the sender's, so late reading counts the same)."""
         self._stop.set()
         self._thread.join(timeout=2.0)
+        for msg in drain(self._bus, limit=1_000_000):
+            self._take(msg)
         self._bus.shutdown()
 
 
