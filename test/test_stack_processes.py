@@ -21,7 +21,8 @@ from std_msgs.msg import Bool
 from test_realtime import permitted, policies
 
 from mobmanip_ros.hardware.bus import drain, open_bus
-from mobmanip_ros.hardware.protocol import AxisState, MessageId, split_arbitration_id
+from mobmanip_ros.hardware.protocol import AxisState, MessageId, arbitration_id
+from mobmanip_ros.hardware.unix_can import UnixCanBus
 from mobmanip_ros.nodes.hybrid_controller import SPECS
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics
@@ -99,62 +100,73 @@ def wait_tracking(g: RosGraph, processes: NodeProcesses) -> None:
 
 
 class AxisStateRequests:
-    """Counts the Set_Axis_State frames asking for ``state`` on the stack's two unix buses, read as they come
-    (a listener that stops reading would fill its socket)."""
+    """Counts the Set_Axis_State frames asking for ``state`` on the stack's two unix buses.
+
+    The buses filter at the sender, so only Set_Axis_State frames reach this normal-priority thread beside a FIFO
+    stack: a backlog of them fits the socket even when the thread falls far behind, ``close`` reads what still
+    waits, and a lost frame (``rx_overflows``) fails the count instead of making it short."""
 
     def __init__(self, channels: dict[str, str], state: AxisState = AxisState.CLOSED_LOOP_CONTROL) -> None:
         self.count, self.state = 0, state
-        self._buses = [open_bus("unix", channels[k], 1e6) for k in ("wheel_bus_channel", "arm_bus_channel")]
+        self._buses = [open_bus("unix", channels[k], 1e6, message_ids=(MessageId.SET_AXIS_STATE,))
+                       for k in ("wheel_bus_channel", "arm_bus_channel")]
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            for bus in self._buses:
-                for msg in drain(bus):
-                    message = split_arbitration_id(msg.arbitration_id)[1]
-                    self.count += (message == MessageId.SET_AXIS_STATE and len(msg.data) >= 4
-                                   and int.from_bytes(msg.data[:4], "little") == self.state)
+            self._take_waiting()
             time.sleep(0.005)
+
+    def _take_waiting(self) -> None:
+        for bus in self._buses:
+            for msg in drain(bus, limit=1_000_000):
+                self.count += len(msg.data) >= 4 and int.from_bytes(msg.data[:4], "little") == self.state
 
     def close(self) -> int:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        self._take_waiting()
+        lost = sum(bus.rx_overflows for bus in self._buses)
         for bus in self._buses:
             bus.shutdown()
+        assert lost == 0, f"the request counter lost {lost} frames: its count would be short"
         return self.count
 
 
 class TorqueFrames:
-    """The stamps of the controller's torque commands to the first arm drive, read as they come."""
+    """The stamps of the controller's torque commands to the first arm drive.
+
+    The bus filters at the sender on that one id, 250 frames/s: the socket holds over a second of them, so
+    this normal-priority thread beside a FIFO stack may fall behind without losing any (an earlier listener
+    that took every frame on the bus lost most of them), ``close`` reads what still waits, and a lost frame
+    fails the count. The stamps are the sender's, so late reading counts the same."""
 
     def __init__(self, channel: str) -> None:
         self.stamps: list[float] = []
-        self._bus = open_bus("unix", channel, 1e6)
+        self._bus = UnixCanBus(channel, can_filters=[{"can_id": arbitration_id(0, MessageId.SET_INPUT_TORQUE),
+                                                      "can_mask": 0x7FF, "extended": False}])
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._take(self._bus.recv(0.05))
-
-    def _take(self, msg) -> None:
-        if msg is not None and split_arbitration_id(msg.arbitration_id) == (0, MessageId.SET_INPUT_TORQUE):
-            self.stamps.append(msg.timestamp)
+            msg = self._bus.recv(0.05)
+            if msg is not None:
+                self.stamps.append(msg.timestamp)
 
     def between(self, t0: float, t1: float) -> int:
         return sum(t0 <= t < t1 for t in self.stamps)
 
     def close(self) -> None:
-        """Stop, then take what still waits in the socket: this thread runs under the normal scheduler beside
-        a FIFO stack and may be far behind (the stamps are the sender's, so late reading counts the same)."""
         self._stop.set()
         self._thread.join(timeout=2.0)
-        for msg in drain(self._bus, limit=1_000_000):
-            self._take(msg)
+        self.stamps += [msg.timestamp for msg in drain(self._bus, limit=1_000_000)]
+        lost = self._bus.rx_overflows
         self._bus.shutdown()
+        assert lost == 0, f"the torque counter lost {lost} frames: its count would be short"
 
 
 def control_process(pid: int) -> int:
@@ -260,7 +272,8 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
                        "every drive unpowered after the controller's SIGINT")
             g.wait_for(lambda: any(d.name == "hybrid_controller" for d in processes.dead()), 3.0, "the controller out")
         exited = {e.name: e.returncode for e in processes.dead()}
-        assert exited == dict.fromkeys(pids, 0), exited
+        # A crash leaves its stacks (faulthandler) in the log.
+        assert exited == dict.fromkeys(pids, 0), f"{exited}\n{log_tails(processes, 40)}"
         assert not any(alive(pid) for pid in [*pids.values(), loop])
         for name in pids:
             assert "Traceback" not in (tmp_path / f"{name}.log").read_text(), name

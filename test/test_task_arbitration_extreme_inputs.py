@@ -86,6 +86,28 @@ def odometry_messages(g) -> Iterator[Odometry]:
         yield msg
 
 
+class Deliveries:
+    """Counts, per topic, the messages the node's executor hands to its subscription callbacks (each wrapped)."""
+
+    def __init__(self, node) -> None:
+        self.count: dict[str, int] = {}
+        for sub in node.subscriptions:
+            self.count[sub.topic_name] = 0
+            sub.callback = self._counting(sub.topic_name, sub.callback)
+
+    def _counting(self, topic: str, callback):
+        def run(*args: object) -> None:
+            self.count[topic] += 1
+            callback(*args)
+        return run
+
+
+CHUNK = 5
+"""Messages sent before waiting for the node to take them: below the subscriptions' queues of 10, so none is
+overwritten however slowly the node's executor runs (a paced sweep without this lost 60 % of them on a loaded
+CI machine)."""
+
+
 def test_extreme_floats_through_every_subscription(robot_config) -> None:
     with warnings.catch_warnings(record=True) as caught, running(
             robot_config, {"localization": True}, localization_topic=LOCALIZATION) as (g, state, send):
@@ -95,12 +117,20 @@ def test_extreme_floats_through_every_subscription(robot_config) -> None:
                   ("/joint_states", list(joint_state_messages(g, robot_config.arm.joint_names))),
                   ("/wheel_states", list(joint_state_messages(g, robot_config.platform.wheel_names))),
                   ("/odom", list(odometry_messages(g))), (LOCALIZATION, list(odometry_messages(g)))]
+        state.paused.set()      # every message on these topics is then one of the sweep's
+        time.sleep(0.1)
+        taken = Deliveries(g.nodes["task_arbitration"])
         sent = 0
         for topic, messages in sweeps:
-            for msg in messages:
-                send.publish(topic, msg)
-                sent += 1
-                time.sleep(0.002)         # keep within the subscriptions' queues of 10
+            start = taken.count[topic]
+            for i in range(0, len(messages), CHUNK):
+                for msg in messages[i:i + CHUNK]:
+                    send.publish(topic, msg)
+                target = start + min(i + CHUNK, len(messages))
+                g.wait_for(lambda t=topic, n=target: taken.count[t] >= n, 5.0, f"the node to take {topic}")
+            sent += len(messages)
+            assert taken.count[topic] - start == len(messages), f"{topic}: messages other than the sweep's"
+        state.paused.clear()
         time.sleep(0.5)
         t1 = time.monotonic()
         time.sleep(1.0)

@@ -116,6 +116,7 @@ def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> in
 
     Must run in the main thread (it installs the signal handlers)."""
     argv = list(sys.argv if args is None else args)
+    faulthandler.enable()       # a crash (SIGSEGV, SIGABRT) leaves every thread's Python stack in the log
     with StopSignals() as stop:
         try:
             extra = remove_ros_args(argv)[1:]
