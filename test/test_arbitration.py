@@ -313,3 +313,82 @@ def test_goal_checks_decide_as_numpy_does(planner) -> None:
             assert not expected or "height" in str(error), (rotation, position, error)
             refused += 1
     assert taken > 500 and refused > 500
+
+
+@pytest.mark.parametrize("formulation", ["successive", "recursive"])
+def test_slip_leaves_the_plan_on_the_ground_unchanged_and_the_platform_its_full_correction(
+        kinematics, robot_config, formulation) -> None:
+    """Issue 21 item 1. With traction k the wheels move the platform k times as far (Eq. 16, equal slip), so
+    the first step toward a far goal, platform first, must ask the wheels for 1/k times the rates and leave the
+    ground motion (platform twist and arm rates) as it is at full traction; and at full traction the platform
+    task is met exactly, its rate the saturated correction base_gain * e (the platform's Jacobian is far from
+    singular: sigma_min 0.041). Before, the threshold on sigma_min saw the scaled Jacobian and damped it: at
+    k = 0.2 the platform got 68 % of its correction."""
+    far, goal_base = [1.5, 0.0, -0.2], np.array([1.2, 0.0, 0.0])
+    def first_step(k: float) -> np.ndarray:
+        planner = planner_with(kinematics, robot_config, formulation, psi=0.0)
+        start = planner.tcp_pose()
+        planner.set_goal(start.translation + np.asarray(far), start.rotation, base_pose=goal_base)
+        planner.acceleration_limits = np.full(10, 1e12)
+        planner.velocity_limits = np.full(10, 1e12)
+        planner.step(DT, traction=k)
+        return planner.velocity.copy()
+    full = first_step(1.0)
+    params = PlannerParameters()
+    correction = min(params.base_gain * goal_base[0], params.base_max_speed)
+    platform = kinematics.mecanum.forward_matrix @ full[:4]            # base at yaw 0: body = world
+    np.testing.assert_allclose(platform, [correction, 0.0, 0.0], atol=1e-9)
+    for k in (0.05, 0.1, 0.2, 0.5):
+        slipping = first_step(k)
+        np.testing.assert_allclose(k * slipping[:4], full[:4], rtol=1e-9, atol=1e-12, err_msg=f"wheels, k={k}")
+        np.testing.assert_allclose(slipping[4:], full[4:], rtol=1e-9, atol=1e-12, err_msg=f"arm, k={k}")
+
+
+def test_a_goal_at_the_home_posture_s_distance_starts_tcp_first(planner) -> None:
+    """Issue 21 item 3a at the planner: every §5 run starts with its target at the home TCP, 0.605 m from the
+    shoulder, inside the reach band; psi (0 at start) ramps at psi_rate toward TCP first from the first step."""
+    start = planner.tcp_pose()
+    planner.set_goal(start.translation + np.array([0.02, 0.0, 0.0]), start.rotation)
+    psis = [planner.step(DT).psi for _ in range(50)]
+    d_c = planner.status.platform_distance
+    assert 0.6 < d_c < 0.7, d_c
+    np.testing.assert_allclose(psis, np.minimum(DT * planner.params.switching.psi_rate * np.arange(1, 51), 1.0),
+                               atol=1e-12)
+
+
+def follow(planner, sample, seconds: float) -> list[float]:
+    psis = []
+    for _ in range(int(seconds / 0.02)):
+        planner.track(sample)
+        psis.append(planner.step(0.02).psi)
+    return psis
+
+
+def test_a_trajectory_the_tcp_follows_keeps_tcp_first_beyond_the_motion_time(kinematics, robot_config) -> None:
+    """Issue 21 item 3b-c: the motion-time criterion counts TCP-first time while D_TCP-M (Eq. 27) exceeds the
+    tolerance. A goal tracked within it (here a trajectory sample held at a reachable pose) stays TCP first for
+    three times max_tcp_time once reached; before, the counter ran through the whole trajectory and after 20 s
+    the platform led for good (psi < 0.5 for 93-97 % of the full-length §5 runs). A goal the TCP does not meet within
+    max_tcp_time is still handed over."""
+    from mobmanip_ros.core.criteria import SwitchingParameters
+    from mobmanip_ros.core.trajectories import TrajectorySample
+    switching = SwitchingParameters(max_tcp_time=1.0)
+    p = robot_config.platform
+    limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
+    planner = WholeBodyPlanner(kinematics, PlannerParameters(switching=switching), limits,
+                               robot_config.arm.position_limit)
+    planner.reset(np.zeros(4), POSTURE, np.zeros(3))
+    start = planner.tcp_pose()
+    held = TrajectorySample(start.translation + np.array([0.05, 0.0, 0.0]), np.zeros(3), start.rotation,
+                            np.zeros(3), np.zeros(3), np.zeros(3))
+    psis = np.array(follow(planner, held, 6 * switching.max_tcp_time))
+    assert planner.status.tcp_error < planner.params.position_tolerance
+    assert psis[len(psis) // 2:].min() == 1.0, "TCP first for the last 3 x max_tcp_time"
+    # 0.21 m toward the shoulder with the platform goal fixed where it is: the arm's error decays at tcp_gain
+    # and is still 20 mm after max_tcp_time.
+    planner.set_goal(start.translation + np.array([-0.15, 0.15, 0.0]), start.rotation, base_pose=np.zeros(3))
+    traced = []
+    for _ in range(int(3 * switching.max_tcp_time / 0.02)):
+        traced.append(planner.step(0.02))
+    over = [s for s in traced if "too long" in s.priority]
+    assert over and over[0].tcp_error > planner.params.position_tolerance, "the motion time handed it over"

@@ -63,3 +63,23 @@ def test_eq28_closed_form_meets_lapack_near_singularities_and_double_eigenvalues
         j = u @ np.diag(sigma) @ v.T
         expected = (sigma[0] / sigma[2]) ** 2
         assert manipulability_ratio(j) == pytest.approx(expected, rel=1e-7)
+
+
+@pytest.mark.parametrize(("distance", "first"), [(0.605, 1.0), (0.69, 1.0), (0.71, 0.0), (0.79, 0.0)])
+def test_after_a_reset_the_reach_criterion_starts_from_the_side_the_reading_is_on(distance, first) -> None:
+    """Issue 21 item 3a: a target inside the hysteresis band [0.6, 0.8] right after a new goal is judged by which
+    side of the threshold (0.7) it lies on; before, the switch assumed "out of reach" and a target at the home
+    posture's 0.605 m stayed platform-first for good. The psi trace then ramps toward ``first``."""
+    switch = PrioritySwitch(SwitchingParameters(reach=0.7, reach_hysteresis=0.1, psi_rate=1.0), psi=0.5)
+    switch.reset()
+    psis = [switch.update(reading(distance), 0.01) for _ in range(60)]
+    ramp = np.clip(0.5 + (1.0 if first else -1.0) * 0.01 * np.arange(1, 61), 0.0, 1.0)
+    np.testing.assert_allclose(psis, ramp, atol=1e-12, err_msg="psi ramps at psi_rate toward the reading's side")
+
+
+@pytest.mark.parametrize(("mu", "first"), [(350.0, 1.0), (450.0, 0.0)])
+def test_after_a_reset_the_singularity_criterion_starts_from_the_side_the_reading_is_on(mu, first) -> None:
+    """The same for mu inside its band [300, 500]: 350 is below mu_max (TCP first), 450 above it."""
+    switch = PrioritySwitch(SwitchingParameters(mu_max=400.0, mu_hysteresis=100.0, psi_rate=100.0), psi=0.5)
+    switch.reset()
+    assert switch.update(reading(0.3, mu=mu), 0.01) == first

@@ -10,7 +10,14 @@ and relative); the acceleration as what it changes the velocity by in its period
 For scale: moving the frozen implementation's own inputs by one ulp moves its velocities by up to 1.4e-10
 rad/s (near-singular arms), its accelerations by 3.5e-8 rad/s^2.
 
-Regenerate only on purpose, from the implementation to freeze: ``python test/test_hot_path_equivalence.py --write``.
+The planner's outputs were frozen again, on purpose, when issue 21 changed what it computes (items 1-3: under
+slip the tasks are solved with the unscaled Jacobian and the wheel rates divided by the traction; the TCP's speed
+limit bounds the arm's own share of the TCP velocity; the criteria start from the reading and the motion time
+restarts when D_TCP-M is met). Those changes are tested from first principles in test_arbitration and
+test_criteria; this file guards the lean path against any later change that is not on purpose.
+
+Regenerate only on purpose, from the implementation to freeze: ``python test/test_hot_path_equivalence.py --write``
+(everything) or ``--write-planner`` (the planner's inputs and outputs only, the laws' kept).
 """
 from __future__ import annotations
 
@@ -99,7 +106,7 @@ def planner_inputs(cfg, rng: np.random.Generator) -> dict[str, np.ndarray]:
             except GoalRejected:
                 continue
         out["kind"].append(kind)
-        out["max_tcp_time"].append(0.02 if s % 5 == 4 else 20.0)
+        out["max_tcp_time"].append(0.02 if s % 5 in (1, 4) else 20.0)   # a new goal and a held one
         out["mu_max"].append(4.0 if s % 5 == 2 else 400.0)   # mu of this arm is ~3..1000
         out["wheels"].append(rng.uniform(-10, 10, 4))
         out["q"].append(q)
@@ -239,7 +246,20 @@ def write(path: Path) -> None:
     np.savez_compressed(path, **data)
 
 
+def write_planner(path: Path) -> None:
+    """Draw the planner's inputs again (the same seed, drawn first, so the laws' inputs are unchanged) and record
+    this implementation's planner outputs for them, keeping the laws' stored data."""
+    with np.load(path, allow_pickle=False) as stored:
+        data = {k: v for k, v in stored.items() if k.startswith("law_")}
+    cfg = robot()
+    planner_in = planner_inputs(cfg, np.random.default_rng(11_4))
+    data.update({f"planner_in_{k}": v for k, v in planner_in.items()})
+    data.update({f"planner_out_{k}": v for k, v in replay_planner(cfg, planner_in).items()})
+    np.savez_compressed(path, **data)
+
+
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python test/test_hot_path_equivalence.py --write")
-    write(REFERENCE)
+    writers = {"--write": write, "--write-planner": write_planner}
+    if len(sys.argv) != 2 or sys.argv[1] not in writers:
+        sys.exit("usage: python test/test_hot_path_equivalence.py --write | --write-planner")
+    writers[sys.argv[1]](REFERENCE)

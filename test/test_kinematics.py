@@ -105,11 +105,10 @@ def test_rejects_non_finite_state(kinematics) -> None:
 
 
 def test_planner_jacobians_are_the_checked_ones_stacked(kinematics, rng) -> None:
-    for traction in (1.0, 0.4):
+    for _ in range(2):
         base, q = np.array([*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]), rng.uniform(-1, 1, 6)
         jmm = kinematics.whole_body_jacobian(base, q)
-        jmm[:, :4] *= traction
-        expected = np.vstack([jmm[:3], traction * kinematics.platform_pose_jacobian(base[2]), jmm[3:]])
-        np.testing.assert_allclose(kinematics.task_jacobians_unchecked(base, q, traction), expected, atol=1e-14)
+        expected = np.vstack([jmm[:3], kinematics.platform_pose_jacobian(base[2]), jmm[3:]])
+        np.testing.assert_allclose(kinematics.task_jacobians_unchecked(base, q), expected, atol=1e-14)
         pose = kinematics.tcp_pose_unchecked(base, q)
         np.testing.assert_allclose(pose.homogeneous, kinematics.tcp_pose(base, q).homogeneous, atol=1e-14)

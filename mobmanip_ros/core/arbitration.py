@@ -29,7 +29,9 @@ gain is far below the torque loop's bandwidth.
 
 A moving goal (``track``, a trajectory sampled every period) adds its velocities to the task rates
 (x_dot = x_dot_d + sat(K e), the usual closed-loop inverse kinematics), so it is followed without lag;
-the speed limits bound the error correction only, the trajectory's own rates are its own.
+the speed limits bound the error correction only, the trajectory's own rates are its own. The TCP's limit
+applies to the arm's own share of the TCP's velocity, the platform's to the platform (the platform's carriage
+of the TCP is not the arm's); when they scale the motion, ``PlannerStatus.speed_scale`` says by how much.
 
 If no platform goal is given, one is derived: stay where you are when the
 target is within the arm's reach, else face the target and stand off from it
@@ -202,6 +204,7 @@ class PlannerStatus:
     platform_distance: float   # D_C-M of Eq. 27 (from the arm's shoulder)
     primary_residual_1: float  # |J_R1 q_dot_1 - R1_dot|: Eq. 24 keeps the TCP task exact
     primary_residual_2: float  # |J_R2 q_dot_2 - R2_dot|: Eq. 25 keeps the platform task exact
+    speed_scale: float = 1.0   # what the speed limits scaled the motion by (1: not at all)
 
 
 class WholeBodyPlanner:
@@ -280,7 +283,8 @@ class WholeBodyPlanner:
 
     def track(self, sample: TrajectorySample) -> Goal:
         """Follow a moving goal: the trajectory's pose now, its rates fed forward. Unlike ``set_goal`` the
-        priority switch and the motion time carry on (one continuing task, not a new goal each period)."""
+        priority switch and the motion time carry on (one continuing task, not a new goal each period); the
+        motion time restarts whenever the TCP is on its trajectory (``step``)."""
         pose = self.checked_goal(sample.tcp_position, sample.tcp_rotation, sample.base_pose)
         goal = Goal(pose.position, pose.rotation, pose.base_pose, pose.base_given,
                     velocity=bounded_vector("tcp velocity", sample.tcp_velocity, 3),
@@ -339,8 +343,14 @@ class WholeBodyPlanner:
     def step(self, dt: float, measured: tuple[NDArray, NDArray] | None = None, traction: float = 1.0
              ) -> PlannerStatus:
         """Advance the reference by ``dt`` seconds; ``measured`` = (platform pose, arm joints) closes the outer loop.
-        ``traction`` (``core/traction``, 1 = no slip) scales what the wheels do to the platform (Eq. 16 with
-        equal slip), so a slipping platform gets the wheel speed it needs instead of the arm over-reaching."""
+
+        ``traction`` k (``core/traction``, 1 = no slip) scales what the wheels do to the platform (Eq. 16 with
+        equal slip): the Jacobian in wheel rates is J D, D = diag(k I_4, I_6). The tasks are solved in ground
+        terms, with J itself, and the wheel rates found are divided by k: q_dot = D^-1 J^# x_dot. For the
+        platform's rows this is pinv(kJ) = pinv(J)/k exactly, and unlike pinv(J D) its damping depends on the
+        robot's geometry only: a threshold on sigma_min(J D) would damp a slipping platform's far-from-singular
+        Jacobian (at k = 0.2 sigma_min falls from 0.041 to 0.008, below 0.01, and the platform got 68 % of its
+        correction). The plan on the ground is the one at full traction; the wheels spin what it takes."""
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be finite and > 0, got {dt}")
         if not 0.0 < traction <= 1.0:
@@ -350,13 +360,14 @@ class WholeBodyPlanner:
         # The Jacobians are taken where the platform is: the reference's own pose drifts from it when the
         # wheels slip, and a wrong heading would send the platform the wrong way.
         base_now = self.base_pose if measured is None else finite_vector("measured base pose", measured[0], 3)
-        jacobians = self.kin.task_jacobians_unchecked(base_now, q_arm, traction)
+        jacobians = self.kin.task_jacobians_unchecked(base_now, q_arm)
         j1, j12, j3 = jacobians[:3], jacobians[:6], jacobians[6:]      # R1, [R1; R2], the TCP orientation
         mu = manipulability_ratio(j1[:, N_WHEELS:])
         goal = self.goal
         if goal is None:
             wanted = np.zeros(10)
             state, priority, errors, r1, r2, d_tcp, d_c = "idle", "no goal", (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
+            speed_scale = 1.0
         else:
             q_tcp = q_arm if measured is None else finite_vector("q_arm", measured[1], N_ARM)
             feed_forward, corrections, errors = self._task_rates(goal, self.kin.tcp_pose_unchecked(base_now, q_tcp),
@@ -378,13 +389,15 @@ class WholeBodyPlanner:
             d_tcp = errors[0]      # Eq. 27: |TCP - target| is the TCP task's error
             d_c = math.dist(self._shoulder(base_now), goal.position.tolist())
             psi = self.switch.update(CriteriaReading(d_tcp, d_c, mu, self._tcp_time), dt)
-            self._tcp_time += dt if psi > 0.5 else 0.0
+            # The motion time (criteria): TCP-first time without converging, restarted when D_TCP-M is met.
+            converged = d_tcp <= self.params.position_tolerance
+            self._tcp_time = 0.0 if converged else self._tcp_time + (dt if psi > 0.5 else 0.0)
             top = q1 if q1 is q2 else blend(psi, q1, q2)     # the same solution when neither order damps
             x4 = self.params.posture_gain * (self._posture - q_arm)
             wanted = prioritized_solution_unchecked([(j3, x3), (self._posture_jacobian, x4)],
                                                     start=(top, n1, free1) if psi >= 0.5 else (top, n2, free2),
                                                     final_projector=False)[0]
-            wanted = self._within_speed_limits(wanted, j12, goal)
+            wanted, speed_scale = self._within_speed_limits(wanted, j12, goal)
             misses = (j12 @ q1 - x12 if q1 is q2 else np.concatenate([j1 @ q1, jacobians[3:6] @ q2]) - x12).tolist()
             r1, r2 = math.hypot(*misses[:3]), math.hypot(*misses[3:])     # each order's primary task
             # Hysteresis: a reached goal stays reached until its error doubles, so the state does not flicker.
@@ -392,23 +405,28 @@ class WholeBodyPlanner:
             tol, tol_o = scale * self.params.position_tolerance, scale * self.params.orientation_tolerance
             reached = (errors[0] < tol and errors[2] < tol_o and (not goal.base_given or errors[1] < 10 * tol))
             state, priority = ("reached" if reached else "moving"), self.switch.reason
+        if traction != 1.0:
+            wanted[:N_WHEELS] /= traction       # D^-1: the wheel rates that give the ground motion solved for
         self._integrate(_scale_to(wanted, self.velocity_limits), dt)
         self.status = PlannerStatus(state, self.switch.psi, priority, mu, errors[0], errors[2], errors[1], d_tcp, d_c,
-                                    r1, r2)
+                                    r1, r2, speed_scale)
         return self.status
 
-    def _within_speed_limits(self, wanted: NDArray, j12: NDArray, goal: Goal) -> NDArray[np.float64]:
-        """``wanted`` scaled down (direction kept) until the TCP moves no faster than ``tcp_max_speed`` and the
-        platform no faster than ``base_max_speed``, each beyond a moving goal's own speed. Eq. 24-25 bound only
-        each task's own rate: the secondary term of the TCP task, uncorrected, adds to the TCP's speed what the
-        platform task already gives it (0.41 m/s against 0.25 when the platform led)."""
+    def _within_speed_limits(self, wanted: NDArray, j12: NDArray, goal: Goal) -> tuple[NDArray[np.float64], float]:
+        """``wanted`` scaled down (direction kept) until the arm's own share of the TCP velocity (the TCP relative
+        to the platform: J_R1's arm columns times the arm rates) is no faster than ``tcp_max_speed`` and the
+        platform no faster than ``base_max_speed``, each beyond a moving goal's own speed; and the scale. Eq. 24-25
+        bound only each task's own rate: uncorrected, the secondary term adds to a task what the primary
+        already gives it. The platform's carriage of the TCP is the platform's to limit: capping the TCP's world
+        speed below the platform's (0.25 against 0.4 m/s) slowed every far goal, the platform's task with it
+        (issue 21 item 2)."""
         p = self.params
-        tcp = math.hypot(*(j12[:3] @ wanted).tolist())
+        arm = math.hypot(*(j12[:3, N_WHEELS:] @ wanted[N_WHEELS:]).tolist())
         base = math.hypot(*(j12[3:5] @ wanted).tolist())
         allowed_tcp = p.tcp_max_speed + math.hypot(*goal.velocity.tolist())
         allowed_base = p.base_max_speed + math.hypot(*goal.base_velocity[:2].tolist())
-        ratio = max(tcp / allowed_tcp if allowed_tcp > 0 else 0.0, base / allowed_base if allowed_base > 0 else 0.0)
-        return wanted / ratio if ratio > 1.0 else wanted
+        ratio = max(arm / allowed_tcp if allowed_tcp > 0 else 0.0, base / allowed_base if allowed_base > 0 else 0.0)
+        return (wanted / ratio, 1.0 / ratio) if ratio > 1.0 else (wanted, 1.0)
 
     def _shoulder(self, base_pose: NDArray[np.float64]) -> list[float]:
         """``shoulder_position`` of a float vector, as floats."""

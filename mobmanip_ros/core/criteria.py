@@ -5,7 +5,9 @@ The target of psi is 0 when any criterion says the arm cannot do the job from
 where the platform is: the target is out of the arm's reach of the platform
 (Eq. 27), the arm is near a singularity (its manipulability ratio mu of Eq. 28
 is large), or the TCP task has run longer than ``max_tcp_time`` without
-converging (the motion-time criterion). Each criterion switches with
+converging (the motion-time criterion: the time counts while the TCP leads and D_TCP-M of Eq. 27, the TCP task's
+error, exceeds the goal's tolerance, and restarts with every goal and whenever that error is met, so a
+trajectory the TCP follows is never handed over for its length). Each criterion switches with
 hysteresis; psi then moves towards its target at ``psi_rate`` per second, so
 the blended reference never jumps.
 """
@@ -57,7 +59,9 @@ def _extreme_eigenvalues_3x3(gram: NDArray[np.float64]) -> tuple[float, float] |
 
 @dataclass(frozen=True)
 class SwitchingParameters:
-    reach: float = 0.7               # m, TCP task first when the target is this close to the arm's shoulder
+    # m, TCP task first when the target is this close to the arm's shoulder. With the hysteresis the band is
+    # [0.6, 0.8] m: TCP first within 71 % of the UR5e's rated 0.85 m reach, platform first beyond 94 % of it.
+    reach: float = 0.7
     reach_hysteresis: float = 0.1    # m
     mu_max: float = 400.0            # manipulability ratio above which the arm counts as near-singular
     mu_hysteresis: float = 100.0
@@ -70,7 +74,7 @@ class CriteriaReading:
     tcp_distance: float       # D_TCP-M (Eq. 27)
     platform_distance: float  # D_C-M (Eq. 27), from the arm's shoulder
     mu: float                 # Eq. 28
-    tcp_time: float           # s the TCP task has had priority for this goal
+    tcp_time: float           # s the TCP task has had priority since this goal began or it last converged
 
 
 class PrioritySwitch:
@@ -79,22 +83,30 @@ class PrioritySwitch:
     def __init__(self, params: SwitchingParameters, psi: float = 0.0) -> None:
         self.params = params
         self.psi = psi
-        self._out_of_reach = True
-        self._singular = False
+        self._out_of_reach: bool | None = None      # None: decided by the next reading
+        self._singular: bool | None = None
         self.reason = "start"
 
     def reset(self) -> None:
         """A new goal: criteria re-evaluated from scratch, psi kept (continuity)."""
-        self._out_of_reach = True
-        self._singular = False
+        self._out_of_reach = None
+        self._singular = None
 
     def update(self, reading: CriteriaReading, dt: float) -> float:
+        """psi after ``dt`` with this reading. After a reset each criterion starts from the side of its
+        threshold the reading is on, and only then switches with hysteresis: started on one side, a reading
+        inside the band (the home posture's target is 0.605 m from the shoulder, inside [0.6, 0.8]) would
+        otherwise keep whichever side the start assumed."""
         p = self.params
-        if self._out_of_reach and reading.platform_distance < p.reach - p.reach_hysteresis:
+        if self._out_of_reach is None:
+            self._out_of_reach = reading.platform_distance > p.reach
+        elif self._out_of_reach and reading.platform_distance < p.reach - p.reach_hysteresis:
             self._out_of_reach = False
         elif not self._out_of_reach and reading.platform_distance > p.reach + p.reach_hysteresis:
             self._out_of_reach = True
-        if self._singular and reading.mu < p.mu_max - p.mu_hysteresis:
+        if self._singular is None:
+            self._singular = reading.mu > p.mu_max
+        elif self._singular and reading.mu < p.mu_max - p.mu_hysteresis:
             self._singular = False
         elif not self._singular and reading.mu > p.mu_max + p.mu_hysteresis:
             self._singular = True

@@ -86,12 +86,12 @@ class WholeBodyKinematics:
         """3x10 Jacobian of R2 = platform (x, y, yaw) (Eq. 19) w.r.t. the actuators: [R(yaw) J_c, 0]."""
         return self.actuator_to_configuration_rates(yaw)[:3]
 
-    def task_jacobians_unchecked(self, base_pose: NDArray[np.float64], q_arm: NDArray[np.float64],
-                                 traction: float = 1.0) -> NDArray[np.float64]:
+    def task_jacobians_unchecked(self, base_pose: NDArray[np.float64], q_arm: NDArray[np.float64]
+                                 ) -> NDArray[np.float64]:
         """The 9 x 10 Jacobian of (TCP position, platform pose, TCP orientation) w.r.t. the actuators at
         (x, y, yaw, q_arm): R1 and R2 of Eq. 19 (``tcp_position_jacobian``, ``platform_pose_jacobian``), then the
-        angular rows of J_MM (Eq. 18), the wheel columns scaled by ``traction`` (Eq. 16 with equal slip). One
-        pinocchio pass, for the caller's finite float vectors of 3 and 6 (not checked: the planner's hot path)."""
+        angular rows of J_MM (Eq. 18). One pinocchio pass, for the caller's finite float vectors of 3 and 6 (not
+        checked: the planner's hot path). Unscaled by any traction: the planner solves in ground terms."""
         q = self._q
         q[:3] = base_pose
         q[3:] = q_arm
@@ -102,8 +102,6 @@ class WholeBodyKinematics:
         out = np.zeros((9, N_ACTUATORS))
         wheels = out[3:6, :N_WHEELS]          # R2: R(yaw) J_c (Eq. 13)
         np.matmul(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), self._forward, out=wheels)
-        if traction != 1.0:
-            wheels *= traction
         tcp = jacobian[:, :3] @ wheels        # J(phi) J_c of Eq. 18
         out[:3, :N_WHEELS], out[6:, :N_WHEELS] = tcp[:3], tcp[3:]
         out[:3, N_WHEELS:], out[6:, N_WHEELS:] = jacobian[:3, 3:], jacobian[3:, 3:]

@@ -105,7 +105,7 @@ def target_of(planner: WholeBodyPlanner, goal: GoalSpec) -> np.ndarray:
 def tcp_velocity_split(planner: WholeBodyPlanner) -> tuple[float, float]:
     """(TCP speed, the share of the TCP's velocity the wheels make along it: J_R1's wheel columns; nan at
     rest)."""
-    j1 = planner.kin.task_jacobians_unchecked(planner.base_pose, planner.position[N_WHEELS:], 1.0)[:3]
+    j1 = planner.kin.task_jacobians_unchecked(planner.base_pose, planner.position[N_WHEELS:])[:3]
     by_wheels = j1[:, :N_WHEELS] @ planner.velocity[:N_WHEELS]
     tcp = j1 @ planner.velocity
     speed2 = float(tcp @ tcp)
