@@ -11,6 +11,7 @@ from mobmanip_ros.control.stack import StackOptions, build_control_stack
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.sliding_mode import SlidingModeGains
+from mobmanip_ros.experiments.configuration import deployed_planner
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.closed_loop import OfflineLoop, fake_hardware_plant
 
@@ -133,7 +134,8 @@ def test_the_error_rate_filter_takes_the_hub_speed_noise_out_of_the_arm_torque(r
     for label, noise, tau in (("noise-free", 0.0, 0.0), ("noisy", scenario.hub_speed_noise, 0.0),
                               ("filtered", scenario.hub_speed_noise, 0.01)):
         settings = ControllerSettings("hybrid", replace(gains, error_rate_filter=tau))
-        run = simulate(Case(replace(scenario, hub_speed_noise=noise), Variant("hybrid", "hybrid"), 8.0, 1, settings),
+        run = simulate(Case(replace(scenario, hub_speed_noise=noise), Variant("hybrid", "hybrid"), 8.0, 1, settings,
+                            deployed_planner()),
                        robot_config)
         index[label] = run.metrics["chattering_Nm_per_s"]
         assert run.metrics["rms_tcp_mm"] < 0.4, (label, run.metrics["rms_tcp_mm"])

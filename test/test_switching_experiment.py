@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import csv
 
+from mobmanip_ros.experiments.configuration import deployed_planner
 from mobmanip_ros.experiments.switching import GOALS, experiment
 
 
 def test_every_criterion_acts_and_psi_shapes_the_motion_with_the_papers_formulation(tmp_path, robot_config) -> None:
-    experiment(robot_config, tmp_path)
+    experiment(robot_config, tmp_path, deployed_planner())
     assert (tmp_path / "switching.png").stat().st_size > 10_000
     rows = list(csv.DictReader(open(tmp_path / "switching.csv")))
     assert [r["goal"] for r in rows] == [g.name for g in GOALS] * 2

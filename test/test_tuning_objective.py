@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from mobmanip_ros.core.controller_settings import ControllerSettings
+from mobmanip_ros.experiments.configuration import deployed_planner
 from mobmanip_ros.experiments.runner import Workers, simulate
 from mobmanip_ros.experiments.scenarios import Case, Variant
 from mobmanip_ros.tuning.objective import (
@@ -25,7 +26,8 @@ def test_the_partial_score_bounds_the_runs_j_from_below_and_grows_to_it(robot_co
     weights = Weights()
     trajectory = trajectory_set(3, 1, 3.0)[0]
     partial, bounds = PartialScore(trajectory.duration, weights), []
-    run = simulate(Case(trajectory, Variant("smc", "smc"), trajectory.duration, 1, ControllerSettings("smc")),
+    run = simulate(Case(trajectory, Variant("smc", "smc"), trajectory.duration, 1, ControllerSettings("smc"),
+                        deployed_planner()),
                    robot_config, watch=lambda log: bounds.append(partial.update(log)))
     final = score(run.metrics, trajectory.duration, weights)
     assert len(bounds) == 3 and np.all(np.diff(bounds) > 0), bounds

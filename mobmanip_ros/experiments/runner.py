@@ -7,11 +7,14 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mobmanip_ros.control.stack import StackOptions, build_control_stack
+from mobmanip_ros.core.arbitration import PlannerParameters
+from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.experiments.metrics import run_metrics
 from mobmanip_ros.experiments.scenarios import (
@@ -45,6 +48,16 @@ class CaseResult:
         return dict(zip(COMPUTE_PARTS, np.median(self.log["compute_time"], axis=0).tolist(), strict=True))
 
 
+def experiment_loop(robot: RobotConfig, settings: ControllerSettings, planner: PlannerParameters, identified: str,
+                    **options: Any) -> OfflineLoop:
+    """The offline loop every experiment runs: the control stack at the deployment's rate (``identified``: the
+    arm model file of the hybrid feed-forward, "" for the nominal one), the fake hardware's plant and physics step,
+    the deployment's latency; ``options`` go to ``OfflineLoop`` (slip, localisation, noise, seed)."""
+    stack = build_control_stack(robot, settings, StackOptions(rate=CONTROL_RATE), identified)
+    return OfflineLoop(robot, stack, fake_hardware_plant(), delay=LATENCY, planner_params=planner,
+                       physics_step=PHYSICS_STEP, **options)
+
+
 def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
              progress: Callable[[float], None] | None = None,
              watch: Callable[[LoopLog], None] | None = None) -> CaseResult:
@@ -52,15 +65,12 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
     simulated second and may end the run by raising (``tuning.objective`` stops a run that cannot win)."""
     scenario = case.scenario
     use_identified = identified and case.variant.mode == "hybrid" and case.variant.model == "identified"
-    stack = build_control_stack(robot, case.settings, StackOptions(rate=CONTROL_RATE),
-                                identified if use_identified else "")
     rng = np.random.default_rng(case.seed)
     slip = SlipSchedule(np.full(4, scenario.slip_ratio), slip_windows(scenario, case.duration), scenario.slip_noise,
                         rng)
-    loop = OfflineLoop(robot, stack, fake_hardware_plant(), delay=LATENCY, slip=slip.at,
-                       physics_step=PHYSICS_STEP, localisation=case.variant.localisation,
-                       wheel_velocity_noise=scenario.hub_speed_noise, seed=case.seed + 1,
-                       estimate_traction=case.variant.estimate_traction)
+    loop = experiment_loop(robot, case.settings, case.planner, identified if use_identified else "", slip=slip.at,
+                           localisation=case.variant.localisation, wheel_velocity_noise=scenario.hub_speed_noise,
+                           seed=case.seed + 1, estimate_traction=case.variant.estimate_traction)
     trajectory = scenario.trajectory(case.duration, loop.plant.tcp_pose())
     chunk_times: list[float] = []
     last = [time.perf_counter()]

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from mobmanip_ros.core.arbitration import PlannerParameters
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.trajectories import (
     CirclePath,
@@ -156,6 +157,7 @@ class Case:
     duration: float
     seed: int
     settings: ControllerSettings
+    planner: PlannerParameters        # as task_arbitration is configured (``experiments.configuration``)
 
     @property
     def slug(self) -> str:
@@ -170,7 +172,7 @@ def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
 
 
 def cases(names: list[str], short: float | None, seed: int, settings: dict[str, ControllerSettings],
-          identified: bool = False) -> list[Case]:
+          planner: PlannerParameters, identified: bool = False) -> list[Case]:
     """The runs of the named experiments; ``short`` = the fraction of full length (None: full). Without an
     ``identified`` model every hybrid run is on the nominal one, and the nominal comparison rows are left out."""
     out = []
@@ -182,5 +184,5 @@ def cases(names: list[str], short: float | None, seed: int, settings: dict[str, 
             if variant.model == "nominal" and not identified:
                 continue
             chosen = settings.get(variant.mode, ControllerSettings(variant.mode))
-            out.append(Case(scenario, variant, duration, seed, chosen))
+            out.append(Case(scenario, variant, duration, seed, chosen, planner))
     return out

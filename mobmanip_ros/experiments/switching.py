@@ -26,11 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from mobmanip_ros.core.arbitration import FORMULATIONS, PlannerParameters, WholeBodyPlanner
-from mobmanip_ros.core.criteria import SwitchingParameters
-from mobmanip_ros.core.kinematics import N_WHEELS, WholeBodyKinematics
-from mobmanip_ros.core.mecanum import MecanumKinematics
+from mobmanip_ros.core.kinematics import N_WHEELS
+from mobmanip_ros.core.models import whole_body_kinematics
 from mobmanip_ros.core.robot_config import RobotConfig
-from mobmanip_ros.core.robot_model import RobotModel
 
 RATE = 250.0
 GOAL_TIMEOUT = 25.0      # s per goal
@@ -61,13 +59,10 @@ class Trace:
     goal_starts: list[float] = field(default_factory=list)
 
 
-def planner_for(robot: RobotConfig, formulation: str) -> WholeBodyPlanner:
+def planner_for(robot: RobotConfig, params: PlannerParameters) -> WholeBodyPlanner:
     pl = robot.platform
-    kinematics = WholeBodyKinematics(RobotModel.from_config(robot),
-                                     MecanumKinematics(pl.wheel_radius, pl.half_wheelbase, pl.half_track))
-    params = PlannerParameters(priority_formulation=formulation)
     limits = np.concatenate([np.full(N_WHEELS, pl.wheel_velocity_limit), robot.arm.velocity_limit])
-    planner = WholeBodyPlanner(kinematics, params, limits, robot.arm.position_limit)
+    planner = WholeBodyPlanner(whole_body_kinematics(robot), params, limits, robot.arm.position_limit)
     planner.reset(np.zeros(N_WHEELS), robot.arm.home_posture, np.zeros(3))
     return planner
 
@@ -112,13 +107,15 @@ def tcp_velocity_split(planner: WholeBodyPlanner) -> tuple[float, float]:
     return float(np.sqrt(speed2)), (float(by_wheels @ tcp / speed2) if speed2 > 1e-8 else float("nan"))
 
 
-def run(robot: RobotConfig, formulation: str) -> tuple[list[GoalRow], Trace]:
-    planner = planner_for(robot, formulation)
+def run(robot: RobotConfig, params: PlannerParameters) -> tuple[list[GoalRow], Trace]:
+    """The goal sequence on a planner with ``params`` (each goal's criteria overrides on top of its own)."""
+    planner = planner_for(robot, params)
+    formulation = params.priority_formulation
     dt, t = 1.0 / RATE, 0.0
     trace, rows = Trace(), []
     for goal in GOALS:
         name = goal.name
-        planner.switch.params = replace(SwitchingParameters(), **goal.switching)
+        planner.switch.params = replace(params.switching, **goal.switching)
         rotation = planner.tcp_pose().rotation
         target = target_of(planner, goal)
         planner.set_goal(target, rotation, base_pose=planner.base_pose.copy() if goal.hold_platform else None)
@@ -202,11 +199,12 @@ def write(rows: list[GoalRow], folder: Path) -> str:
     return "\n".join(lines)
 
 
-def experiment(robot: RobotConfig, folder: Path) -> str:
-    """Both formulations through the goal sequence; the table (Markdown), with the PNG and CSV in ``folder``."""
+def experiment(robot: RobotConfig, folder: Path, params: PlannerParameters) -> str:
+    """Both formulations through the goal sequence, every other planner option as ``params`` has it; the table
+    (Markdown), with the PNG and CSV in ``folder``."""
     rows, traces = [], {}
     for formulation in FORMULATIONS:
-        mine, traces[formulation] = run(robot, formulation)
+        mine, traces[formulation] = run(robot, replace(params, priority_formulation=formulation))
         rows += mine
     plot(traces, folder / "switching.png")
     table = write(rows, folder)

@@ -17,6 +17,7 @@ import time
 from statistics import median
 
 from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.experiments.configuration import deployed_planner
 from mobmanip_ros.experiments.runner import run_cases, simulate
 from mobmanip_ros.experiments.scenarios import SCENARIOS, cases
 from mobmanip_ros.resources import config_file
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
           + " | ".join(f"{part} (ms)" for part in COMPUTE_PARTS) + " | log (MB) |")
     print("|---" * (6 + len(COMPUTE_PARTS)) + "|")
     for fraction in args.lengths:
-        case = cases(["slip"], fraction, 1, {})[0]
+        case = cases(["slip"], fraction, 1, {}, deployed_planner())[0]
         results = [simulate(case, robot) for _ in range(max(1, args.repeat))]
         wall = median(r.wall_time for r in results)
         cpu = median(r.cpu_time for r in results)
@@ -45,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {case.duration:.0f} | {wall:.1f} | {case.duration / wall:.2f} | {case.duration / cpu:.2f} | "
               f"{1e3 * period:.3f} | {parts} | {megabytes:.1f} |", flush=True)
     if not args.skip_all:
-        todo = cases(list(SCENARIOS), None, 1, {})
+        todo = cases(list(SCENARIOS), None, 1, {}, deployed_planner())
         start = time.perf_counter()
         results = run_cases(todo, robot, show_progress=False)
         wall = time.perf_counter() - start

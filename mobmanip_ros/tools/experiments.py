@@ -1,13 +1,16 @@
 """``ros2 run mobmanip_ros experiments [name ...] -o OUT``: the paper's §5 experiments on the simulated robot.
 
 Experiments (all by default): slip, arc, feedforward, comparison (``experiments/scenarios.py`` says
-what each runs); ``switching`` (asked by name) runs §3's task switching through every criterion with
-both task-priority formulations (``experiments/switching.py``). They use the same core and plant code
-as the nodes, stepped faster than real time without a ROS graph, in parallel over the machine's
+what each runs); asked by name: ``switching`` runs §3's task switching through every criterion with both
+task-priority formulations (``experiments/switching.py``), and ``formulations`` the slip, arc, far-goal and
+switching runs under both formulations (``experiments/formulations.py``). They use the same core and plant
+code as the nodes, stepped faster than real time without a ROS graph, in parallel over the machine's
 cores. Each writes PNG figures and a table (CSV and Markdown) into OUT, and OUT/summary.md collects
 them; ``--bag`` also writes every run as an MCAP bag. Runs are seeded: the same seed gives the same
 numbers. ``--short 0.1`` runs every experiment at a tenth of its length (CI). ``--controller-params``
-takes the files ``tune`` writes.
+takes the files ``tune`` writes. The planner is configured as task_arbitration is: config/task_arbitration.yaml,
+then each ``--planner-params`` file (ROS params files, the node's section; for example
+``priority_formulation: successive``), every value checked as the node checks it.
 
 The hybrid law's feed-forward is identified first, as the paper does (§4.1 before §5): an excitation is
 played on the fake hardware's plant and identified (``experiments/identification.py``, about 30 s; the
@@ -22,17 +25,21 @@ import sys
 import time
 from pathlib import Path
 
+from mobmanip_ros.core.arbitration import PlannerParameters
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.experiments import plots, switching
+from mobmanip_ros.experiments import formulations, plots, switching
+from mobmanip_ros.experiments.configuration import NODE, node_parameters, planner_settings
 from mobmanip_ros.experiments.identification import identify_offline
 from mobmanip_ros.experiments.report import write_table
 from mobmanip_ros.experiments.runner import CaseResult, run_cases
 from mobmanip_ros.experiments.scenarios import SCENARIOS, Scenario, cases
+from mobmanip_ros.nodes.task_arbitration import SPECS as PLANNER_SPECS
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import params_from_file
 
-SWITCHING = "switching"
+SWITCHING, FORMULATIONS = "switching", "formulations"
+ASKED_BY_NAME = (SWITCHING, FORMULATIONS)
 
 
 def load_controller_params(paths: list[str]) -> dict[str, ControllerSettings]:
@@ -45,6 +52,21 @@ def load_controller_params(paths: list[str]) -> dict[str, ControllerSettings]:
         settings = ControllerSettings.from_parameters(per_node["hybrid_controller"])
         out[settings.mode] = settings
     return out
+
+
+def load_planner_params(paths: list[str]) -> PlannerParameters:
+    """The planner as task_arbitration would run with ``paths``; a parameter the node does not have, or a value it
+    would refuse, raises ``ValueError`` naming it."""
+    specs = {spec.name: spec for spec in PLANNER_SPECS}
+    for path in paths:
+        common, per_node = params_from_file(path)
+        for name, value in (common | per_node.get(NODE, {})).items():
+            spec = specs.get(name)
+            if spec is None:
+                raise ValueError(f"{path}: task_arbitration has no parameter {name!r}")
+            if not isinstance(value, spec.element_type) or not spec.accepts(value):
+                raise spec.rejection(NODE, value)
+    return planner_settings(node_parameters(paths))
 
 
 def figures(scenario: Scenario, results: list[CaseResult], joint_names: tuple[str, ...], out: Path) -> list[Path]:
@@ -74,22 +96,23 @@ def _progress(message: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("names", nargs="*", default=list(SCENARIOS),
-                        help=f"experiments, of {[*SCENARIOS, SWITCHING]}")
+                        help=f"experiments, of {[*SCENARIOS, *ASKED_BY_NAME]}")
     parser.add_argument("-o", "--output", default="experiments_out", help="output folder")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--short", type=float, default=None, help="fraction of each experiment's length to run")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     parser.add_argument("--bag", action="store_true", help="also write every run as an MCAP bag")
     parser.add_argument("--controller-params", nargs="*", default=[], help="tuned hybrid_controller files")
+    parser.add_argument("--planner-params", nargs="*", default=[], help="task_arbitration params files")
     feedforward = parser.add_mutually_exclusive_group()
     feedforward.add_argument("--identified", default=None,
                              help="identified-arm file for the hybrid feed-forward (default: identify one first)")
     feedforward.add_argument("--nominal", action="store_true", help="the hybrid feed-forward on the nominal model")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    unknown = [n for n in args.names if n not in SCENARIOS and n != SWITCHING]
+    unknown = [n for n in args.names if n not in SCENARIOS and n not in ASKED_BY_NAME]
     if unknown:
-        print(f"experiments: unknown {unknown}; choose from {[*SCENARIOS, SWITCHING]}", file=sys.stderr)
+        print(f"experiments: unknown {unknown}; choose from {[*SCENARIOS, *ASKED_BY_NAME]}", file=sys.stderr)
         return 2
     if args.short is not None and not 0 < args.short <= 1:
         print(f"experiments: --short must be in (0, 1], got {args.short}", file=sys.stderr)
@@ -99,13 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     robot = load_robot_config(config_file("robot.yaml"))
     try:
         settings = load_controller_params(args.controller_params)
+        planner = load_planner_params(args.planner_params)
     except (OSError, ValueError) as exc:
         print(f"experiments: {exc}", file=sys.stderr)
         return 2
     summary_head: list[str] = []
     if SWITCHING in args.names:
         args.names.remove(SWITCHING)
-        table = switching.experiment(robot, out)
+        table = switching.experiment(robot, out, planner)
         print(f"\n§3 task switching\n{table}")
         summary_head = ["## §3 task switching, both formulations", "", table, "![switching](switching.png)", ""]
     identified, model_line = args.identified, "The hybrid law's feed-forward: the nominal model."
@@ -118,7 +142,14 @@ def main(argv: list[str] | None = None) -> int:
                       f"`identification/{path.with_suffix('.md').name}`), held-out NMSE per joint "
                       + ", ".join(f"{x:.4f}" for x in result.nmse_test) + ".")
         print(f"experiments: {model_line}", file=sys.stderr)
-    todo = cases(args.names, args.short, args.seed, settings, identified=identified is not None)
+    if FORMULATIONS in args.names:
+        args.names.remove(FORMULATIONS)
+        table = formulations.experiment(robot, out, planner, settings.get("hybrid", ControllerSettings("hybrid")),
+                                        args.short, args.seed, identified, args.jobs, not args.quiet)
+        print(f"\nTask-priority formulations\n{table}")
+        summary_head += ["## Task-priority formulations side by side", "", table,
+                         "![formulations](formulations.png)", ""]
+    todo = cases(args.names, args.short, args.seed, settings, planner, identified=identified is not None)
     start = time.perf_counter()
     results = run_cases(todo, robot, identified, args.jobs, show_progress=not args.quiet)
     wall = time.perf_counter() - start

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
+from mobmanip_ros.experiments.configuration import deployed_planner
 from mobmanip_ros.experiments.metrics import N_WHEELS
 from mobmanip_ros.experiments.runner import Workers, simulate
 from mobmanip_ros.experiments.scenarios import (
@@ -171,7 +172,8 @@ def evaluate_point(mode: str, x: NDArray, trajectories: list[Scenario], robot: R
                 raise CannotWin
 
         try:
-            run = simulate(Case(trajectory, variant, trajectory.duration, seed, settings), robot, watch=watch).metrics
+            run = simulate(Case(trajectory, variant, trajectory.duration, seed, settings, deployed_planner()), robot,
+                           watch=watch).metrics
         except CannotWin:
             missing = m - len(scores)
             return (done + partial.bound()) / m, scores + [np.nan] * missing, metrics + [{}] * missing, True
