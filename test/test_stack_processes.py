@@ -61,6 +61,15 @@ def plant_status(g: RosGraph, since: float = 0.0):
     return status_of(g, "fake_hardware: plant", since)
 
 
+def statuses(g: RosGraph) -> str:
+    """The latest status of each diagnostic task: what a failed wait shows about the stack's state."""
+    latest = {}
+    for _, arr in g.probe.messages[DIAG]:
+        for s in arr.status:
+            latest[s.name] = s
+    return "\n".join(f"{name}: {s.message} {[(v.key, v.value) for v in s.values]}" for name, s in latest.items())
+
+
 def log_tails(processes: NodeProcesses, lines: int = 4) -> str:
     """The last lines each node logged: what a failed wait shows about why."""
     tails = []
@@ -108,6 +117,7 @@ class AxisStateRequests:
 
     def __init__(self, channels: dict[str, str], state: AxisState = AxisState.CLOSED_LOOP_CONTROL) -> None:
         self.count, self.state = 0, state
+        self.per_bus = {"wheels": 0, "arm": 0}
         self._buses = [open_bus("unix", channels[k], 1e6, message_ids=(MessageId.SET_AXIS_STATE,))
                        for k in ("wheel_bus_channel", "arm_bus_channel")]
         self._stop = threading.Event()
@@ -120,9 +130,11 @@ class AxisStateRequests:
             time.sleep(0.005)
 
     def _take_waiting(self) -> None:
-        for bus in self._buses:
+        for name, bus in zip(self.per_bus, self._buses, strict=True):
             for msg in drain(bus, limit=1_000_000):
-                self.count += len(msg.data) >= 4 and int.from_bytes(msg.data[:4], "little") == self.state
+                asked = len(msg.data) >= 4 and int.from_bytes(msg.data[:4], "little") == self.state
+                self.count += asked
+                self.per_bus[name] += asked
 
     def close(self) -> int:
         self._stop.set()
@@ -258,7 +270,10 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
             def reached() -> bool:
                 arr = g.probe.latest(STATUS)
                 return arr is not None and diagnostics.value(arr.status[0], "state") == "reached"
-            g.wait_for(reached, 40.0, "the goal reached")
+            try:
+                g.wait_for(reached, 40.0, "the goal reached")
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}\n{statuses(g)}\n{log_tails(processes, 30)}") from None
             time.sleep(1.5)
             error = float(np.linalg.norm(true_tcp(g) - goal))
             print(f"processes: TCP error against ground truth {1e3 * error:.2f} mm")
@@ -320,7 +335,8 @@ def test_a_killed_controller_node_leaves_its_control_process_to_stop_the_drives_
                 activate_in_order(g.probe.call, ["/hybrid_controller"])
                 g.wait_for(lambda: (s := plant_status(g, time.monotonic() - 0.3)) is not None
                            and diagnostics.value(s, "drives_powered") == "10", 5.0, "every drive armed on activate")
-                assert requests.close() >= 10, "the counter sees the requests activate sends (one per drive)"
+                assert requests.close() >= 10, \
+                    f"the counter sees the requests activate sends (one per drive): {requests.per_bus}"
 
 
 def test_a_killed_control_process_is_a_fault_of_its_node_and_the_drives_stop_by_their_watchdog(tmp_path) -> None:
