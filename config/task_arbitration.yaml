@@ -13,7 +13,7 @@
     controller_tracking_timeout: 0.5   # s
     max_state_age: 0.1           # s
     resync_threshold: 0.2        # rad / m
-    priority_formulation: recursive    # exact priority | successive: Eq. 24-25 as printed (docs/paper-mapping.md §3)
+    priority_formulation: successive   # Eq. 24-25 as printed | recursive: exact priority (docs/paper-mapping.md §3)
     tcp_gain: 1.5
     tcp_max_speed: 0.25          # m/s
     orientation_gain: 1.0

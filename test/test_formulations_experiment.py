@@ -33,11 +33,11 @@ def params_file(tmp_path, **values) -> str:
 def test_the_planner_is_configured_as_the_node_is(tmp_path) -> None:
     """config/task_arbitration.yaml's values, then a user's file on top; what neither sets, the node's default."""
     deployed = planner_settings()
-    assert deployed.priority_formulation == "recursive" and deployed.switching.reach == 0.7
+    assert deployed.priority_formulation == "successive" and deployed.switching.reach == 0.7
     assert deployed.floor_clearance == PlannerParameters().floor_clearance          # not a node parameter
-    path = params_file(tmp_path, priority_formulation="successive", reach=0.75, tcp_gain=2.0)
+    path = params_file(tmp_path, priority_formulation="recursive", reach=0.75, tcp_gain=2.0)
     mine = planner_settings(node_parameters([path]))
-    assert (mine.priority_formulation, mine.switching.reach, mine.tcp_gain) == ("successive", 0.75, 2.0)
+    assert (mine.priority_formulation, mine.switching.reach, mine.tcp_gain) == ("recursive", 0.75, 2.0)
     assert mine.base_max_speed == deployed.base_max_speed
 
 

@@ -60,8 +60,11 @@ def make_planner(cfg, max_tcp_time: float = 20.0, mu_max: float = 400.0) -> Whol
     kinematics = WholeBodyKinematics(RobotModel.from_config(cfg), MecanumKinematics(p.wheel_radius, p.half_wheelbase,
                                                                                       p.half_track))
     limits = np.concatenate([np.full(4, p.wheel_velocity_limit), cfg.arm.velocity_limit])
+    # Frozen under exact priority, the default then; the paper's form is checked against the printed formulas
+    # in test_nullspace.
     params = PlannerParameters(switching=SwitchingParameters(max_tcp_time=max_tcp_time, mu_max=mu_max,
-                                                             mu_hysteresis=min(100.0, mu_max / 4)))
+                                                             mu_hysteresis=min(100.0, mu_max / 4)),
+                               priority_formulation="recursive")
     return WholeBodyPlanner(kinematics, params, limits, cfg.arm.position_limit)
 
 

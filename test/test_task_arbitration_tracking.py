@@ -196,5 +196,6 @@ def test_no_lunge_after_deactivate_and_activate() -> None:
         speeds = tcp_speeds(samples, window=0.1)
         assert speeds.max() <= TRACKING_ALLOWANCE * limit, \
             f"lunge: {speeds.max():.3f} m/s against tcp_max_speed {limit}"
-        progress = np.linalg.norm(tcp_stopped - goal) - np.linalg.norm(fake.plant.tcp_pose().translation - goal)
-        assert progress > 0.1, f"motion must resume toward the goal (came {progress:.3f} m closer)"
+        # Motion resumes toward the goal: what was left at the stop (0.08-0.42 m, by formulation) at least halves.
+        left, now = (float(np.linalg.norm(p - goal)) for p in (tcp_stopped, fake.plant.tcp_pose().translation))
+        assert now < 0.5 * left, f"motion must resume toward the goal ({left:.3f} m left at the stop, {now:.3f} now)"

@@ -9,8 +9,8 @@ by one of two formulations (``priority_formulation``): ``successive``, the paper
 (``nullspace.successive_projection_unchecked``: the secondary task only approximately met, so the orders
 differ and psi shapes the motion), or ``recursive``, exact task priority (``nullspace.both_orders_unchecked``:
 both tasks met when feasible, the orders then coincide and psi matters only where the tasks conflict; one
-solve while neither order damps; the default until the paper's form passes the closed-loop safety tests,
-docs/paper-mapping.md §3),
+solve while neither order damps). The paper's is the default: ``experiments formulations`` measures it as good
+on slip and within 10 % on a far goal's time (docs/paper-mapping.md §3 item 2),
 
 blended by Eq. 26 with psi from ``criteria.PrioritySwitch``, then two lower
 tasks the paper leaves free fill what remains: TCP orientation, then an arm
@@ -172,7 +172,7 @@ class PlannerParameters:
     base_standoff: float = 0.75            # m from platform centre to the target, along the platform's x
     floor_clearance: float = 0.05          # m, lowest allowed TCP height
     switching: SwitchingParameters = field(default_factory=SwitchingParameters)
-    priority_formulation: str = "recursive"    # one of FORMULATIONS (docs/paper-mapping.md §3: why not the paper's yet)
+    priority_formulation: str = "successive"   # one of FORMULATIONS; the paper's (docs/paper-mapping.md §3 item 2)
 
     def __post_init__(self) -> None:
         if self.priority_formulation not in FORMULATIONS:

@@ -119,8 +119,8 @@ SPECS = [
                   1e-5, 3.2),
     ParameterSpec("base_standoff", P.base_standoff, "platform-to-target distance of a derived platform goal (m)",
                   0.0, 5.0),
-    ParameterSpec("priority_formulation", P.priority_formulation, "Eq. 24-25: recursive (exact task priority) or "
-                  "successive (the paper's printed successive null-space projection)"),
+    ParameterSpec("priority_formulation", P.priority_formulation, "Eq. 24-25: successive (the paper's printed "
+                  "successive null-space projection) or recursive (exact task priority)"),
     ParameterSpec("reach", S.reach, "shoulder-to-target distance under which the TCP task leads (m)", 0.05, 2.0),
     ParameterSpec("reach_hysteresis", S.reach_hysteresis, "hysteresis of the reach criterion (m)", 0.0, 1.0),
     ParameterSpec("mu_max", S.mu_max, "manipulability ratio over which the platform leads", 1.0, 1e9),
