@@ -97,7 +97,8 @@ def test_rigid_body_base_set_is_table_1s_and_as_large_as_the_link_columns_rank(a
         return np.linalg.matrix_rank(nonzero / np.linalg.norm(nonzero, axis=0), tol=1e-8)
     assert (base.independent < 60).sum() == 36 == rank(y[:, :60])
     assert base.rank == rank(y)
-    # Table 1's pattern: ZZ alone for link 1, then XX, XY, XZ, YZ, ZZ, MX, MY for links 2-6 (Eq. 30's set).
+    # ZZ alone for link 1 (Table 1 also prints an M_x for it, which a level platform cannot identify:
+    # docs/paper-mapping.md §4.1 item 6), then Table 1's XX, XY, XZ, YZ, ZZ, MX, MY for links 2-6 (Eq. 30's set).
     names = base.names(JOINTS)
     expected = ["I_zz_1"] + [f"{p}_{link}" for link in range(2, 7) for p in TABLE_1]
     assert sorted(n for n in names if n[:2] in ("I_", "mc")) == sorted(expected)

@@ -1,9 +1,10 @@
-"""What ``tune`` optimises: the search space per control law and the paper's objective (tracking error and
-energy), evaluated on the offline loop over a set of trajectories.
+"""What ``tune`` optimises: the search space per control law and this project's objective J (tracking error,
+energy and chattering), evaluated on the offline loop over a set of trajectories.
 
-Objective per trajectory (this project's choice: the paper names only "energy consumption and tracking
-error"): J = RMS TCP error (mm) + ``energy`` x mean mechanical power (W) + ``chattering`` x the chattering
-index (the arm torque's total variation per second, N m/s, ``experiments/metrics.py``), averaged over the set;
+Objective per trajectory (the paper names only "energy consumption and tracking error", with no formula or
+weights; the chattering term and the weights are this project's): J = RMS TCP error (mm) + ``energy`` x mean
+mechanical power (W) + ``chattering`` x the chattering index (the arm torque's total variation per second,
+N m/s, ``experiments/metrics.py``), averaged over the set;
 a run that diverges (TCP error over ``DIVERGED`` m, or a non-finite state) scores ``PENALTY``. Search spaces:
 
 * hybrid and smc: the sliding surface's alpha, beta, gamma, rho (Eq. 43), the reaching law's K0 and k_p
