@@ -123,15 +123,21 @@ def sim_graph(**task_arbitration) -> RosGraph:
     return RosGraph(list(STACK), common, per_node)
 
 
-def tcp_speeds(samples: list[tuple[float, np.ndarray]], window: float = 0.05) -> np.ndarray:
-    """TCP speeds over ``window`` s of plant time from (time, position) samples."""
+def arm_speeds(samples: list[tuple[float, np.ndarray, np.ndarray]], window: float = 0.05) -> np.ndarray:
+    """The TCP's speed relative to the platform (what tcp_max_speed bounds: its world velocity less the platform's
+    carriage v_base + omega x r) over ``window`` s of plant time, from (time, TCP position, platform pose)
+    samples."""
     t = np.array([s[0] for s in samples])
     x = np.array([s[1] for s in samples])
+    base = np.array([s[2] for s in samples])
     speeds = []
     for i in range(len(t)):
         j = int(np.searchsorted(t, t[i] - window))
         if t[i] - t[j] >= 0.5 * window:
-            speeds.append(np.linalg.norm(x[i] - x[j]) / (t[i] - t[j]))
+            dt = t[i] - t[j]
+            (vx, vy, omega), r = (base[i] - base[j]) / dt, x[j, :2] - base[j, :2]
+            carriage = np.array([vx - omega * r[1], vy + omega * r[0], 0.0])
+            speeds.append(np.linalg.norm((x[i] - x[j]) / dt - carriage))
     return np.array(speeds)
 
 
@@ -166,13 +172,14 @@ def test_no_lunge_after_deactivate_and_activate() -> None:
                                        atol=0.01)
             assert not np.any(ref.points[0].velocities)
         tcp_stopped = fake.plant.tcp_pose().translation.copy()
-        samples: list[tuple[float, np.ndarray]] = []
+        samples: list[tuple[float, np.ndarray, np.ndarray]] = []
         done = threading.Event()
 
         def sample() -> None:
             while not done.is_set():
                 with fake._lock:       # noqa: SLF001 - the plant between two of its steps, not mid-step
-                    samples.append((fake.plant.state.time, fake.plant.tcp_pose().translation.copy()))
+                    samples.append((fake.plant.state.time, fake.plant.tcp_pose().translation.copy(),
+                                    fake.plant.state.base_pose.copy()))
                 time.sleep(0.004)
 
         sampler = threading.Thread(target=sample, daemon=True)
@@ -183,19 +190,25 @@ def test_no_lunge_after_deactivate_and_activate() -> None:
         done.set()
         sampler.join()
         limit = node.params["tcp_max_speed"]
-        # What the planner commands: the TCP velocity J(q) q_dot of each reference (Eq. 17-18; its norm does
-        # not depend on the platform's pose, the whole robot turns with it).
+        # What the planner commands: the arm's share of the TCP velocity, J(q)'s arm columns times the arm rates
+        # of each reference (Eq. 17-18; its norm does not depend on the platform's pose, the whole robot turns
+        # with it). The platform's carriage is bounded by base_max_speed, not by this.
         commanded = [np.linalg.norm(node.kinematics.whole_body_jacobian(np.zeros(3), np.array(
-            r.points[0].positions[4:]))[:3] @ np.array(r.points[0].velocities))
+            r.points[0].positions[4:]))[:3, 4:] @ np.array(r.points[0].velocities[4:]))
             for r in g.probe.since(REFERENCE, t_enable)]
         assert len(commanded) > 100 and max(commanded) <= 1.01 * limit, max(commanded)
-        # What the TCP really does, over 0.1 s: a lunge is a sustained motion (the one this guards against
-        # was 0.82 m/s). Measured in six runs: 0.26-0.35 m/s over 50 ms, 0.26-0.28 over 0.2 s; before the
-        # controller compared each reference at its sample's instant with the coupled inertia, the
-        # one-process sim added jerks of up to 0.7 m/s over 50 ms.
-        speeds = tcp_speeds(samples, window=0.1)
+        # What the TCP really does relative to the platform, over 0.1 s: a lunge is a sustained motion (the one
+        # this guards against was 0.82 m/s). Measured in six runs, as world speeds before the limit bounded the
+        # arm's share: 0.26-0.35 m/s over 50 ms, 0.26-0.28 over 0.2 s; before the controller compared each
+        # reference at its sample's instant with the coupled inertia, the one-process sim added jerks of up to
+        # 0.7 m/s over 50 ms.
+        speeds = arm_speeds(samples, window=0.1)
         assert speeds.max() <= TRACKING_ALLOWANCE * limit, \
             f"lunge: {speeds.max():.3f} m/s against tcp_max_speed {limit}"
+        t, base = np.array([x[0] for x in samples]), np.array([x[2][:2] for x in samples])
+        k = int(np.searchsorted(t, t[0] + 0.1))
+        platform = np.linalg.norm(base[k:] - base[:-k], axis=1) / (t[k:] - t[:-k])
+        assert platform.max() <= TRACKING_ALLOWANCE * node.params["base_max_speed"], platform.max()
         # Motion resumes toward the goal: what was left at the stop (0.08-0.42 m, by formulation) at least halves.
         left, now = (float(np.linalg.norm(p - goal)) for p in (tcp_stopped, fake.plant.tcp_pose().translation))
         assert now < 0.5 * left, f"motion must resume toward the goal ({left:.3f} m left at the stop, {now:.3f} now)"
