@@ -137,6 +137,32 @@ def test_whole_periods_recover_the_truth_within_the_reported_uncertainty(arm_dyn
     assert gapped.periods == (3, 1) and gapped.dropped_periods == 1
 
 
+def test_the_first_period_is_found_though_tracked_worse_and_one_after_it_spoiled(true_arm, rng) -> None:
+    """A controller settling over the first period (its error 4.6 times the later ones' mean square; twice on the
+    fake hardware, where the grid decided which side of the old "twice the best" rule it fell) and a hold in the
+    second (the arm 0.1 rad off for 1 s): the excitation still starts where it was played, so the third period is
+    not the only one left."""
+    traj = random_excitation(rng)
+    t, q, _ = periodic_run(true_arm, traj, 3, rng, np.zeros(6), noise=0.0)
+    inside = (t - 1.3) / traj.period
+    error = np.where(inside < 1.0, 0.03, 0.014)[:, None] * np.sin(2 * np.pi * t[:, None] / 0.5 + np.arange(6))
+    error[(inside > 1.4) & (inside < 1.4 + 1.0 / traj.period)] += 0.1
+    assert locate_excitation(t, q + error, traj) == pytest.approx(1.3, abs=0.01)
+
+
+def test_a_period_whose_torque_left_the_others_is_dropped(arm_dynamics, true_arm, rng) -> None:
+    """The drives idle on their brakes for 0.3 s in the third of four periods (a stale-state brake): the arm hardly
+    moves off the excitation, but the effort drops to zero where gravity is held; that period, and only it, goes."""
+    traj = random_excitation(rng)
+    t, q, tau = periodic_run(true_arm, traj, 4, rng, np.zeros(6), noise=0.05)
+    braked = (t > 1.3 + 2.4 * traj.period) & (t < 1.3 + 2.4 * traj.period + 0.3)
+    assert np.abs(tau[braked]).max() > 10.0, "the brake must hide a torque (gravity)"
+    tau[braked] = 0.0
+    result = identify(t, q, tau, arm_dynamics, excitation=traj, held_out=1, max_condition=1e9)
+    assert result.periods == (2, 1) and result.dropped_periods == 1
+    assert np.all(result.nmse_test < 0.01)
+
+
 def test_too_few_whole_periods_refused_with_the_reason(arm_dynamics, true_arm, rng) -> None:
     traj = random_excitation(rng)
     t, q, tau = periodic_run(true_arm, traj, 2, rng, np.zeros(6), noise=0.01)

@@ -101,6 +101,20 @@ def test_a_controller_fault_keeps_the_whole_periods_before_it(tmp_path, capsys) 
     assert "run again" in capsys.readouterr().err
 
 
+def test_a_hold_that_resumes_is_noted_and_one_that_lasts_ends_the_run() -> None:
+    # excite used to end the run at the first look that found the controller out of tracking, so a hold of a
+    # few periods failed it or not by when it looked; identify drops the period such a hold spoils.
+    watch = excite.ControllerWatch()
+    looks = [(0.0, True), (0.05, False), (0.10, False), (0.35, True), (5.0, True)]
+    assert not any(watch.out_for_good(active, "late", t) for t, active in looks)
+    assert watch.interruptions == ["late"]
+    t0 = 6.0
+    assert not watch.out_for_good(False, "fault", t0)
+    assert not watch.out_for_good(False, "fault", t0 + excite.RECOVERY_TIME)
+    assert watch.out_for_good(False, "fault", t0 + excite.RECOVERY_TIME + excite.WATCH_PERIOD)
+    assert watch.interruptions == ["late", "fault"]
+
+
 def test_the_compositions_pid_plays_the_excitation_where_the_robots_diverges(robot_config, excitation) -> None:
     # excite plays the excitation with the PID in the one-process composition at 100 Hz, whose cycles come up to
     # 20-30 ms apart: sim.yaml's gains must stay stable with 20 ms of latency; the robot's (250 Hz) gains do not.

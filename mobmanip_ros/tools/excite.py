@@ -49,6 +49,33 @@ def controller_priority() -> int:
     return int(params_from_file(str(config_file("stack.yaml")))[1]["hybrid_controller"]["realtime_priority"])
 
 
+WATCH_PERIOD = 0.05
+"""s between looks at the controller (a hold of a few periods is seen)."""
+RECOVERY_TIME = 2.0
+"""s the controller may stay out of tracking and still resume by itself (a hold resumes after its on-time samples,
+a stale-state brake re-arms on fresh inputs, within about 0.3 s here); longer, it has stopped for good."""
+
+
+class ControllerWatch:
+    """Whether the controller stopped for good: out of tracking for longer than ``RECOVERY_TIME``. A shorter
+    interruption (a hold after a stall of the one-process composition, which a ``max_sample_gap`` of 45 ms makes
+    it take now and then) is only noted: it spoils the period it falls in, which identify drops (a gap, or the
+    arm off the excitation), and the run goes on to the periods after it."""
+
+    def __init__(self) -> None:
+        self.interruptions: list[str] = []
+        self._out_since: float | None = None
+
+    def out_for_good(self, active: bool, reason: str, now: float) -> bool:
+        if active:
+            self._out_since = None
+            return False
+        if self._out_since is None:
+            self._out_since = now
+            self.interruptions.append(reason)
+        return now - self._out_since > RECOVERY_TIME
+
+
 def _stopped(elapsed: float, period: float, reason: str, out: Path) -> int:
     """Report a controller that stopped mid-run; 0 if the bag still holds enough whole periods for identify."""
     whole = int(elapsed // period)
@@ -103,14 +130,19 @@ def main(argv: list[str] | None = None) -> int:
         # late and spoil periods of the recording; under the normal scheduler where that is refused.
         print(f"excite: scheduling: {use_fifo(controller_priority())[1]}", file=sys.stderr)
         player, controller = g.nodes["excitation_player"], g.nodes["hybrid_controller"]
+        watch = ControllerWatch()
         deadline = time.monotonic() + length + 20.0
         while not player.finished and time.monotonic() < deadline:
-            time.sleep(0.5)
-            if player.elapsed() > 0.0 and not controller.is_active:
-                return _stopped(player.elapsed(), traj.period, controller.reason, out)
-            print(f"\rexcite: {max(player.elapsed(), 0.0):5.1f} / {length:.1f} s", end="", file=sys.stderr)
+            time.sleep(WATCH_PERIOD)
+            elapsed = player.elapsed()
+            if elapsed > 0.0 and watch.out_for_good(controller.is_active, controller.reason, time.monotonic()):
+                return _stopped(elapsed, traj.period, controller.reason, out)
+            print(f"\rexcite: {max(elapsed, 0.0):5.1f} / {length:.1f} s", end="", file=sys.stderr)
         time.sleep(1.0)
     print(f"\nexcite: bag written to {out / 'bag'}", file=sys.stderr)
+    if watch.interruptions:
+        print(f"excite: the controller stopped tracking {len(watch.interruptions)} time(s) and resumed "
+              f"({'; '.join(watch.interruptions)}); identify drops the periods that spoiled", file=sys.stderr)
     return 0
 
 

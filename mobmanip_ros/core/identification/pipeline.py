@@ -58,8 +58,14 @@ from mobmanip_ros.core.identification.excitation import FourierExcitation
 MIN_SAMPLES = 200
 MAX_TRACKING_RMS = 0.05
 """rad: a period the arm followed worse than this is not averaged with the others."""
-MAX_GAP = 3.0
-"""Sample steps: a longer gap in a period's recording (the recording or the run stalled) drops the period."""
+MAX_TORQUE_SPREAD = 10.0
+"""N m: a period whose torque leaves the periods' median by more than this somewhere was not the same run. On the
+fake hardware under excite: up to 3.1 in a period the PID settles over, 26 in one with a stale-state brake."""
+MAX_GAP = 5.0
+"""Sample steps: a longer gap in a period's recording (the recording or the run stalled) drops the period. The
+one-process composition (``excite``, 100 Hz) records gaps of up to 3.4 steps in a quiet run, which its controller
+tracks through (its ``max_sample_gap`` is 4.5); resampled across 5 steps, q leaves the chord by at most
+h^2 |q_ddot| / 8, 0.3 mrad per rad/s^2 at 100 Hz, far below the PID's 15-22 mrad tracking error there."""
 
 
 class IdentificationError(ValueError):
@@ -152,8 +158,11 @@ def _time_split(time: NDArray, position: NDArray, dt: float, train_fraction: flo
 
 
 def locate_excitation(time: NDArray, position: NDArray, excitation: FourierExcitation) -> float:
-    """The time at which the excitation's first period starts in a run: the earliest start that lines Eq. 34's
-    q(t) up with the measured positions over a period about as well as the best one (the periods repeat)."""
+    """The time at which the excitation's first period starts in a run: the start that lines Eq. 34's q(t) up
+    with the measured positions best, moved back by the most whole periods after which a period still lines up
+    within ``MAX_TRACKING_RMS`` (the periods repeat; which of them to keep is ``_period_split``'s to judge).
+    Not "as well as the best one": a controller that settles over the first period tracks it worse (twice the
+    mean square error of the third on the fake hardware), and a start found a period late loses a period."""
     period, dt = excitation.period, float(np.median(np.diff(time)))
     phase = np.arange(0.0, period, dt)
     reference = excitation.sample(phase)[0]
@@ -166,18 +175,22 @@ def locate_excitation(time: NDArray, position: NDArray, excitation: FourierExcit
     coarse = np.arange(time[0], time[-1] - period + dt / 2, 4 * dt)
     if not coarse.size:
         raise IdentificationError(f"the run has no whole period of the {period:.1f} s excitation")
-    c = cost(coarse)
-    first = coarse[int(np.flatnonzero(c <= 2.0 * c.min() + 1e-6)[0])]
+    best = float(coarse[int(np.argmin(cost(coarse)))])
+    earlier = best - period * np.arange(int((best - time[0]) // period), 0, -1)
+    lined_up = earlier[cost(earlier) <= MAX_TRACKING_RMS ** 2] if earlier.size else earlier
+    first = float(lined_up[0]) if lined_up.size else best
     fine = np.arange(max(time[0], first - 4 * dt), min(first + 4 * dt, time[-1] - period) + dt / 4, dt / 4)
     return float(fine[int(np.argmin(cost(fine)))])
 
 
-def _period_split(time: NDArray, position: NDArray, excitation: FourierExcitation, held_out: int,
+def _period_split(time: NDArray, position: NDArray, torque: NDArray, excitation: FourierExcitation, held_out: int,
                   window: float) -> _Split:
     """Whole periods: the first ones averaged and fitted, the last ``held_out`` averaged and predicted.
 
-    A period is dropped when the recording has a gap in it (more than ``MAX_GAP`` samples: the run stalled)
-    or the arm was more than ``MAX_TRACKING_RMS`` off the excitation (averaging assumes the same motion)."""
+    A period is dropped when the recording has a gap in it (more than ``MAX_GAP`` samples: the run stalled),
+    the arm was more than ``MAX_TRACKING_RMS`` off the excitation (averaging assumes the same motion), or, of
+    three or more, its torque left the periods' median by more than ``MAX_TORQUE_SPREAD`` (the drives idle on
+    the brakes for a moment: the motion barely changes, the torque that held it is not in the effort)."""
     dt = float(np.median(np.diff(time)))
     start, period = locate_excitation(time, position, excitation), excitation.period
     rows = int(round(period / dt))
@@ -190,6 +203,11 @@ def _period_split(time: NDArray, position: NDArray, excitation: FourierExcitatio
         off = float(np.sqrt(np.mean((_resample(time, position, start + k * period + phase) - reference) ** 2)))
         gap = float(np.max(np.diff(inside))) / dt if inside.size > 1 else np.inf
         (kept if gap <= MAX_GAP and off <= MAX_TRACKING_RMS else dropped).append(k)
+    if len(kept) >= 3:
+        efforts = np.stack([_resample(time, torque, start + k * period + phase) for k in kept])
+        spread = np.abs(efforts - np.median(efforts, axis=0)).max(axis=(1, 2))
+        dropped += [k for k, s in zip(kept, spread, strict=True) if s > MAX_TORQUE_SPREAD]
+        kept = [k for k, s in zip(kept, spread, strict=True) if s <= MAX_TORQUE_SPREAD]
     if len(kept) < held_out + 1:
         raise IdentificationError(
             f"{len(kept)} usable whole period(s) of the {period:.1f} s excitation ({len(dropped)} dropped: a gap "
@@ -241,7 +259,7 @@ def identify(time: NDArray, position: NDArray, torque: NDArray, nominal: ArmDyna
     else:
         _check_shapes(time, position, torque, n)
         dt = float(np.median(np.diff(time)))
-        split = _period_split(time, position, excitation, held_out, window)
+        split = _period_split(time, position, torque, excitation, held_out, window)
     offsets = np.ones(n, bool)
     w_train = _offset_regressor(nominal, base, split.train, offsets)
     condition = float(np.linalg.cond(w_train[:, :base.rank]))
