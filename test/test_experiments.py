@@ -72,6 +72,10 @@ def test_comparison_ranks_the_controllers_as_their_models_predict(short_run) -> 
     table = rows(short_run / "comparison.csv")
     joint = {k: float(v["rms_arm_joint_error_mrad"]) for k, v in table.items()}
     assert joint["Hybrid"] < joint["Hybrid, nominal model"] < joint["SMC"] < joint["PID"], joint
+    # The robot's own law, on the nominal model as shipped: its surface integral holds the payload the model
+    # lacks, which the paper's law on the same model leaves as a standing error (full length: 0.031 against
+    # 0.44 mrad).
+    assert joint["Hybrid, deployed (config/hybrid_controller.yaml)"] < 0.5 * joint["Hybrid, nominal model"], joint
     z = {k: float(v["max_z_mm"]) for k, v in table.items()}
     assert z["PID"] > 3 * max(z["Hybrid"], z["SMC"]), z
 

@@ -1,5 +1,6 @@
 """The planner the experiments and the tuner run, configured as task_arbitration is: config/task_arbitration.yaml,
-then the user's params files, turned into ``PlannerParameters`` by ``control.planning`` (the node's own path)."""
+then the user's params files, turned into ``PlannerParameters`` by ``control.planning`` (the node's own path); and
+the controller law the robot runs, config/hybrid_controller.yaml's, for the comparison's deployed row."""
 from __future__ import annotations
 
 import functools
@@ -9,6 +10,7 @@ from typing import Any
 
 from mobmanip_ros.control.planning import planner_parameters
 from mobmanip_ros.core.arbitration import PlannerParameters
+from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import params_from_file
 
@@ -38,3 +40,12 @@ def planner_settings(values: Mapping[str, Any] | None = None) -> PlannerParamete
 def deployed_planner() -> PlannerParameters:
     """``planner_settings()``: the planner as config/task_arbitration.yaml configures the robot's (read once)."""
     return planner_settings()
+
+
+@functools.cache
+def deployed_controller() -> ControllerSettings:
+    """The law as config/hybrid_controller.yaml sets it on the robot (its gains and extensions: the coupled
+    feedback inertia, the surface integral), where the §5 rows run the paper's law (``ControllerSettings``'
+    defaults). Its feed-forward is the file's ``identified_parameters``: the nominal model as shipped."""
+    _, per_node = params_from_file(str(config_file("hybrid_controller.yaml")))
+    return ControllerSettings.from_parameters(per_node["hybrid_controller"])

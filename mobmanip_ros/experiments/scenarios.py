@@ -16,7 +16,9 @@ by the same factor.
   feed-forward and the sliding-mode torques side by side (Fig. 12-13).
 * ``comparison``: Hybrid, plain SMC and PID on a stadium path with tight turns (0.5 m radius at 0.2 m/s:
   the large-curvature part, Fig. 14-15), same plant, limits, noise and latency; with an identified model
-  (the default, ``experiments/identification.py``) the hybrid law runs on it and again on the nominal one.
+  (the default, ``experiments/identification.py``) the hybrid law runs on it and again on the nominal one; and
+  the law as the robot runs it (config/hybrid_controller.yaml: its gains, the coupled feedback inertia and the
+  surface integral), a row of its own.
 
 The stadium turns enter and leave through 0.5 m clothoids: with a curvature step the yaw rate would
 have to jump, which no platform with finite wheel acceleration does, and the planner's lag in the
@@ -41,6 +43,7 @@ from mobmanip_ros.core.trajectories import (
     circle_offset,
     fixed_offset,
 )
+from mobmanip_ros.experiments.configuration import deployed_controller
 
 CONTROL_RATE = 250.0     # Hz, the deployment's (config/hybrid_controller.yaml)
 LATENCY = 0.002          # s, feedback to torque, separate processes on socketcan (docs/performance.md)
@@ -58,6 +61,7 @@ class Variant:
     estimate_traction: bool = False     # tell the planner the wheels' traction (external localisation only)
     model: str = "identified"           # the hybrid law's feed-forward: the identified arm (when there is one) or
                                         # the nominal one
+    deployed: bool = False              # the law as config/hybrid_controller.yaml sets it, not the §5 law
 
 
 @dataclass(frozen=True)
@@ -132,6 +136,8 @@ class VerticalCircleRun:
 HYBRID, SMC, PID = Variant("Hybrid", "hybrid"), Variant("SMC", "smc"), Variant("PID", "pid")
 HYBRID_NOMINAL = Variant("Hybrid, nominal model", "hybrid", model="nominal")
 """The hybrid law on the nominal model, beside the identified one (run only when there is an identified model)."""
+HYBRID_DEPLOYED = Variant("Hybrid, deployed (config/hybrid_controller.yaml)", "hybrid", model="nominal", deployed=True)
+"""The law the robot runs, on the model its file names (none as shipped: the nominal one)."""
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("slip", "Slip rejection: ratio 0.8 on all wheels over 50-100 s and 200-250 s", 300.0,
@@ -144,7 +150,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("feedforward", "Feed-forward and sliding-mode torque (vertical TCP circle)", 30.0,
              VerticalCircleRun(0.10, 10.0, 0.03), (HYBRID,), figures=("path", "error", "feedforward", "arm")),
     Scenario("comparison", "Hybrid vs SMC vs PID on a path with tight turns", 60.0,
-             StadiumRun(2.0, 0.5, 0.2), (HYBRID, HYBRID_NOMINAL, SMC, PID)),
+             StadiumRun(2.0, 0.5, 0.2), (HYBRID, HYBRID_NOMINAL, HYBRID_DEPLOYED, SMC, PID)),
 )}
 
 
@@ -162,7 +168,9 @@ class Case:
     @property
     def slug(self) -> str:
         nominal = "_nominal" if self.variant.model == "nominal" else ""
-        return f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}{nominal}_{self.variant.localisation}"
+        deployed = "_deployed" if self.variant.deployed else ""
+        return (f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}{nominal}{deployed}_"
+                f"{self.variant.localisation}")
 
 
 def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
@@ -174,15 +182,17 @@ def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
 def cases(names: list[str], short: float | None, seed: int, settings: dict[str, ControllerSettings],
           planner: PlannerParameters, identified: bool = False) -> list[Case]:
     """The runs of the named experiments; ``short`` = the fraction of full length (None: full). Without an
-    ``identified`` model every hybrid run is on the nominal one, and the nominal comparison rows are left out."""
+    ``identified`` model every hybrid run is on the nominal one, and the nominal comparison row is left out (the
+    deployed one stays: it names its own model)."""
     out = []
     for name in names:
         scenario = SCENARIOS[name]
         duration = scenario.duration * (short or 1.0)
         duration = math.ceil(duration * CONTROL_RATE) / CONTROL_RATE
         for variant in scenario.variants:
-            if variant.model == "nominal" and not identified:
+            if variant.model == "nominal" and not variant.deployed and not identified:
                 continue
-            chosen = settings.get(variant.mode, ControllerSettings(variant.mode))
+            chosen = (deployed_controller() if variant.deployed
+                      else settings.get(variant.mode, ControllerSettings(variant.mode)))
             out.append(Case(scenario, variant, duration, seed, chosen, planner))
     return out
