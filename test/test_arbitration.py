@@ -16,9 +16,14 @@ DT = 0.004
 
 @pytest.fixture
 def planner(kinematics, robot_config) -> WholeBodyPlanner:
+    return planner_at_rest(kinematics, robot_config, PlannerParameters())
+
+
+def planner_at_rest(kinematics, robot_config, params: PlannerParameters) -> WholeBodyPlanner:
+    """A planner with the robot's limits and ``params``, at rest at POSTURE with the platform at the origin."""
     p = robot_config.platform
     limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
-    planner = WholeBodyPlanner(kinematics, PlannerParameters(), limits, robot_config.arm.position_limit)
+    planner = WholeBodyPlanner(kinematics, params, limits, robot_config.arm.position_limit)
     planner.reset(np.zeros(4), POSTURE, np.zeros(3))
     return planner
 
@@ -117,11 +122,7 @@ def test_moving_goal_is_followed_without_lag_thanks_to_the_feed_forward(kinemati
     # trajectory's velocity fed forward, only the acceleration-limited start leaves an error, which decays.
     # (Eq. 24-25 applied to the feed-forward too led the goal by the same 133 mm: the platform, primary
     # here, carried the TCP and the TCP task added its share again.)
-    p = robot_config.platform
-    limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
-    planner = WholeBodyPlanner(kinematics, PlannerParameters(priority_formulation=formulation), limits,
-                               robot_config.arm.position_limit)
-    planner.reset(np.zeros(4), POSTURE, np.zeros(3))
+    planner = planner_at_rest(kinematics, robot_config, PlannerParameters(priority_formulation=formulation))
     speed = 0.2
     sample = straight_line(planner, speed)
     errors, psis = [], []
@@ -230,12 +231,8 @@ def planner_with(kinematics, robot_config, formulation: str, psi: float) -> Whol
     from mobmanip_ros.core.criteria import SwitchingParameters
     reach = 100.0 if psi == 1.0 else 0.01          # every target within reach, or none
     switching = replace(SwitchingParameters(), reach=reach, reach_hysteresis=0.0, mu_max=1e9, psi_rate=1e6)
-    p = robot_config.platform
-    limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
-    planner = WholeBodyPlanner(kinematics, PlannerParameters(switching=switching, priority_formulation=formulation),
-                               limits, robot_config.arm.position_limit)
-    planner.reset(np.zeros(4), POSTURE, np.zeros(3))
-    return planner
+    return planner_at_rest(kinematics, robot_config,
+                           PlannerParameters(switching=switching, priority_formulation=formulation))
 
 
 def first_velocities(planner: WholeBodyPlanner, offset, base_goal: np.ndarray) -> np.ndarray:
@@ -271,11 +268,7 @@ def test_psi_moves_the_reference_continuously_when_a_criterion_switches(kinemati
                                                                         formulation) -> None:
     """A far goal: the reach criterion switches priority to the TCP on the way and psi ramps at its rate
     limit (Eq. 26 is linear in psi, so the blend moves with it), and the goal is still reached."""
-    p = robot_config.platform
-    limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
-    planner = WholeBodyPlanner(kinematics, PlannerParameters(priority_formulation=formulation), limits,
-                               robot_config.arm.position_limit)
-    planner.reset(np.zeros(4), POSTURE, np.zeros(3))
+    planner = planner_at_rest(kinematics, robot_config, PlannerParameters(priority_formulation=formulation))
     start = planner.tcp_pose()
     goal = start.translation + np.array([1.5, 0.0, -0.2])
     planner.set_goal(goal, start.rotation)
@@ -373,11 +366,7 @@ def test_a_trajectory_the_tcp_follows_keeps_tcp_first_beyond_the_motion_time(kin
     from mobmanip_ros.core.criteria import SwitchingParameters
     from mobmanip_ros.core.trajectories import TrajectorySample
     switching = SwitchingParameters(max_tcp_time=1.0)
-    p = robot_config.platform
-    limits = np.concatenate([np.full(4, p.wheel_velocity_limit), robot_config.arm.velocity_limit])
-    planner = WholeBodyPlanner(kinematics, PlannerParameters(switching=switching), limits,
-                               robot_config.arm.position_limit)
-    planner.reset(np.zeros(4), POSTURE, np.zeros(3))
+    planner = planner_at_rest(kinematics, robot_config, PlannerParameters(switching=switching))
     start = planner.tcp_pose()
     held = TrajectorySample(start.translation + np.array([0.05, 0.0, 0.0]), np.zeros(3), start.rotation,
                             np.zeros(3), np.zeros(3), np.zeros(3))
