@@ -8,7 +8,7 @@ analyzers:
     controller:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Controller
-      startswith: ["hybrid_controller: control loop", "platform_guard: "]
+      startswith: ["hybrid_controller: control loop", "hybrid_controller: scheduling", "platform_guard: "]
     drives:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Drives

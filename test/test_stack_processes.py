@@ -18,6 +18,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
+from test_diagnostics_names import groups
 from test_realtime import permitted, policies
 
 from mobmanip_ros.hardware.bus import drain, open_bus
@@ -265,6 +266,11 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
                           ["realtime_priority"] for name in processes.pids()}
                 expected = {n: {(os.SCHED_FIFO, p) if p else (os.SCHED_OTHER, 0)} for n, p in wanted.items()}
                 assert {n: policies(pid) for n, pid in processes.pids().items()} == expected
+                # Each real-time process says so on /diagnostics, in one aggregator group.
+                reports = {n: status_of(g, f"{n}: scheduling") for n, p in wanted.items() if p}
+                assert {n: s and diagnostics.value(s, "policy") for n, s in reports.items()} == \
+                    dict.fromkeys(reports, "SCHED_FIFO")
+                assert all(len(groups(s.name)) == 1 for s in reports.values()), list(reports)
             goal = send_goal(g, [0.3, 0.1, -0.05])
 
             def reached() -> bool:

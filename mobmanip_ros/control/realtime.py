@@ -14,6 +14,8 @@ node says so once and runs under the normal scheduler.
 from __future__ import annotations
 
 import os
+import pwd
+import resource
 
 
 def use_fifo(priority: int) -> tuple[bool, str]:
@@ -25,9 +27,21 @@ def use_fifo(priority: int) -> tuple[bool, str]:
         _set_all(tasks, priority)
     except OSError as exc:
         _set_all(tasks, 0)      # all or nothing: a half real-time process would invert its own priorities
-        return False, (f"SCHED_FIFO {priority} refused ({exc.strerror}): running under the normal scheduler; "
-                       "grant CAP_SYS_NICE or an rtprio limit (README) or set realtime_priority 0")
+        return False, (f"SCHED_FIFO {priority} refused ({exc.strerror}): running under the normal scheduler. "
+                       + remedy(priority))
     return True, f"SCHED_FIFO {priority} on {len(tasks)} threads" if priority else "normal scheduler"
+
+
+def remedy(priority: int) -> str:
+    """What grants this process's user SCHED_FIFO ``priority``: the exact lines, with the limit it has now."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    try:
+        user = pwd.getpwuid(os.getuid()).pw_name
+    except KeyError:
+        user = str(os.getuid())
+    return (f"Its RLIMIT_RTPRIO is {soft}. To allow it: '{user} - rtprio {priority}' in "
+            "/etc/security/limits.d/99-mobmanip.conf, then log in again; or, run from a systemd unit, "
+            f"LimitRTPRIO={priority} in its [Service] section; or realtime_priority 0 to mean the normal scheduler")
 
 
 def _set_all(tasks: list[str], priority: int) -> None:

@@ -20,6 +20,7 @@ from types import FrameType
 
 import can
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -29,6 +30,7 @@ from rclpy.utilities import remove_ros_args
 
 from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.core.errors import ConfigError
+from mobmanip_ros.ros import diagnostics, topics
 from mobmanip_ros.ros.managed import bring_up
 from mobmanip_ros.ros.parameters import REALTIME_SPEC
 
@@ -37,6 +39,8 @@ STARTUP_ERRORS = (ValueError, OSError, can.CanError, _rclpy.RCLError, _rclpy.Unk
 ValueError), and by python-can (unknown interface, absent channel): one ``error:`` line and exit code 2."""
 STOP_POLL = 0.05
 """s: longest the spin loop waits before it looks at a stop request (timers usually wake it sooner)."""
+SCHEDULING_REPORT_PERIOD = 1.0
+"""s between two reports of the process's scheduling on /diagnostics."""
 SLOW_STOP_REPORT = 2.0
 """s after a stop signal when a process still shutting down prints every thread's Python stack to stderr (the
 launcher kills it at 3 s; the stacks say where it waited)."""
@@ -100,7 +104,8 @@ def destroy(executor: EventsExecutor, nodes: Sequence[Node]) -> None:
 
 
 def schedule(nodes: Sequence[Node]) -> None:
-    """The process's scheduling from its nodes' ``realtime_priority`` (the highest, if they differ), logged."""
+    """The process's scheduling from its nodes' ``realtime_priority`` (the highest, if they differ): logged once
+    (a refusal as a warning with its remedy) and reported on /diagnostics (``report_scheduling``)."""
     wanted = [n.get_parameter(REALTIME_SPEC.name).value for n in nodes if n.has_parameter(REALTIME_SPEC.name)]
     if not any(wanted):
         return
@@ -109,6 +114,22 @@ def schedule(nodes: Sequence[Node]) -> None:
         nodes[0].get_logger().info(f"scheduling: {what}")
     else:
         nodes[0].get_logger().warning(f"scheduling: {what}")
+    report_scheduling(nodes[0], max(wanted), in_effect, what)
+
+
+def report_scheduling(node: Node, priority: int, in_effect: bool, what: str) -> None:
+    """``<node>: scheduling`` on /diagnostics every ``SCHEDULING_REPORT_PERIOD`` s: OK with SCHED_FIFO in effect,
+    WARN with the refusal and its remedy, so a robot that lost its real-time priority shows it on the aggregator,
+    not only once in a log."""
+    publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+    level = diagnostics.OK if in_effect else diagnostics.WARN
+    policy = "SCHED_FIFO" if in_effect else "SCHED_OTHER"
+
+    def publish() -> None:
+        publisher.publish(diagnostics.array(node.get_clock().now().to_msg(), diagnostics.status(
+            f"{node.get_name()}: scheduling", level, what, policy=policy, wanted_priority=priority)))
+    publish()
+    node.create_timer(SCHEDULING_REPORT_PERIOD, publish)
 
 
 def spin_nodes(args: Sequence[str] | None, *factories: Callable[[], Node]) -> int:
