@@ -125,14 +125,19 @@ def test_absurd_encoder_frames_are_rejected_and_odom_stays_physical(mecanum, rob
             time.sleep(1.0)
             # One frame at 1e6 turns (velocity plausible), one at the right place but 1e6 turns/s.
             angle = g.probe.latest("/wheel_states").position[-1]
+            ignored = int(diag_values(g, "wheel_odometry")["ignored"])
+            # ... and a host's torque command to that drive: the bus's filter keeps it from the tracker, which
+            # would count it as ignored (a valid frame for another consumer).
             send(g.channels["wheel_bus_channel"],
                  frame(*CODEC.encode_encoder_estimate(last.node_id, 1e6, last.motor_turns(4.8))),
-                 frame(*CODEC.encode_encoder_estimate(last.node_id, last.motor_turns(angle), 1e6)))
+                 frame(*CODEC.encode_encoder_estimate(last.node_id, last.motor_turns(angle), 1e6)),
+                 frame(*CODEC.encode_torque(last.node_id, 0.0)))
             time.sleep(1.0)
         time.sleep(0.3)
         values = diag_values(g, "wheel_odometry")
         assert values.get("rejected_implausible_jump") == "1", values
         assert values.get("rejected_implausible_velocity") == "1", values
+        assert int(values["ignored"]) == ignored == 0, values
         truth = [m for _, m in g.probe.messages[TRUTH]]
         odoms = [m for _, m in g.probe.messages[ODOM]]
         fastest = max(twist_speed(m) for m in truth)

@@ -9,7 +9,8 @@ frame-to-message latency low). A timer checks freshness: a drive whose encoder
 frames stop for ``stale_timeout`` makes the node report STALE, and no sample is
 published until every drive reports again. Implausible encoder estimates
 are rejected by the tracker against the joints' velocity limits (robot.yaml).
-``/diagnostics`` carries the bus health (frames, rejected frames by reason, re-baselined,
+``/diagnostics`` carries the bus health (frames, rejected frames by reason, frames ignored (valid, but
+another consumer's: commands, other nodes' ids), re-baselined,
 stale and faulted drives) and the loop health of the samples against ``control_rate``
 (``control.loop_health``; WARN when the rate is missed and nothing worse applies).
 """
@@ -106,10 +107,6 @@ class CanFeedbackNode(ManagedNode):
             self.get_logger().error(f"feedback frame 0x{msg.arbitration_id:x} failed: {exc!r}",
                                     throttle_duration_sec=1.0)
 
-    @property
-    def stale(self) -> bool:
-        return bool(self._stale)
-
     def _check_health(self) -> None:
         if self._bus is None:
             return                      # unconfigured: no bus to report on
@@ -151,5 +148,6 @@ class CanFeedbackNode(ManagedNode):
         values.update(loop.values())
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
             f"{self.get_name()}: CAN {self.bus_name}", level, message, hardware_id=self._channel,
-            frames=health.frames, rejected=rejected, stale_drives=",".join(stale), faults=";".join(faults),
+            frames=health.frames, rejected=rejected, ignored=health.ignored, stale_drives=",".join(stale),
+            faults=";".join(faults),
             callback_errors=self._callback_errors, **values)))
