@@ -10,6 +10,7 @@ arguments override the package's.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import yaml
 
@@ -51,7 +52,7 @@ def run_processes(user_args: list[str]) -> int:
         return 2
     for path in (b for a, b in zip(user_args, user_args[1:], strict=False) if a == "--params-file"):
         try:
-            yaml.safe_load(open(path))     # one error here, not one from every node
+            yaml.safe_load(Path(path).read_text())     # one error here, not one from every node
         except (OSError, yaml.YAMLError) as exc:
             print(f"error: params file {path}: {' '.join(str(exc).split())}", file=sys.stderr)
             return 2

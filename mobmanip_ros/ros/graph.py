@@ -17,6 +17,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -185,7 +186,7 @@ def params_from_file(path: str, overrides: dict[str, Any] | None = None) -> tupl
     ``overrides`` applied to every node on top."""
     import yaml
 
-    data = yaml.safe_load(open(path)) or {}
+    data = yaml.safe_load(Path(path).read_text()) or {}
     common = flattened((data.get("/**") or {}).get("ros__parameters", {}))
     per_node = {name.rsplit("/", 1)[-1]: flattened(section.get("ros__parameters", {}))
                 for name, section in data.items() if name != "/**"}

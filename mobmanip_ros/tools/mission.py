@@ -17,6 +17,7 @@ import tempfile
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log-dir", default=None, help="where the node processes' output goes (default: a "
                         "temporary folder)")
     args = parser.parse_args(argv)
-    mission = yaml.safe_load(open(args.mission or config_file("mission.yaml")))
+    mission = yaml.safe_load(Path(args.mission or config_file("mission.yaml")).read_text())
     print(f"mission: {len(mission['goals'])} goals on the simulated robot (fake hardware, "
           f"{'one process, virtual CAN' if args.one_process else 'separate processes, unix CAN'})", flush=True)
     results: list[GoalResult] = []
