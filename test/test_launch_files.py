@@ -30,7 +30,7 @@ PACKAGE_SHARE = "$(find-pkg-share mobmanip_ros)/"
 OTHER_EXECUTABLES = {("robot_state_publisher", "robot_state_publisher"),
                      ("joint_state_publisher", "joint_state_publisher")}
 MANAGED = [INITIAL_STATE_SPEC]
-DECLARED = {"fake_hardware": fake_hardware.SPECS + MANAGED, "hybrid_controller": hybrid_controller.SPECS + MANAGED,
+DECLARED = {"fake_hardware": fake_hardware.specs() + MANAGED, "hybrid_controller": hybrid_controller.SPECS + MANAGED,
             "task_arbitration": task_arbitration.SPECS, "wheel_odometry": CAN_SPECS + FEEDBACK_SPECS
             + wheel_odometry.SPECS + MANAGED, "arm_joint_state": CAN_SPECS + FEEDBACK_SPECS + MANAGED,
             "platform_guard": platform_guard.SPECS, "activate": []}

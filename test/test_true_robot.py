@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from mobmanip_ros.core.errors import ConfigError
-from mobmanip_ros.nodes.fake_hardware import SPECS
+from mobmanip_ros.nodes.fake_hardware import specs
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.sim.closed_loop import fake_hardware_plant
 from mobmanip_ros.sim.true_robot import TRUTH_KEYS, _truth
@@ -17,7 +17,7 @@ def config_section(name: str, node: str) -> dict:
 
 def test_the_node_defaults_and_the_offline_plant_are_the_config_file_and_no_other_file_repeats_it() -> None:
     truth = config_section("fake_hardware.yaml", "fake_hardware")
-    defaults = {spec.name: spec.default for spec in SPECS}
+    defaults = {spec.name: spec.default for spec in specs()}
     assert {key: defaults[key] for key in TRUTH_KEYS} == {key: truth[key] if isinstance(truth[key], float)
                                                           else tuple(truth[key]) for key in TRUTH_KEYS}
     assert truth["payload_mass"] > 0 and any(k != 1.0 for k in truth["torque_constant_scale"])   # it differs
@@ -50,3 +50,24 @@ def test_an_integer_in_the_file_is_still_a_float_parameter() -> None:
     truth = _truth({"/**/fake_hardware": {"ros__parameters": {**good, "payload_mass": 2, "payload_com": [0, 0, 1]}}})
     assert type(truth["payload_mass"]) is float and truth["payload_mass"] == 2.0
     assert all(type(x) is float for x in truth["payload_com"])
+
+
+def test_a_bad_truth_file_fails_the_start_not_the_import(monkeypatch, tmp_path) -> None:
+    """The node's module imports without reading config/fake_hardware.yaml; a bad file is a ConfigError naming it
+    when the node declares its parameters (spin_nodes' one ``error:`` line), not a traceback at import."""
+    import importlib
+
+    from mobmanip_ros.nodes import fake_hardware
+    from mobmanip_ros.sim import true_robot
+    bad = tmp_path / "fake_hardware.yaml"
+    bad.write_text("/**/fake_hardware: {ros__parameters: {payload_mass: heavy}}\n")
+    monkeypatch.setattr(true_robot, "config_file", lambda name: bad)
+    true_robot.true_robot.cache_clear()
+    module = importlib.reload(fake_hardware)
+    try:
+        with pytest.raises(ConfigError, match="fake_hardware.yaml"):
+            module.specs()
+    finally:
+        monkeypatch.undo()
+        true_robot.true_robot.cache_clear()
+        importlib.reload(fake_hardware)

@@ -28,6 +28,7 @@ pauses with them; cleanup closes the buses.
 """
 from __future__ import annotations
 
+import functools
 import heapq
 import threading
 import time
@@ -55,9 +56,17 @@ from mobmanip_ros.sim.fake_drives import applied_torques, feedback_frames, step_
 from mobmanip_ros.sim.plant import MobileManipulatorPlant, PlantParameters
 from mobmanip_ros.sim.true_robot import true_robot
 
-TRUE_ROBOT = true_robot()
-"""The defaults of the parameters that make the fake robot differ from the nominal model (config/fake_hardware.yaml)."""
-SPECS = CAN_SPECS + [
+
+@functools.cache
+def specs() -> list[ParameterSpec]:
+    """The node's parameters. Those that make the fake robot differ from the nominal model default to
+    config/fake_hardware.yaml, read on the first call, not at import: a bad file is then the start-up's one
+    ``error:`` line, as every other bad configuration is."""
+    truth = true_robot()
+    return CAN_SPECS + _SPECS_BEFORE_TRUTH + _truth_specs(truth) + _SPECS_AFTER_TRUTH
+
+
+_SPECS_BEFORE_TRUTH = [
     ParameterSpec("physics_step", 0.004, "largest plant integration sub-step (s)", 1e-4, 0.01),
     ParameterSpec("initial_arm_positions", [], "arm joint positions at start (rad); empty: robot.yaml's "
                   "arm.home_posture", -6.283185307179586, 6.283185307179586, length=6, array_of=float,
@@ -74,22 +83,32 @@ SPECS = CAN_SPECS + [
     ParameterSpec("feedback_latency", 0.0, "delay from plant to bus (s)", 0.0, 1.0),
     ParameterSpec("drop_probability", 0.0, "probability that a feedback frame is lost", 0.0, 1.0),
     ParameterSpec("seed", 1, "random seed of noise, slip and frame loss", 0, 2**31 - 1),
-    ParameterSpec("payload_mass", TRUE_ROBOT["payload_mass"], "payload at the flange the nominal model lacks (kg)",
-                  0.0, 10.0),
-    ParameterSpec("payload_com", TRUE_ROBOT["payload_com"], "payload centre of mass in the flange frame (m)",
-                  -1.0, 1.0, length=3),
-    ParameterSpec("calibration_mass", TRUE_ROBOT["calibration_mass"],
-                  "known extra mass at the flange for a current calibration run (kg)", 0.0, 10.0),
-    ParameterSpec("calibration_com", TRUE_ROBOT["calibration_com"], "its centre of mass in the flange frame (m)",
-                  -1.0, 1.0, length=3),
-    ParameterSpec("arm_viscous_friction", TRUE_ROBOT["arm_viscous_friction"], "joint viscous friction (N m s/rad)",
-                  0.0, 100.0, length=6),
-    ParameterSpec("arm_coulomb_friction", TRUE_ROBOT["arm_coulomb_friction"], "joint Coulomb friction (N m)",
-                  0.0, 100.0, length=6),
-    ParameterSpec("torque_constant_scale", TRUE_ROBOT["torque_constant_scale"],
-                  "true K_id of Eq. 38 per drive, relative to drives.yaml", 0.5, 2.0, length=10),
-    ParameterSpec("torque_offset_error", TRUE_ROBOT["torque_offset_error"],
-                  "true B_id of Eq. 38 per drive minus drives.yaml's (N m)", -10.0, 10.0, length=10),
+]
+
+
+def _truth_specs(truth: dict) -> list[ParameterSpec]:
+    """The parameters whose defaults are the fake robot's truth (``sim.true_robot``)."""
+    return [
+        ParameterSpec("payload_mass", truth["payload_mass"], "payload at the flange the nominal model lacks (kg)",
+                      0.0, 10.0),
+        ParameterSpec("payload_com", truth["payload_com"], "payload centre of mass in the flange frame (m)",
+                      -1.0, 1.0, length=3),
+        ParameterSpec("calibration_mass", truth["calibration_mass"],
+                      "known extra mass at the flange for a current calibration run (kg)", 0.0, 10.0),
+        ParameterSpec("calibration_com", truth["calibration_com"], "its centre of mass in the flange frame (m)",
+                      -1.0, 1.0, length=3),
+        ParameterSpec("arm_viscous_friction", truth["arm_viscous_friction"], "joint viscous friction (N m s/rad)",
+                      0.0, 100.0, length=6),
+        ParameterSpec("arm_coulomb_friction", truth["arm_coulomb_friction"], "joint Coulomb friction (N m)",
+                      0.0, 100.0, length=6),
+        ParameterSpec("torque_constant_scale", truth["torque_constant_scale"],
+                      "true K_id of Eq. 38 per drive, relative to drives.yaml", 0.5, 2.0, length=10),
+        ParameterSpec("torque_offset_error", truth["torque_offset_error"],
+                      "true B_id of Eq. 38 per drive minus drives.yaml's (N m)", -10.0, 10.0, length=10),
+    ]
+
+
+_SPECS_AFTER_TRUTH = [
     ParameterSpec("ground_truth_rate", 50.0, "rate of the ground-truth topics (Hz)", 0.1, 1000.0),
     ParameterSpec("diagnostics_rate", 5.0, "rate of /diagnostics (Hz)", 0.1, 100.0),
     ParameterSpec("current_hard_max", [1e4] * 10, "motor current per drive (A, Eq. 38) above which a torque "
@@ -122,7 +141,7 @@ class FakeHardware(ManagedNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        p = self.params = declare(self, SPECS)
+        p = self.params = declare(self, specs())
         robot = load_robot_config(config_path(p["robot_config"], "robot.yaml"))
         layout = load_drive_layout(config_path(p["drives_config"], "drives.yaml"), robot.actuator_names)
         for warning in check_bus_load(layout, p["control_rate"]):

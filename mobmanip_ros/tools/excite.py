@@ -25,8 +25,8 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.nodes.arm_joint_state import ArmJointState
 from mobmanip_ros.nodes.bag_recorder import BagRecorder
 from mobmanip_ros.nodes.excitation_player import ExcitationPlayer
-from mobmanip_ros.nodes.fake_hardware import SPECS as FAKE_SPECS
 from mobmanip_ros.nodes.fake_hardware import FakeHardware
+from mobmanip_ros.nodes.fake_hardware import specs as fake_specs
 from mobmanip_ros.nodes.hybrid_controller import HybridControllerNode
 from mobmanip_ros.nodes.wheel_odometry import WheelOdometry
 from mobmanip_ros.resources import config_file
@@ -37,7 +37,7 @@ from mobmanip_ros.sim.true_robot import TRUTH_KEYS
 def fake_truth_parameters(overrides: dict) -> dict:
     """What the fake hardware runs with (its defaults, then ``overrides``) that identify compares against: the
     payload, the calibration mass, the joint friction and the arm drives' Eq. 38 errors."""
-    values = {spec.name: spec.default for spec in FAKE_SPECS} | overrides
+    values = {spec.name: spec.default for spec in fake_specs()} | overrides
     out = {key: values[key] for key in TRUTH_KEYS}
     for key in ("torque_constant_scale", "torque_offset_error"):      # the arm's drives
         out[key] = list(values[key])[-6:]
