@@ -24,16 +24,20 @@ WHEEL_REBASE_FACTOR = 10.0
 """A wheel this many resync thresholds (rad) behind its reference gets its reference angle moved to it."""
 
 
+SWITCHING_PARAMETERS = ("reach", "reach_hysteresis", "mu_max", "mu_hysteresis", "max_tcp_time", "psi_rate")
+"""task_arbitration's parameters that are ``SwitchingParameters``' fields, by the same names."""
+PLANNER_PARAMETERS = ("tcp_gain", "tcp_max_speed", "orientation_gain", "orientation_max_speed", "base_gain",
+                      "base_max_speed", "base_max_yaw_rate", "posture_gain", "wheel_max_acceleration",
+                      "joint_max_acceleration", "velocity_scale", "position_tolerance", "orientation_tolerance",
+                      "base_standoff", "priority_formulation")
+"""Those that are ``PlannerParameters``' fields, by the same names (by keyword: no two can be swapped)."""
+
+
 def planner_parameters(p: Mapping[str, Any], posture: NDArray) -> PlannerParameters:
     """task_arbitration's parameters (SI, as config/task_arbitration.yaml names them) as the planner's."""
-    switching = SwitchingParameters(p["reach"], p["reach_hysteresis"], p["mu_max"], p["mu_hysteresis"],
-                                    p["max_tcp_time"], p["psi_rate"])
-    return PlannerParameters(
-        p["tcp_gain"], p["tcp_max_speed"], p["orientation_gain"], p["orientation_max_speed"], p["base_gain"],
-        p["base_max_speed"], p["base_max_yaw_rate"], p["posture_gain"], tuple(float(v) for v in posture),
-        p["wheel_max_acceleration"], p["joint_max_acceleration"], p["velocity_scale"], p["position_tolerance"],
-        p["orientation_tolerance"], p["base_standoff"], switching=switching,
-        priority_formulation=p["priority_formulation"])
+    switching = SwitchingParameters(**{name: p[name] for name in SWITCHING_PARAMETERS})
+    return PlannerParameters(**{name: p[name] for name in PLANNER_PARAMETERS}, posture=tuple(float(v) for v in posture),
+                             switching=switching)
 
 
 def planner_from_parameters(robot: RobotConfig, p: Mapping[str, Any], posture: NDArray) -> WholeBodyPlanner:
