@@ -84,6 +84,10 @@ def test_odometry_follows_ground_truth(mecanum, robot_layout) -> None:
         # The drive was two-dimensional (a circle, not a line): the check covers x, y and yaw.
         xy = np.array([planar_pose(m)[:2] for _, m in g.probe.messages[TRUTH]])
         assert np.all(np.ptp(xy, axis=0) > 0.3), np.ptp(xy, axis=0)
+        # The estimate and the truth in frames of their own: in one TF tree they would be one frame, two poses.
+        truth, odom = g.probe.latest(TRUTH), g.probe.latest(ODOM)
+        assert (truth.header.frame_id, truth.child_frame_id) == ("sim/odom", "sim/base_link")
+        assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
 
 
 WHEEL_RATES = np.full(4, 15.0)

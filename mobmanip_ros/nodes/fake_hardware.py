@@ -19,7 +19,8 @@ vcan the kernel stamps the frames when this process sends them, late or not.)
 The plant's clock is monotonic; a host frame's timestamp (wall time) is mapped
 onto it and kept between the last advance and now, so a wall-clock step
 neither freezes nor jumps the plant.
-Ground truth goes to /fake_hardware/ground_truth/{odom,tcp_pose} for tests.
+Ground truth goes to /fake_hardware/ground_truth/{odom,tcp_pose} for tests, in its own frames (``sim/odom``,
+``sim/base_link``: the estimate's are odom and base_link).
 
 Managed (``ros.managed``): configure opens the buses; activate starts the drives' clock (they answer and
 obey the bus); deactivate stops it and disarms every axis, as drives losing their enable line do (wheels
@@ -118,6 +119,10 @@ _SPECS_AFTER_TRUTH = [
     ParameterSpec("drive_velocity_gain", 1.5, "gain of the drives' own velocity loop (N m s/rad at the joint)",
                   0.0, 100.0),
 ]
+TRUTH_FRAME, TRUTH_CHILD_FRAME = "sim/odom", "sim/base_link"
+"""Ground truth's frames: the simulated world's fixed frame (where the platform started, as odometry's odom) and
+the true platform. Not odom / base_link, which the odometry's estimate owns: in RViz or a TF tree the two
+would be one frame with two poses."""
 HOST_COMMANDS = (MessageId.SET_AXIS_STATE, MessageId.SET_CONTROLLER_MODE, MessageId.SET_INPUT_VEL,
                  MessageId.SET_INPUT_TORQUE, MessageId.CLEAR_ERRORS, MessageId.ESTOP, MessageId.GET_ERROR)
 """What a drive listens to: the other drives' feedback is filtered out by the bus."""
@@ -334,9 +339,9 @@ class FakeHardware(ManagedNode):
     def _publish_ground_truth(self) -> None:
         with self._lock:
             stamp = conversions.stamp_from_seconds(self._state_stamp)
-            odom = conversions.odometry("odom", "base_link", stamp, self.plant.state.base_pose,
+            odom = conversions.odometry(TRUTH_FRAME, TRUTH_CHILD_FRAME, stamp, self.plant.state.base_pose,
                                         self.plant.body_twist(self._slip_now))
-            tcp = conversions.pose_stamped("odom", stamp, self.plant.tcp_pose())
+            tcp = conversions.pose_stamped(TRUTH_FRAME, stamp, self.plant.tcp_pose())
         self._odom_pub.publish(odom)
         self._tcp_pub.publish(tcp)
 
