@@ -1,14 +1,15 @@
 # diagnostic_aggregator's analyzers for this stack (ros2 run diagnostic_aggregator aggregator_node
 # --ros-args --params-file .../diagnostic_aggregator.yaml): every status the nodes publish on /diagnostics
-# is named "<node>: <task>", as diagnostic_updater names them, and falls in exactly one group below
-# (test/test_diagnostics_names.py runs the stack and checks it).
+# is named "<node>: <task>", as diagnostic_updater names them ("/<ns>/<node>: <task>" when namespaced, as its
+# use_fqn does: hence "contains", not "startswith"), and falls in exactly one group below
+# (test/test_diagnostics_names.py runs the stack and checks it; test_namespaces.py a namespaced one).
 analyzers:
   ros__parameters:
     path: MobileManipulator
     controller:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Controller
-      startswith: ["hybrid_controller: control loop", "hybrid_controller: scheduling", "platform_guard: "]
+      contains: ["hybrid_controller: control loop", "hybrid_controller: scheduling", "platform_guard: "]
     drives:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Drives
@@ -16,16 +17,16 @@ analyzers:
     state:
       type: diagnostic_aggregator/GenericAnalyzer
       path: State
-      startswith: ["wheel_odometry: ", "arm_joint_state: "]
+      contains: ["wheel_odometry: ", "arm_joint_state: "]
     planner:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Planner
-      startswith: ["task_arbitration: "]
+      contains: ["task_arbitration: "]
     recording:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Recording
-      startswith: ["bag_recorder: "]
+      contains: ["bag_recorder: "]
     simulation:
       type: diagnostic_aggregator/GenericAnalyzer
       path: Simulation
-      startswith: ["fake_hardware: "]
+      contains: ["fake_hardware: "]

@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
+from test_diagnostics_names import groups
 
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics, topics
@@ -44,6 +45,7 @@ def test_a_namespaced_stack_takes_its_own_goals_and_no_other_robots(tmp_path) ->
         tracking: list[bool] = []
         g.probe.record(topics.resolved(topics.GROUND_TRUTH_TCP, ns), PoseStamped)
         g.probe.record(topics.resolved(topics.STATUS, ns), DiagnosticArray)
+        g.probe.record("/diagnostics", DiagnosticArray)
         g.probe.create_subscription(Bool, topics.resolved(topics.TRACKING, ns), lambda m: tracking.append(m.data),
                                     latched)
         # Every endpoint of the probe before the stack starts: new endpoints while it runs are discovery work
@@ -84,3 +86,8 @@ def test_a_namespaced_stack_takes_its_own_goals_and_no_other_robots(tmp_path) ->
             assert np.linalg.norm(truth() - start) < 0.01, "the robot moved on another robot's goal"
             send(ns)
             g.wait_for(lambda: np.linalg.norm(truth() - goal) < 0.005, 30.0, f"{ns} at its goal")
+        # On the one /diagnostics every status of this robot says whose it is (use_fqn's name), in one group.
+        names = {s.name for _, a in g.probe.messages["/diagnostics"] for s in a.status}
+        nodes = {name.split(": ")[0] for name in names}
+        assert nodes == {f"{ns}/{n}" for n in STACK}, sorted(nodes)
+        assert {n: groups(n) for n in names if len(groups(n)) != 1} == {}

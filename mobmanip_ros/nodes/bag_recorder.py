@@ -172,7 +172,7 @@ class BagRecorder(Node):
         summary = f"recording {len(counts)} topics to {self.folder}"
         if rejected:
             summary += f"; not recording {len(rejected)} whose type is unknown here: {', '.join(sorted(rejected))}"
-        status = diagnostics.status(f"{self.get_name()}: recording", level, self._error or summary,
+        status = diagnostics.status(diagnostics.task_name(self, "recording"), level, self._error or summary,
                                     messages=sum(counts.values()), files=len(self.writer.files) + 1,
                                     folder=str(self.folder), rejected_topics=len(rejected))
         status.values += [KeyValue(key=f"rejected {topic}", value=why) for topic, why in sorted(rejected.items())]

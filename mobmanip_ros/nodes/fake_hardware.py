@@ -353,7 +353,7 @@ class FakeHardware(ManagedNode):
             if loop.missing:
                 level, message = diagnostics.WARN, f"{message}; {loop.summary()}"
             status = diagnostics.status(
-                f"{self.get_name()}: plant", level, message, sim_time=f"{self.plant.state.time:.3f}",
+                diagnostics.task_name(self, "plant"), level, message, sim_time=f"{self.plant.state.time:.3f}",
                 slip_active=slipping, slip=" ".join(f"{x:.3f}" for x in self._slip_now),
                 feedback_enabled=self._feedback_enabled, drives_powered=sum(a.powered for a in self._axes),
                 periods=self.periods,

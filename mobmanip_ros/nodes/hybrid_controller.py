@@ -232,7 +232,7 @@ class HybridControllerNode(ManagedNode):
         try:
             statuses = self._statuses(self.loop.report())
         except IsolatedProcessError as exc:
-            statuses = [diagnostics.status(f"{self.get_name()}: control loop", diagnostics.ERROR,
+            statuses = [diagnostics.status(diagnostics.task_name(self, "control loop"), diagnostics.ERROR,
                                            f"{self.mode}: {self.reason} ({exc})", lifecycle=self.lifecycle_state,
                                            mode=self.mode, law=self.params[LAW], latched=self.reason)]
         self._publish_tracking()
@@ -242,14 +242,15 @@ class HybridControllerNode(ManagedNode):
         level, message = LEVELS[report.mode], f"{report.mode}: {report.reason}"
         if report.loop.missing and report.mode in ARMED_MODES:
             level, message = max(level, diagnostics.WARN), f"{message}; {report.loop.summary()}"
-        own = diagnostics.status(f"{self.get_name()}: control loop", level, message, lifecycle=self.lifecycle_state,
+        own = diagnostics.status(diagnostics.task_name(self, "control loop"), level, message,
+                                 lifecycle=self.lifecycle_state,
                                  mode=report.mode, law=self.params[LAW], latched=report.latch,
                                  control_process=self.loop.process.pid if self.isolated else "",
                                  **report.values, **report.loop.values())
         return [own, *(self._drive_status(d) for d in report.drives)]
 
     def _drive_status(self, d: DriveReport):
-        return diagnostics.status(f"{self.get_name()}: drive {d.joint}", DRIVE_LEVELS[d.level], d.message,
+        return diagnostics.status(diagnostics.task_name(self, f"drive {d.joint}"), DRIVE_LEVELS[d.level], d.message,
                                   hardware_id=d.hardware_id, axis_state=d.axis_state,
                                   axis_error=f"0x{d.axis_error:x}", armed=d.armed)
 

@@ -90,7 +90,7 @@ class PlatformGuardNode(Node):
         with self._lock:
             state, takeovers = self.guard.state, self.guard.takeovers
         level = diagnostics.OK if state == WATCHING else diagnostics.ERROR
-        status = diagnostics.status(f"{self.get_name()}: wheels", level, state, takeovers=takeovers)
+        status = diagnostics.status(diagnostics.task_name(self, "wheels"), level, state, takeovers=takeovers)
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
 
     def _close(self) -> None:

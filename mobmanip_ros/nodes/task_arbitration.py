@@ -440,7 +440,7 @@ class TaskArbitration(Node):
                     else "no" if self._not_tracking() else "yes")
         message = "; ".join([text for _, text in conditions] + [self._last_event])
         status = diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
-            f"{self.get_name()}: planner", max(levels), message,
+            diagnostics.task_name(self, "planner"), max(levels), message,
             state=s.state, psi=f"{s.psi:.3f}", priority=s.priority,
             mu=f"{s.mu:.2f}", tcp_error=f"{s.tcp_error:.5f}", orientation_error=f"{s.orientation_error:.4f}",
             base_error=f"{s.base_error:.4f}", tcp_distance=f"{s.tcp_distance:.4f}",

@@ -147,7 +147,7 @@ class CanFeedbackNode(ManagedNode):
         values.update({f"rebaselined_{k}": v for k, v in sorted(health.rebaselined.items())})
         values.update(loop.values())
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), diagnostics.status(
-            f"{self.get_name()}: CAN {self.bus_name}", level, message, hardware_id=self._channel,
+            diagnostics.task_name(self, f"CAN {self.bus_name}"), level, message, hardware_id=self._channel,
             frames=health.frames, rejected=rejected, ignored=health.ignored, stale_drives=",".join(stale),
             faults=";".join(faults),
             callback_errors=self._callback_errors, **values)))

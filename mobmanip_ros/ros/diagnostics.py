@@ -6,6 +6,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
 
 
+def task_name(node, task: str) -> str:
+    """A status's name as diagnostic_updater gives it: ``<node>: <task>``, or with ``use_fqn``'s fully qualified
+    node name (``/r1/hybrid_controller: <task>``) when the node has a namespace, so that two robots' statuses on
+    the one /diagnostics differ. ``node``: an rclpy Node."""
+    namespace = node.get_namespace()
+    who = node.get_name() if namespace == "/" else node.get_fully_qualified_name()
+    return f"{who}: {task}"
+
+
 def status(name: str, level: bytes, message: str, hardware_id: str = "", **values: object) -> DiagnosticStatus:
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])

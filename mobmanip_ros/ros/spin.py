@@ -127,7 +127,7 @@ def report_scheduling(node: Node, priority: int, in_effect: bool, what: str) -> 
 
     def publish() -> None:
         publisher.publish(diagnostics.array(node.get_clock().now().to_msg(), diagnostics.status(
-            f"{node.get_name()}: scheduling", level, what, policy=policy, wanted_priority=priority)))
+            diagnostics.task_name(node, "scheduling"), level, what, policy=policy, wanted_priority=priority)))
     publish()
     node.create_timer(SCHEDULING_REPORT_PERIOD, publish)
 
