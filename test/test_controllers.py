@@ -114,6 +114,45 @@ def test_pid_signs_and_anti_windup() -> None:
     np.testing.assert_allclose(pid.compute(state, ref, 0.1).torque, first)
 
 
+def test_the_pid_derivative_filter_is_a_first_order_lag_and_restarts_on_resume() -> None:
+    """K_d only, a step of e_dot from 0 to -1 rad/s: the torque follows 1 - exp(-n dt / tau) of K_d per unit rate,
+    the discrete first-order low-pass; unfiltered it steps at once. After ``resume`` the first rate passes
+    unfiltered (the filter does not start from a rate measured before a hold)."""
+    tau, dt, kd = 0.01, 0.004, 3.0
+    pid = PidController(np.zeros(10), np.zeros(10), np.full(10, kd), np.zeros(10), derivative_filter=tau)
+    rest = ActuatorReference(np.zeros(10), np.zeros(10), np.zeros(10))
+    pid.compute(ActuatorState(np.zeros(10), np.zeros(10)), rest, dt)
+    moving = ActuatorState(np.zeros(10), np.ones(10))           # e_dot = q_dot - q_dot_d = +1: pushed back
+    got = [pid.compute(moving, rest, dt).torque[0] for _ in range(5)]
+    expected = [-kd * (1 - np.exp(-n * dt / tau)) for n in range(1, 6)]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    pid.resume()
+    np.testing.assert_allclose(pid.compute(moving, rest, dt).torque, -kd)
+    unfiltered = PidController(np.zeros(10), np.zeros(10), np.full(10, kd), np.zeros(10))
+    unfiltered.compute(ActuatorState(np.zeros(10), np.zeros(10)), rest, dt)
+    np.testing.assert_allclose(unfiltered.compute(moving, rest, dt).torque, -kd)
+
+
+def test_the_pid_with_feedforward_is_inverse_dynamics_on_the_reference_and_tracks_better(combined, arm_dynamics,
+                                                                                          platform_dynamics,
+                                                                                          rng) -> None:
+    """§5's PID + feed-forward: on the reference (e = 0) its torque is RNEA for the arm and Eq. 10 for the wheels,
+    as the hybrid law's is; on an exact plant the model does the work the plain PID's gains must."""
+    from mobmanip_ros.core.controllers import ModelFeedforward
+    q = np.concatenate([rng.normal(size=4), Q0])
+    v, a = rng.normal(size=10), rng.normal(size=10)
+    kp = np.array([0, 0, 0, 0, 400.0, 400.0, 300.0, 60.0, 60.0, 30.0])
+    with_model = PidController(kp, kp * 2, kp / 15, np.full(10, 50.0), feedforward=ModelFeedforward(combined))
+    out = with_model.compute(ActuatorState(q, v), ActuatorReference(q, v, a), 0.004)
+    np.testing.assert_allclose(out.feedback, 0.0, atol=1e-12)
+    np.testing.assert_allclose(out.torque[4:], arm_dynamics.inverse_dynamics(Q0, v[4:], a[4:]), atol=1e-9)
+    np.testing.assert_allclose(out.torque[:4], platform_dynamics.inverse_dynamics(v[:4], a[:4]), atol=1e-12)
+    plain, _, _ = track(PidController(kp, kp * 2, kp / 15, np.full(10, 50.0)), arm_dynamics)
+    fed, fed_fb, fed_ff = track(PidController(kp, kp * 2, kp / 15, np.full(10, 50.0),
+                                              feedforward=ModelFeedforward(combined)), arm_dynamics)
+    assert fed < plain / 3 and fed_fb < 0.1 * fed_ff, (fed, plain, fed_fb, fed_ff)
+
+
 def test_saturate_and_non_finite(combined) -> None:
     clipped, n = saturate(np.array([5.0, -7.0, 1.0]), np.array([6.0, 6.0, 0.5]))
     np.testing.assert_allclose(clipped, [5.0, -6.0, 0.5])
@@ -154,7 +193,9 @@ def test_finite_inputs_whose_products_overflow_are_not_refused() -> None:
 def test_controller_settings_round_trip_through_node_parameters() -> None:
     from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
     from mobmanip_ros.core.sliding_mode import SlidingModeGains
-    settings = ControllerSettings("smc", SlidingModeGains(alpha=7.0, kp=12.0), PidGains().scaled(2.0, 0.5, 1.5))
+    settings = ControllerSettings("smc", SlidingModeGains(alpha=7.0, kp=12.0),
+                                  replace(PidGains().scaled(2.0, 0.5, 1.5), derivative_filter=0.01),
+                                  pid_feedforward=True)
     params = settings.to_parameters()
     assert params["smc.alpha"] == 7.0 and params["pid.kp"][4] == 1200.0 and params["law"] == "smc"
     assert ControllerSettings.from_parameters(params) == settings

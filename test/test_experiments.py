@@ -78,6 +78,8 @@ def test_comparison_ranks_the_controllers_as_their_models_predict(short_run) -> 
     assert joint["Hybrid, deployed (config/hybrid_controller.yaml)"] < 0.5 * joint["Hybrid, nominal model"], joint
     z = {k: float(v["max_z_mm"]) for k, v in table.items()}
     assert z["PID"] > 3 * max(z["Hybrid"], z["SMC"]), z
+    # Given the model's feed-forward the same PID carries gravity and no longer sags.
+    assert z["PID, model feed-forward"] < z["PID"] / 3, z
 
 
 def test_slip_is_invisible_to_wheel_odometry_but_not_to_an_external_localisation(short_run) -> None:

@@ -4,7 +4,7 @@ The node, the offline loop, the experiments and the ``tune`` tool all build thei
 ``build_controller``, so a tuned file is a ROS parameters file the node loads unchanged. The names are
 grouped as ROS 2 nests them (``smc.kp`` in a node, ``smc: {kp: ...}`` in a params file): ``law``, the
 sliding-mode gains of Eq. 42-44 under ``smc.``, the PID's under ``pid.`` (per actuator: wheels A-D, then
-arm joints 1-6).
+arm joints 1-6; and ``pid.derivative_filter``, ``pid.feedforward`` for all).
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from mobmanip_ros.core.controllers import (
     MODES,
     Controller,
     HybridController,
+    ModelFeedforward,
     PidController,
     SlidingModeController,
 )
@@ -33,18 +34,22 @@ class PidGains:
     ki: tuple[float, ...] = (5.0,) * 4 + (300.0, 300.0, 200.0, 40.0, 40.0, 30.0)     # N m/(rad s)
     kd: tuple[float, ...] = (2.0,) * 4 + (60.0, 60.0, 40.0, 8.0, 8.0, 6.0)           # N m s/rad
     integral_limit: tuple[float, ...] = (2.0,) * 4 + (40.0, 40.0, 30.0, 8.0, 8.0, 8.0)   # N m
+    derivative_filter: float = 0.0      # s, low-pass time constant on e_dot for the K_d term; 0: none
 
     def scaled(self, kp: float, ki: float, kd: float) -> PidGains:
         """All actuators' gains multiplied by one factor per term (the PID tuning's search space)."""
-        return PidGains(tuple(kp * g for g in self.kp), tuple(ki * g for g in self.ki), tuple(kd * g for g in self.kd),
-                        self.integral_limit)
+        return replace(self, kp=tuple(kp * g for g in self.kp), ki=tuple(ki * g for g in self.ki),
+                       kd=tuple(kd * g for g in self.kd))
 
 
 LAW = "law"
 FEEDBACK_INERTIA = "feedback_inertia"
 FEEDBACK_INERTIAS = ("eq11", "coupled")
 SLIDING_KEYS = {f"smc.{f.name}": f.name for f in fields(SlidingModeGains)}
-PID_KEYS = {f"pid.{f.name}": f.name for f in fields(PidGains)}
+PID_KEYS = {f"pid.{f.name}": f.name for f in fields(PidGains) if f.name != "derivative_filter"}
+"""The PID's per-actuator gains."""
+PID_DERIVATIVE_FILTER = "pid.derivative_filter"
+PID_FEEDFORWARD = "pid.feedforward"
 SMC_POSTURE = "smc.inertia_posture"
 
 
@@ -55,6 +60,7 @@ class ControllerSettings:
     pid: PidGains = field(default_factory=PidGains)
     smc_inertia_posture: tuple[float, ...] = ()    # rad, where plain SMC's inertia is taken; (): robot's home
     feedback_inertia: str = "eq11"      # the hybrid law's: Eq. 11's block-diagonal, or the coupled (an extension)
+    pid_feedforward: bool = False       # the PID plus the model's feed-forward (§5's "PID + feed-forward")
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -70,16 +76,19 @@ class ControllerSettings:
         default = cls()
         sliding = replace(default.sliding, **{name: float(p[key]) for key, name in SLIDING_KEYS.items() if key in p})
         pid = replace(default.pid, **{name: tuple(float(x) for x in p[key]) for key, name in PID_KEYS.items()
-                                      if key in p})
+                                      if key in p},
+                      derivative_filter=float(p.get(PID_DERIVATIVE_FILTER, default.pid.derivative_filter)))
         posture = tuple(float(x) for x in p.get(SMC_POSTURE, default.smc_inertia_posture))
         return cls(str(p.get(LAW, default.mode)), sliding, pid, posture,
-                   str(p.get(FEEDBACK_INERTIA, default.feedback_inertia)))
+                   str(p.get(FEEDBACK_INERTIA, default.feedback_inertia)),
+                   bool(p.get(PID_FEEDFORWARD, default.pid_feedforward)))
 
     def to_parameters(self) -> dict[str, Any]:
         """The hybrid_controller parameters that reproduce these settings."""
         out: dict[str, Any] = {LAW: self.mode}
         out.update({key: float(getattr(self.sliding, name)) for key, name in SLIDING_KEYS.items()})
         out.update({key: [float(x) for x in getattr(self.pid, name)] for key, name in PID_KEYS.items()})
+        out[PID_DERIVATIVE_FILTER], out[PID_FEEDFORWARD] = float(self.pid.derivative_filter), self.pid_feedforward
         if self.smc_inertia_posture:        # left out: the robot's home posture (an empty list has no ROS type)
             out[SMC_POSTURE] = list(self.smc_inertia_posture)
         out[FEEDBACK_INERTIA] = self.feedback_inertia
@@ -93,7 +102,8 @@ def build_controller(settings: ControllerSettings, combined: CombinedDynamics, r
     if settings.mode == "pid":
         g = settings.pid
         return PidController(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)),
-                             combined.platform.internal_mode())
+                             combined.platform.internal_mode(), g.derivative_filter,
+                             ModelFeedforward(combined, identified_arm) if settings.pid_feedforward else None)
     integral = SurfaceIntegral(robot.effort_limits)
     if settings.mode == "smc":
         posture = np.array(settings.smc_inertia_posture if len(settings.smc_inertia_posture) else
@@ -110,7 +120,8 @@ def retune(controller: Controller, settings: ControllerSettings) -> None:
     ``settings`` is for another law."""
     if isinstance(controller, PidController) and settings.mode == "pid":
         g = settings.pid
-        controller.retune(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)))
+        controller.retune(*(np.array(x, dtype=float) for x in (g.kp, g.ki, g.kd, g.integral_limit)),
+                          g.derivative_filter)
     elif isinstance(controller, (HybridController, SlidingModeController)) and settings.mode != "pid":
         if (settings.sliding.error_rate_filter == 0 < controller.gains.error_rate_filter
                 and controller.rate_filter.rate is not None):

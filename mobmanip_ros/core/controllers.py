@@ -9,7 +9,9 @@
 * ``smc``: the same sliding-mode law with no model: tau = M0 a_smc with M0 the
   constant diagonal of the inertia at the start pose (no feed-forward, no gravity).
 * ``pid``: tau = K_p e + K_i int(e) + K_d e_dot per actuator
-  (anti-windup: the integral is clamped to ``integral_limit`` N m / K_i).
+  (anti-windup: the integral is clamped to ``integral_limit`` N m / K_i), e_dot optionally low-passed
+  (``derivative_filter``) and the model's feed-forward optionally added (``ModelFeedforward``: §5's
+  "PID + feed-forward", the fair baseline for a hybrid law whose sliding mode no longer switches).
 Built by ``controller_settings.build_controller``, plain SMC and the PID scale their wheel torque along the
 wheels' internal mode to its inertia (``dynamics.WheelInternalMode``): per-wheel gains are ten times too
 stiff there.
@@ -111,6 +113,29 @@ def _errors(state: ActuatorState, reference: ActuatorReference
     return q, v, v_d, q - q_d, v - v_d
 
 
+def model_feedforward(model: CombinedDynamics, arm: ArmDynamics, q: NDArray, v: NDArray, v_d: NDArray,
+                      a_d: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Fig. 5's feed-forward along the reference, H(q) q_dd_d + C(q, q_dot) q_dot_d + G(q) (Eq. 11, ``arm``'s
+    parameters for the arm), and that inertia H(q)."""
+    q_arm = q[4:]
+    inertia = model.mass_matrix_unchecked(q_arm, arm)
+    return inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm), inertia
+
+
+@dataclass
+class ModelFeedforward:
+    """The model's feed-forward for a law without one of its own (the PID of §5's "PID + feed-forward" row):
+    ``model_feedforward`` of ``dynamics``, with ``identified_arm`` for the arm when given."""
+
+    dynamics: CombinedDynamics
+    identified_arm: ArmDynamics | None = None
+
+    def __call__(self, state: ActuatorState, reference: ActuatorReference) -> NDArray[np.float64]:
+        q, v, v_d = (np.asarray(x, dtype=float) for x in (state.position, state.velocity, reference.velocity))
+        a_d = finite_vector("reference acceleration", reference.acceleration, N)
+        return model_feedforward(self.dynamics, self.identified_arm or self.dynamics.arm, q, v, v_d, a_d)[0]
+
+
 @dataclass
 class HybridController:
     """Dynamic feed-forward plus sliding mode (paper Fig. 5)."""
@@ -127,9 +152,8 @@ class HybridController:
         a_d = np.asarray(reference.acceleration, dtype=float)
         if not (a_d.shape == (N,) and math.isfinite(a_d @ a_d)):
             a_d = finite_vector("reference acceleration", a_d, N)
-        q_arm, arm, model = q[4:], self.feedforward_arm, self.dynamics
-        inertia = model.mass_matrix_unchecked(q_arm, arm)
-        feedforward = inertia @ a_d + model.bias_unchecked(q_arm, v[4:], v_d, arm)
+        q_arm = q[4:]
+        feedforward, inertia = model_feedforward(self.dynamics, self.feedforward_arm, q, v, v_d, a_d)
         nominal = self._feedback_inertia(q_arm, inertia)
         a_smc = _sliding_acceleration(e, e_dot, self.gains, self.integral, self.rate_filter, dt, np.diag(nominal))
         return ControlOutput(feedforward, nominal @ a_smc)
@@ -210,14 +234,18 @@ class PidController:
     kd: NDArray[np.float64]
     integral_limit: NDArray[np.float64]
     wheel_internal_mode: WheelInternalMode | None = None
+    derivative_filter: float = 0.0          # s, first-order low-pass on e_dot for the K_d term; 0: none
+    feedforward: ModelFeedforward | None = None     # the model's feed-forward added ("PID + feed-forward")
     _integral: NDArray[np.float64] = field(default_factory=lambda: np.zeros(N))
+    _rate: ErrorRateFilter = field(default_factory=ErrorRateFilter)
 
     def compute(self, state: ActuatorState, reference: ActuatorReference, dt: float) -> ControlOutput:
         e, e_dot = _errors(state, reference)[3:]
         bound = np.where(self.ki > 0, self.integral_limit / np.maximum(self.ki, 1e-12), 0.0)
         self._integral = np.minimum(np.maximum(self._integral - e * dt, -bound), bound)
-        torque = -self.kp * e + self.ki * self._integral - self.kd * e_dot
-        return ControlOutput(np.zeros(N), _through_wheel_mode(self.wheel_internal_mode, torque))
+        torque = -self.kp * e + self.ki * self._integral - self.kd * self._rate(e_dot, self.derivative_filter, dt)
+        feedforward = np.zeros(N) if self.feedforward is None else self.feedforward(state, reference)
+        return ControlOutput(feedforward, _through_wheel_mode(self.wheel_internal_mode, torque))
 
     def held_torque(self, position: NDArray[np.float64]) -> NDArray[np.float64]:
         """The torque the integral holds now."""
@@ -225,12 +253,15 @@ class PidController:
 
     def reset(self) -> None:
         self._integral = np.zeros(N)
+        self._rate.restart()
 
     def resume(self) -> None:
-        """Nothing of the PID follows the measurement between periods: its integral keeps what it holds."""
+        """After periods it did not run (a hold): the integral keeps what it holds; the derivative's filter
+        restarts from the next measured rate, not from the one before the hold."""
+        self._rate.restart()
 
     def retune(self, kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
-               integral_limit: NDArray[np.float64]) -> None:
+               integral_limit: NDArray[np.float64], derivative_filter: float | None = None) -> None:
         """New gains, bumpless: the integral is rescaled so that K_i times it (the torque it holds, e.g. a
         payload's) is the same before and after, clamped to the new limit. ``ValueError`` for a K_i of 0 where
         the integral holds a torque: that torque would drop in one period."""
@@ -241,6 +272,8 @@ class PidController:
                              f"{np.abs(held[dropped]).max():.3g} N m their integral holds at once")
         self.kp, self.ki, self.kd, self.integral_limit = kp, ki, kd, integral_limit
         self._integral = np.divide(held, ki, out=np.zeros_like(held), where=ki > 0)
+        if derivative_filter is not None:       # the filter's state is kept: its output does not step
+            self.derivative_filter = derivative_filter
 
 
 def saturate(torque: NDArray[np.float64], limits: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:

@@ -64,7 +64,8 @@ def simulate(case: Case, robot: RobotConfig, identified: str | None = None,
     """One case, start to end, seeded by ``case.seed`` (noise, slip). ``watch(log)`` sees the log once per
     simulated second and may end the run by raising (``tuning.objective`` stops a run that cannot win)."""
     scenario = case.scenario
-    use_identified = identified and case.variant.mode == "hybrid" and case.variant.model == "identified"
+    use_identified = (identified and (case.variant.mode == "hybrid" or case.variant.pid_feedforward)
+                      and case.variant.model == "identified")
     rng = np.random.default_rng(case.seed)
     slip = SlipSchedule(np.full(4, scenario.slip_ratio), slip_windows(scenario, case.duration), scenario.slip_noise,
                         rng)

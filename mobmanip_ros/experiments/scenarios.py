@@ -18,7 +18,8 @@ by the same factor.
   the large-curvature part, Fig. 14-15), same plant, limits, noise and latency; with an identified model
   (the default, ``experiments/identification.py``) the hybrid law runs on it and again on the nominal one; and
   the law as the robot runs it (config/hybrid_controller.yaml: its gains, the coupled feedback inertia and the
-  surface integral), a row of its own.
+  surface integral), a row of its own; and the PID with the model's feed-forward (the identified one when
+  there is one), the baseline a feed-forward law should be compared with.
 
 The stadium turns enter and leave through 0.5 m clothoids: with a curvature step the yaw rate would
 have to jump, which no platform with finite wheel acceleration does, and the planner's lag in the
@@ -27,7 +28,7 @@ turn (66 mm measured) would hide every difference between the control laws.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -62,6 +63,7 @@ class Variant:
     model: str = "identified"           # the hybrid law's feed-forward: the identified arm (when there is one) or
                                         # the nominal one
     deployed: bool = False              # the law as config/hybrid_controller.yaml sets it, not the §5 law
+    pid_feedforward: bool = False       # the PID with the model's feed-forward (identified when there is one)
 
 
 @dataclass(frozen=True)
@@ -138,6 +140,9 @@ HYBRID_NOMINAL = Variant("Hybrid, nominal model", "hybrid", model="nominal")
 """The hybrid law on the nominal model, beside the identified one (run only when there is an identified model)."""
 HYBRID_DEPLOYED = Variant("Hybrid, deployed (config/hybrid_controller.yaml)", "hybrid", model="nominal", deployed=True)
 """The law the robot runs, on the model its file names (none as shipped: the nominal one)."""
+PID_FEEDFORWARD = Variant("PID, model feed-forward", "pid", pid_feedforward=True)
+"""The PID with the hybrid law's feed-forward: the fair baseline for a hybrid law whose sliding mode, tuned, no
+longer switches (K0 / Phi small: feed-forward plus a PI on s)."""
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("slip", "Slip rejection: ratio 0.8 on all wheels over 50-100 s and 200-250 s", 300.0,
@@ -150,7 +155,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("feedforward", "Feed-forward and sliding-mode torque (vertical TCP circle)", 30.0,
              VerticalCircleRun(0.10, 10.0, 0.03), (HYBRID,), figures=("path", "error", "feedforward", "arm")),
     Scenario("comparison", "Hybrid vs SMC vs PID on a path with tight turns", 60.0,
-             StadiumRun(2.0, 0.5, 0.2), (HYBRID, HYBRID_NOMINAL, HYBRID_DEPLOYED, SMC, PID)),
+             StadiumRun(2.0, 0.5, 0.2), (HYBRID, HYBRID_NOMINAL, HYBRID_DEPLOYED, SMC, PID, PID_FEEDFORWARD)),
 )}
 
 
@@ -169,7 +174,8 @@ class Case:
     def slug(self) -> str:
         nominal = "_nominal" if self.variant.model == "nominal" else ""
         deployed = "_deployed" if self.variant.deployed else ""
-        return (f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}{nominal}{deployed}_"
+        feedforward = "_feedforward" if self.variant.pid_feedforward else ""
+        return (f"{self.scenario.name}_{self.variant.label.split(',')[0].lower()}{nominal}{deployed}{feedforward}_"
                 f"{self.variant.localisation}")
 
 
@@ -194,5 +200,7 @@ def cases(names: list[str], short: float | None, seed: int, settings: dict[str, 
                 continue
             chosen = (deployed_controller() if variant.deployed
                       else settings.get(variant.mode, ControllerSettings(variant.mode)))
+            if variant.pid_feedforward:
+                chosen = replace(chosen, pid_feedforward=True)
             out.append(Case(scenario, variant, duration, seed, chosen, planner))
     return out

@@ -56,6 +56,10 @@ SPECS = CAN_SPECS + [
     ParameterSpec("pid.kd", list(DEFAULT.pid.kd), "PID K_d (N m s/rad)", 0.0, 1e5, length=10, tunable=True),
     ParameterSpec("pid.integral_limit", list(DEFAULT.pid.integral_limit), "PID integral clamp (N m)", 0.0, 1e5,
                   length=10, tunable=True),
+    ParameterSpec("pid.derivative_filter", DEFAULT.pid.derivative_filter, "time constant of the low-pass on the "
+                  "error rate of the PID's K_d term (s; 0: off)", 0.0, 0.05, tunable=True),
+    ParameterSpec("pid.feedforward", DEFAULT.pid_feedforward, "add the model's feed-forward (Fig. 5's, the hybrid "
+                  "law's) to the PID: §5's PID + feed-forward baseline"),
     ParameterSpec("max_state_age", S.max_state_age, "state older than this (s) brakes the robot", 0.001, 10.0),
     ParameterSpec("max_reference_age", S.max_reference_age, "reference older than this (s) triggers the safe "
                   "command", 0.001, 10.0),
