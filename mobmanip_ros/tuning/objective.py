@@ -13,8 +13,9 @@ a run that diverges (TCP error over ``DIVERGED`` m, or a non-finite state) score
   gain (``core/sliding_mode.py``'s extensions; both 0 in the start point, the paper's law); the boundary
   layer is raised to the sampling bound ``minimum_boundary_layer`` when a candidate needs it (otherwise the
   sampled law chatters by construction);
-* pid: one factor each on the default K_p, K_i and K_d of every actuator (the baseline's fair tuning:
-  the same objective, budget and trajectories as the sliding-mode laws).
+* pid: one factor each on the default K_p, K_i and K_d of every actuator, and the K_d term's low-pass (the
+  baseline's fair tuning: the same objective, budget and trajectories as the sliding-mode laws; with
+  ``pid.feedforward`` in the base settings, the PID + feed-forward row).
 
 Trajectories are drawn from the experiments' kinds (stadium with turns, vertical TCP circle) with
 parameters drawn from a seed, so training and held-out sets differ.
@@ -57,15 +58,20 @@ class SearchSpace:
 SLIDING_SPACE = SearchSpace(("alpha", "beta", "gamma", "rho", "k0", "kp", "boundary_layer", "epsilon",
                              "error_rate_filter", "integral_gain"),
                             (2.0, 2.0, 1.1, 0.55, 0.0, 5.0, 0.2, 1e-4, 0.0, 0.0),
-                            (60.0, 60.0, 2.5, 0.95, 80.0, 80.0, 10.0, 0.05, 0.05, 1000.0))
-PID_SPACE = SearchSpace(("kp_scale", "ki_scale", "kd_scale"), (0.2, 0.2, 0.2), (20.0, 20.0, 20.0))
+                            (200.0, 60.0, 2.5, 0.95, 80.0, 80.0, 40.0, 0.2, 0.05, 5000.0))
+"""Widened where the tuned optima sat on the edge (issue 21 item 6): alpha 60 -> 200, Phi 10 -> 40 rad/s,
+epsilon 0.05 -> 0.2 rad, k_I 1 000 -> 5 000 1/s^2 (the PSO at the paper's scale has not been run in them yet)."""
+PID_SPACE = SearchSpace(("kp_scale", "ki_scale", "kd_scale", "derivative_filter"), (0.2, 0.2, 0.2, 0.0),
+                        (100.0, 100.0, 20.0, 0.05))
+"""K_p and K_i widened from 20x (where the tuned PID sat) to 100x; the K_d term's low-pass (s), as the sliding-mode
+laws have their error-rate filter."""
 SPACES = {"hybrid": SLIDING_SPACE, "smc": SLIDING_SPACE, "pid": PID_SPACE}
 
 
 def start_point(mode: str) -> NDArray[np.float64]:
     """The package defaults (the paper's §5 gains; the default PID) in the search space's coordinates."""
     if mode == "pid":
-        return np.ones(3)
+        return np.array([1.0, 1.0, 1.0, PidGains().derivative_filter])
     g = SlidingModeGains()
     return np.array([getattr(g, n) for n in SLIDING_SPACE.names])
 
@@ -74,7 +80,8 @@ def settings_at(mode: str, x: NDArray, base: ControllerSettings | None = None) -
     """The controller settings at point ``x`` of ``mode``'s search space."""
     base = base or ControllerSettings(mode)
     if mode == "pid":
-        return replace(base, mode=mode, pid=PidGains().scaled(*(float(v) for v in x)))
+        kp, ki, kd, derivative_filter = (float(v) for v in x)
+        return replace(base, mode=mode, pid=replace(PidGains().scaled(kp, ki, kd), derivative_filter=derivative_filter))
     gains = replace(base.sliding, **{n: float(v) for n, v in zip(SLIDING_SPACE.names, x, strict=True)})
     layer = max(gains.boundary_layer, minimum_boundary_layer(gains, 1.0 / CONTROL_RATE))
     return replace(base, mode=mode, sliding=replace(gains, boundary_layer=layer))
