@@ -123,6 +123,18 @@ def test_tune_writes_a_params_file_the_controller_node_accepts(tmp_path) -> None
     assert "| RMS TCP (mm) | chattering (N m/s) |" in report
 
 
+def test_tune_takes_the_pid_with_the_model_and_refuses_a_feedforward_for_another_law(tmp_path) -> None:
+    run_tool(tune, "pid", "--feedforward", "-o", str(tmp_path), "--particles", "2", "--iterations", "1",
+             "--train", "1", "--held-out", "1", "--duration", "1")
+    data = flattened(yaml.safe_load((tmp_path / "tuned_pid.yaml").read_text())["/**/hybrid_controller"]
+                     ["ros__parameters"])
+    settings = ControllerSettings.from_parameters(data)
+    assert settings.mode == "pid" and settings.pid_feedforward
+    assert "PSO tuning of pid + feed-forward" in (tmp_path / "tune_pid.md").read_text()
+    done = run_tool(tune, "hybrid", "--feedforward", "-o", str(tmp_path), expect=2)
+    assert "--feedforward is the PID's" in done.stderr
+
+
 def test_the_trade_off_front_is_every_candidate_no_other_beats_in_both(rng) -> None:
     """Against the definition, pair by pair: a row is on the front iff no row has both less RMS error and less
     chattering (ties broken towards the first; diverged or early-stopped candidates are on no front)."""

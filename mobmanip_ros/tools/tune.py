@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.experiments.runner import Workers
 from mobmanip_ros.resources import config_file
@@ -143,7 +144,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chattering-weight", type=float, default=Weights().chattering,
                         help="mm of RMS TCP error one N m/s of chattering index is worth")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    parser.add_argument("--identified", default=None,
+                        help="identify's arm file for the model feed-forward (hybrid, pid --feedforward); "
+                             "default: the nominal model")
+    parser.add_argument("--feedforward", action="store_true",
+                        help="pid only: the PID plus the model's feed-forward (pid.feedforward)")
     args = parser.parse_args(argv)
+    if args.feedforward and args.mode != "pid":
+        parser.error("--feedforward is the PID's (the hybrid law has its own; plain SMC has none)")
+    base = ControllerSettings(args.mode, pid_feedforward=args.feedforward)
     from tqdm import tqdm
 
     out = Path(args.output)
@@ -159,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     with Workers(options.particles, args.jobs) as workers, \
             tqdm(total=options.particles * (options.iterations + 1), unit="candidate", desc=f"tune {args.mode}") as bar:
         def objective(points: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-            evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers, bounds=bounds)
+            evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers, base, bounds,
+                                  args.identified)
             candidates.add(len(candidates.rows) // options.particles, evaluation, args.duration)
             bar.update(len(points))
             return evaluation.values
@@ -168,13 +178,14 @@ def main(argv: list[str] | None = None) -> int:
                           start=start_point(args.mode),
                           progress=lambda g, best: bar.set_postfix(generation=g, best=f"{best:.3f}"), bounded=True)
         check = evaluate(args.mode, np.vstack([start_point(args.mode), result.best_position]), held, robot, weights,
-                         args.seed, workers)
+                         args.seed, workers, base, identified=args.identified)
     held_values = check.values
     per_start, per_best = check.scores
     wall = time.perf_counter() - start
-    tuned = settings_at(args.mode, result.best_position)
+    tuned = settings_at(args.mode, result.best_position, base)
     params_file = out / f"tuned_{args.mode}.yaml"
-    header = (f"# tune {args.mode}: PSO {options.particles} particles x {options.iterations} generations, seed "
+    what = (" + feed-forward" if args.feedforward else "") + f" on {args.identified or 'the nominal model'}"
+    header = (f"# tune {args.mode}{what}: PSO {options.particles} particles x {options.iterations} generations, seed "
               f"{args.seed}; training J {result.start_value:.4g} -> {result.best_value:.4g}; held-out J "
               f"{held_values[0]:.4g} -> {held_values[1]:.4g}\n")
     section = {"/**/hybrid_controller": {"ros__parameters": nested(tuned.to_parameters())}}    # any namespace
@@ -193,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
 def report_text(args: argparse.Namespace, options: PsoOptions, weights: Weights, result: PsoResult,
                 candidates: Candidates, names: tuple[str, ...], held: list, check: Evaluation, wall: float) -> str:
     """The Markdown report: objective and budget, the gains, the trade-off's front, the held-out comparison."""
-    lines = [f"# PSO tuning of {args.mode}", "",
+    lines = [f"# PSO tuning of {args.mode}{' + feed-forward' if args.feedforward else ''}", "",
+             f"Model of the feed-forward: {args.identified or 'the nominal one'}.", "",
              f"Objective: RMS TCP error (mm) + {weights.energy} x mean mechanical power (W) + {weights.chattering} x "
              f"chattering index (N m/s), mean over {args.train} training trajectories of {args.duration:g} s. "
              f"{options.particles} particles x {options.iterations} generations ({result.evaluations} candidates, "

@@ -164,12 +164,14 @@ class Evaluation:
 
 
 def evaluate_point(mode: str, x: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
-                   seed: int, base: ControllerSettings | None, bound: float
+                   seed: int, base: ControllerSettings | None, bound: float, identified: str | None = None
                    ) -> tuple[float, list[float], list[dict[str, float]], bool]:
-    """(J, J per trajectory, metrics per trajectory, cut) of one point, its trajectories run in turn. Once the
+    """(J, J per trajectory, metrics per trajectory, cut) of one point, its trajectories run in turn, with the
+    model feed-forward (hybrid law, PID + feed-forward) on ``identified``'s arm when given. Once the
     J done so far plus the running trajectory's ``PartialScore`` exceeds ``bound``, the rest is not run and J
     is that lower bound (cut): the caller only needs J exactly where it is below ``bound``."""
-    settings, variant, m = settings_at(mode, x, base), Variant(mode, mode), len(trajectories)
+    settings, m = settings_at(mode, x, base), len(trajectories)
+    variant = Variant(mode, mode, pid_feedforward=settings.pid_feedforward)
     scores: list[float] = []
     metrics: list[dict[str, float]] = []
     for trajectory in trajectories:
@@ -181,7 +183,7 @@ def evaluate_point(mode: str, x: NDArray, trajectories: list[Scenario], robot: R
 
         try:
             run = simulate(Case(trajectory, variant, trajectory.duration, seed, settings, deployed_planner()), robot,
-                           watch=watch).metrics
+                           identified, watch=watch).metrics
         except CannotWin:
             missing = m - len(scores)
             return (done + partial.bound()) / m, scores + [np.nan] * missing, metrics + [{}] * missing, True
@@ -194,15 +196,16 @@ def evaluate_point(mode: str, x: NDArray, trajectories: list[Scenario], robot: R
 
 def evaluate(mode: str, points: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
              seed: int, workers: Workers | None = None, base: ControllerSettings | None = None,
-             bounds: NDArray | None = None) -> Evaluation:
+             bounds: NDArray | None = None, identified: str | None = None) -> Evaluation:
     """J of every point over ``trajectories``, one point per task on ``workers`` (default: a pool for this
     call); a point whose J exceeds its ``bounds`` entry (default: none) may be cut (``evaluate_point``)."""
     points = np.atleast_2d(points)
     if workers is None:
         with Workers(len(points)) as own:
-            return evaluate(mode, points, trajectories, robot, weights, seed, own, base, bounds)
+            return evaluate(mode, points, trajectories, robot, weights, seed, own, base, bounds, identified)
     bounds = np.full(len(points), np.inf) if bounds is None else np.asarray(bounds, dtype=float)
-    futures = [workers.pool.submit(evaluate_point, mode, x, trajectories, robot, weights, seed, base, float(b))
+    futures = [workers.pool.submit(evaluate_point, mode, x, trajectories, robot, weights, seed, base, float(b),
+                                   identified)
                for x, b in zip(points, bounds, strict=True)]
     values, scores, metrics, cut = zip(*(f.result() for f in futures), strict=True)
     return Evaluation(np.array(values), np.array(scores), list(metrics), np.array(cut))
