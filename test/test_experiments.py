@@ -166,3 +166,23 @@ def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_pat
         run_tool(experiments, "feedforward", "-o", str(tmp_path / label), "--short", SHORT, "--quiet", *extra)
         error[label] = float(rows(tmp_path / label / "feedforward.csv")["Hybrid"]["rms_arm_joint_error_mrad"])
     assert error["identified"] < 0.8 * error["nominal"], error
+
+
+def test_each_pid_row_takes_its_own_gains_and_says_itself_whether_it_has_the_model() -> None:
+    """A tuned plain PID and a tuned PID + feed-forward given together: each comparison row runs its own file's
+    gains, and the feed-forward is the row's, whatever the file said; with no PID + feed-forward file that row
+    takes the PID's gains."""
+    from dataclasses import replace as changed
+
+    from mobmanip_ros.core.controller_settings import PidGains
+    from mobmanip_ros.experiments.configuration import deployed_planner
+    from mobmanip_ros.experiments.scenarios import PID_FEEDFORWARD_KEY, cases
+    plain = ControllerSettings("pid", pid=PidGains().scaled(2.0, 2.0, 2.0))
+    fed = ControllerSettings("pid", pid=PidGains().scaled(3.0, 3.0, 3.0), pid_feedforward=True)
+    given = {"pid": changed(plain, pid_feedforward=True), PID_FEEDFORWARD_KEY: fed}
+    rows = {c.variant.label: c.settings for c in cases(["comparison"], 0.01, 1, given, deployed_planner(),
+                                                        identified=True)}
+    assert rows["PID"] == plain and rows["PID, model feed-forward"] == fed
+    only_pid = {c.variant.label: c.settings for c in cases(["comparison"], 0.01, 1, {"pid": plain}, deployed_planner(),
+                                                            identified=True)}
+    assert only_pid["PID, model feed-forward"] == changed(plain, pid_feedforward=True)

@@ -185,6 +185,10 @@ def slip_windows(scenario: Scenario, duration: float) -> tuple[float, ...]:
     return tuple(w * scale for w in scenario.slip_windows)
 
 
+PID_FEEDFORWARD_KEY = "pid_feedforward"
+"""``cases``' settings key of the PID + feed-forward row's gains (else it takes the PID's)."""
+
+
 def cases(names: list[str], short: float | None, seed: int, settings: dict[str, ControllerSettings],
           planner: PlannerParameters, identified: bool = False) -> list[Case]:
     """The runs of the named experiments; ``short`` = the fraction of full length (None: full). Without an
@@ -198,9 +202,10 @@ def cases(names: list[str], short: float | None, seed: int, settings: dict[str, 
         for variant in scenario.variants:
             if variant.model == "nominal" and not variant.deployed and not identified:
                 continue
+            key = PID_FEEDFORWARD_KEY if variant.pid_feedforward and PID_FEEDFORWARD_KEY in settings else variant.mode
             chosen = (deployed_controller() if variant.deployed
-                      else settings.get(variant.mode, ControllerSettings(variant.mode)))
-            if variant.pid_feedforward:
-                chosen = replace(chosen, pid_feedforward=True)
+                      else settings.get(key, ControllerSettings(variant.mode)))
+            if variant.mode == "pid":       # the row says whether the PID has the model, whatever file gave its gains
+                chosen = replace(chosen, pid_feedforward=variant.pid_feedforward)
             out.append(Case(scenario, variant, duration, seed, chosen, planner))
     return out

@@ -33,7 +33,7 @@ from mobmanip_ros.experiments.configuration import NODE, node_parameters, planne
 from mobmanip_ros.experiments.identification import identify_offline
 from mobmanip_ros.experiments.report import write_table
 from mobmanip_ros.experiments.runner import CaseResult, run_cases
-from mobmanip_ros.experiments.scenarios import SCENARIOS, Scenario, cases
+from mobmanip_ros.experiments.scenarios import PID_FEEDFORWARD_KEY, SCENARIOS, Scenario, cases
 from mobmanip_ros.nodes.task_arbitration import SPECS as PLANNER_SPECS
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.graph import params_from_file
@@ -43,14 +43,15 @@ ASKED_BY_NAME = (SWITCHING, FORMULATIONS)
 
 
 def load_controller_params(paths: list[str]) -> dict[str, ControllerSettings]:
-    """Controller settings per mode from hybrid_controller parameter files."""
+    """Controller settings per mode from hybrid_controller parameter files (a PID file with pid.feedforward
+    gives the PID + feed-forward row's gains, not the PID's)."""
     out = {}
     for path in paths:
         _, per_node = params_from_file(path)
         if "hybrid_controller" not in per_node:
             raise ValueError(f"{path}: no hybrid_controller section")
         settings = ControllerSettings.from_parameters(per_node["hybrid_controller"])
-        out[settings.mode] = settings
+        out[PID_FEEDFORWARD_KEY if settings.mode == "pid" and settings.pid_feedforward else settings.mode] = settings
     return out
 
 
