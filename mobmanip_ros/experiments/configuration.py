@@ -47,5 +47,13 @@ def deployed_controller() -> ControllerSettings:
     """The law as config/hybrid_controller.yaml sets it on the robot (its gains and extensions: the coupled
     feedback inertia, the surface integral), where the §5 rows run the paper's law (``ControllerSettings``'
     defaults). Its feed-forward is the file's ``identified_parameters``: the nominal model as shipped."""
-    _, per_node = params_from_file(str(config_file("hybrid_controller.yaml")))
+    return controller_settings_from_file(str(config_file("hybrid_controller.yaml")))
+
+
+def controller_settings_from_file(path: str) -> ControllerSettings:
+    """The law and gains of a params file's hybrid_controller section (a tuned file, the robot's config);
+    ``ValueError`` if it has none."""
+    _, per_node = params_from_file(path)
+    if "hybrid_controller" not in per_node:
+        raise ValueError(f"{path}: no hybrid_controller section")
     return ControllerSettings.from_parameters(per_node["hybrid_controller"])

@@ -29,7 +29,12 @@ from mobmanip_ros.core.arbitration import PlannerParameters
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.experiments import formulations, plots, switching
-from mobmanip_ros.experiments.configuration import NODE, node_parameters, planner_settings
+from mobmanip_ros.experiments.configuration import (
+    NODE,
+    controller_settings_from_file,
+    node_parameters,
+    planner_settings,
+)
 from mobmanip_ros.experiments.identification import identify_offline
 from mobmanip_ros.experiments.report import write_table
 from mobmanip_ros.experiments.runner import CaseResult, run_cases
@@ -47,10 +52,7 @@ def load_controller_params(paths: list[str]) -> dict[str, ControllerSettings]:
     gives the PID + feed-forward row's gains, not the PID's)."""
     out = {}
     for path in paths:
-        _, per_node = params_from_file(path)
-        if "hybrid_controller" not in per_node:
-            raise ValueError(f"{path}: no hybrid_controller section")
-        settings = ControllerSettings.from_parameters(per_node["hybrid_controller"])
+        settings = controller_settings_from_file(path)
         out[PID_FEEDFORWARD_KEY if settings.mode == "pid" and settings.pid_feedforward else settings.mode] = settings
     return out
 
