@@ -102,15 +102,16 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
             g.probe.record(topic, kind)
         controller, fake = g.nodes["hybrid_controller"], g.nodes["fake_hardware"]
         g.wait_for(lambda: controller.mode == "active", 10.0, "the stack to come up")
-        transitions: list[tuple[float, str, str, np.ndarray]] = []    # (time, from, to, true arm posture)
+        cycles: list[tuple[str, str, np.ndarray, np.ndarray]] = []  # (mode before, after, torque, true posture)
         supervisor = controller.loop.supervisor
-        enter = supervisor._enter
+        cycle = supervisor.cycle
 
-        def observed_enter(mode, reason, now, state):             # observation only: when the controller arms
-            if mode != supervisor.mode:
-                transitions.append((time.monotonic(), supervisor.mode, mode, fake.plant.state.q.copy()))
-            enter(mode, reason, now, state)
-        supervisor._enter = observed_enter
+        def observed_cycle(now: float) -> np.ndarray:   # observation only, lossless (the probe drops under load)
+            before = supervisor.mode
+            torque = cycle(now)
+            cycles.append((before, supervisor.mode, torque.copy(), fake.plant.state.q.copy()))
+            return torque
+        supervisor.cycle = observed_cycle
         goals = g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
         base_goals = g.probe.create_publisher(PoseStamped, "/whole_body/base_goal", 10)
         references = g.probe.create_publisher(JointTrajectory, "/whole_body/reference", 10)
@@ -150,7 +151,8 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         assert g.nodes["wheel_odometry"]._callback_errors == 0 and g.nodes["arm_joint_state"]._callback_errors == 0
         assert g.nodes["task_arbitration"]._callback_errors == 0
         # Nothing non-finite went out; every torque within the limits.
-        efforts = np.array([m.effort for m in g.probe.since("/effort_command", t0)])
+        cycles = list(cycles)                                 # the loop still runs
+        efforts = np.array([torque for _, _, torque, _ in cycles])
         assert np.isfinite(efforts).all() and np.all(np.abs(efforts) <= controller.loop.stack.effort_limits + 1e-9)
         for m in g.probe.since("/whole_body/reference", t0):
             if m.header.frame_id == ROGUE:
@@ -164,14 +166,13 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
         # at most the inertia times the reference limiter's acceleration bound (a rogue reference may pull; after
         # that the law tracks it, within the limiter's bounds, which is motion, not a transition's kick).
         a_limit = 1.25 * controller.params["reference_joint_acceleration_limit"]   # the limiter's jitter margin
-        arming = [(t, q) for t, before, after, q in transitions
-                  if before in ("brake", "fault") and after in ("hold", "active")]
-        messages = g.probe.messages["/effort_command"]
-        for t, q in arming:
-            first = np.array([m.effort for at, m in messages if at >= t][:ARMING_PERIODS])
-            armed = np.any(first != 0.0, axis=1)
-            excess = np.abs(first[armed, 4:] - arm_dynamics.gravity(q)).max(axis=0, initial=0.0)
-            bound = HOLD_MARGIN + np.abs(arm_dynamics.mass_matrix(q)).sum(axis=1) * a_limit
-            assert np.all(excess <= bound), f"arming kick {np.round(excess, 1)} N m over {np.round(bound, 1)}"
-        print(f"fuzz: {FRAMES} frames, {GOALS} goals, {REFERENCES} references; {len(transitions)} mode changes, "
-              f"{len(arming)} armings; modes seen {sorted({m for _, _, m, _ in transitions})}")
+        armings = [i for i, (before, after, _, _) in enumerate(cycles)
+                   if before in ("brake", "fault") and after in ("hold", "active")]
+        for i in armings:
+            for _, _, torque, q in cycles[i:i + ARMING_PERIODS]:
+                if np.any(torque[4:] != 0.0):                 # armed (a refused input sends the brake's zeros)
+                    excess = np.abs(torque[4:] - arm_dynamics.gravity(q))
+                    bound = HOLD_MARGIN + np.abs(arm_dynamics.mass_matrix(q)).sum(axis=1) * a_limit
+                    assert np.all(excess <= bound), f"arming kick {np.round(excess, 1)} N m over {np.round(bound, 1)}"
+        print(f"fuzz: {FRAMES} frames, {GOALS} goals, {REFERENCES} references; {len(cycles)} cycles, "
+              f"{len(armings)} armings; modes seen {sorted({after for _, after, _, _ in cycles})}")
