@@ -9,7 +9,7 @@ import can
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from harness import BusDriver, RosGraph, wheel_twist_tracker
+from harness import BusDriver, RosGraph
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
@@ -120,8 +120,11 @@ def test_absurd_encoder_frames_are_rejected_and_odom_stays_physical(mecanum, rob
     with RosGraph([FakeHardware, WheelOdometry], {"diagnostics_rate": 20.0}) as g:
         record(g)
         g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
+        # The drives' own velocity loops hold 0.4 m/s: a torque loop in this thread, held up on a loaded machine,
+        # let a wheel spin up past the plausibility bound for real (2 genuine frames rejected in a CI run).
+        rates = mecanum.wheel_rates(np.array([0.4, 0.0, 0.0]))
         with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
-                       wheel_twist_tracker(mecanum, lambda t: np.array([0.4, 0.0, 0.0]))):
+                       lambda t, _: rates * min(1.0, t / 0.5), velocity_mode=True):
             time.sleep(1.0)
             # One frame at 1e6 turns (velocity plausible), one at the right place but 1e6 turns/s.
             angle = g.probe.latest("/wheel_states").position[-1]

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import contextlib
-import itertools
 import time
 
 import can
@@ -101,24 +100,29 @@ def test_a_late_drive_period_is_a_late_sample_not_a_jump(monkeypatch, mecanum, r
     # the instant it reports, so the host sees a late sample. (Stamped at send, as before, the next sample
     # seemed to have made 30 ms of motion in one period: implausible_jump rejections, re-baselined wheels and
     # odometry that lost their increment.)
-    sends, send = itertools.count(), fake_hardware.send_frames
+    sends, send = [0], fake_hardware.send_frames
 
     def late_send(*args, **kwargs) -> None:
-        if next(sends) % 100 == 0:
+        sends[0] += 1
+        if sends[0] % 100 == 0:
             time.sleep(0.03)
         send(*args, **kwargs)
 
     monkeypatch.setattr(fake_hardware, "send_frames", late_send)
     with RosGraph([FakeHardware, WheelOdometry], {"control_rate": 250.0}) as g:
         record_state_topics(g)
+
+        def path_driven() -> float:
+            truth = g.probe.latest(TRUTH)
+            return 0.0 if truth is None else float(np.linalg.norm(planar_pose(truth)[:2]))
         g.wait_for(lambda: g.probe.latest(ODOM) is not None, 5.0, "first /odom")
         with BusDriver(g.channels["wheel_bus_channel"], robot_layout.on_bus("wheels"),
                        lambda t, _: WHEEL_RATES * min(1.0, t / 1.5), velocity_mode=True):    # no wheel slip
-            time.sleep(3.0)
+            # Eight late periods or more, however slowly a loaded machine lets the fake send them.
+            g.wait_for(lambda: sends[0] > 800 and path_driven() > 2.5, 20.0, "800 sends and 2.5 m")
         time.sleep(0.5)
-        path = float(np.linalg.norm(planar_pose(g.probe.latest(TRUTH))[:2]))
+        path = path_driven()
         health = g.nodes["wheel_odometry"].tracker.health()
-        assert next(sends) > 800 and path > 2.5     # eight late periods or more
         assert not health.rejected and not health.rebaselined, health
         assert aligned_error(g) < 0.005 * path
 
