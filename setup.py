@@ -16,6 +16,8 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.yaml")),
     ],
     install_requires=["setuptools"],
+    # The offline tools' cluster backend (tune/experiments --scheduler); no node imports it.
+    extras_require={"cluster": ["dask[distributed]>=2024.8,<2027"]},
     zip_safe=True,
     maintainer="mobmanip_ros developers",
     maintainer_email="mobmanip@example.com",
@@ -44,6 +46,7 @@ setup(
             "experiments = mobmanip_ros.tools.experiments:main",
             "tune = mobmanip_ros.tools.tune:main",
             "bench_experiments = mobmanip_ros.tools.bench_experiments:main",
+            "bench_cluster = mobmanip_ros.tools.bench_cluster:main",
             "bench_transport = mobmanip_ros.tools.bench_transport:main",
             "bench_realtime = mobmanip_ros.tools.bench_realtime:main",
             "bench_stall = mobmanip_ros.tools.bench_stall:main",

@@ -27,6 +27,9 @@ ALLOWED = {
 }
 """What each library layer may import from the package (nodes and tools are the outermost: anything inward)."""
 ROS_FREE = ("core", "hardware", "control", "sim")
+ROBOT_SIDE = ("core", "hardware", "control", "ros", "nodes")
+"""What runs on the robot: no cluster client and no compiled kernels (issue 22's decision)."""
+OFFLINE_ONLY = ("dask", "distributed", "numba", "llvmlite")
 
 
 def imports(path: Path) -> set[str]:
@@ -63,6 +66,13 @@ def test_no_module_imports_relatively() -> None:
 def test_the_control_side_imports_no_ros(layer: str) -> None:
     wrong = sorted(f"{path.relative_to(PACKAGE)}: {module}" for path in (PACKAGE / layer).rglob("*.py")
                    for module in imports(path) if is_ros(module))
+    assert wrong == []
+
+
+@pytest.mark.parametrize("layer", ROBOT_SIDE)
+def test_the_robot_side_imports_no_cluster_client_and_no_compiler(layer: str) -> None:
+    wrong = sorted(f"{path.relative_to(PACKAGE)}: {module}" for path in (PACKAGE / layer).rglob("*.py")
+                   for module in imports(path) if module.split(".")[0] in OFFLINE_ONLY)
     assert wrong == []
 
 

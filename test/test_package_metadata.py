@@ -23,8 +23,9 @@ MODULE_KEYS = {"rclpy": "rclpy", "ament_index_python": "ament_index_python", "bu
                "lz4": "mcap-ros2-support", "zstandard": "mcap-ros2-support", "matplotlib": "python3-matplotlib",
                "tqdm": "python3-tqdm"}
 """The key that provides each third-party module the package imports (mcap brings lz4 and zstandard)."""
-OPTIONAL = {"can_remote"}
-"""Imported only by a benchmark, inside a try (python-can-remote, the transport it compares against)."""
+OPTIONAL = {"can_remote", "distributed"}
+"""Imported only inside functions of offline tools: python-can-remote by a benchmark (the transport it compares
+against), Dask's distributed by ``--scheduler`` (setup.py's ``cluster`` extra; never by a node)."""
 
 
 def package() -> ET.Element:

@@ -33,7 +33,8 @@ from mobmanip_ros.core.arbitration import FORMULATIONS, PlannerParameters
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.experiments import switching
-from mobmanip_ros.experiments.runner import CaseResult, experiment_loop, run_cases
+from mobmanip_ros.experiments.cluster import ClusterWorkers
+from mobmanip_ros.experiments.runner import CaseResult, Workers, experiment_loop, run_cases
 from mobmanip_ros.experiments.scenarios import cases
 
 COLUMNS = ("scenario", "formulation", "rms_mm", "max_mm", "time_s", "platform_share")
@@ -102,13 +103,14 @@ def far_goal(robot: RobotConfig, settings: ControllerSettings, planner: PlannerP
 
 def experiment(robot: RobotConfig, folder: Path, planner: PlannerParameters, settings: ControllerSettings,
                short: float | None, seed: int, identified: str | None, jobs: int | None = None,
-               show_progress: bool = True) -> str:
-    """Every row under both formulations; the Markdown table, with the CSV and PNG in ``folder``."""
+               show_progress: bool = True, workers: Workers | ClusterWorkers | None = None) -> str:
+    """Every row under both formulations (the trajectories on ``workers``, default a local pool of ``jobs``); the
+    Markdown table, with the CSV and PNG in ``folder``."""
     variants = {f: replace(planner, priority_formulation=f) for f in FORMULATIONS}
     todo = [c for f in FORMULATIONS
             for c in cases(["slip", "arc"], short, seed, {"hybrid": settings}, variants[f], identified is not None)
             if c.variant.mode == "hybrid" and c.variant.model != "nominal"]
-    rows = [_trajectory_row(r) for r in run_cases(todo, robot, identified, jobs, show_progress)]
+    rows = [_trajectory_row(r) for r in run_cases(todo, robot, identified, jobs, show_progress, workers)]
     for f in FORMULATIONS:
         rows.append(far_goal(robot, settings, variants[f], identified or ""))
         goals, _ = switching.run(robot, variants[f])

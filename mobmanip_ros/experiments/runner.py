@@ -16,6 +16,7 @@ from mobmanip_ros.control.stack import StackOptions, build_control_stack
 from mobmanip_ros.core.arbitration import PlannerParameters
 from mobmanip_ros.core.controller_settings import ControllerSettings
 from mobmanip_ros.core.robot_config import RobotConfig
+from mobmanip_ros.experiments.cluster import ClusterWorkers
 from mobmanip_ros.experiments.metrics import run_metrics
 from mobmanip_ros.experiments.scenarios import (
     CONTROL_RATE,
@@ -101,11 +102,13 @@ def _init_worker(progress) -> None:
 
 
 def _run_indexed(args: tuple[int, Case, RobotConfig, str | None]) -> CaseResult:
+    """One case on a worker, reporting its progress in its slot of the local pool's shared values (a cluster's
+    worker has none)."""
     index, case, robot, identified = args
 
     def progress(done: float) -> None:
         _PROGRESS[index] = done
-    return simulate(case, robot, identified, progress)
+    return simulate(case, robot, identified, None if _PROGRESS is None else progress)
 
 
 class Workers:
@@ -129,8 +132,16 @@ class Workers:
         self.pool.shutdown(cancel_futures=True)
 
 
+def open_workers(slots: int, jobs: int | None = None, scheduler: str | None = None) -> Workers | ClusterWorkers:
+    """The local pool (``jobs`` processes), or with ``scheduler`` the Dask cluster there
+    (``cluster.ClusterWorkers``; ``cluster.ClusterError`` if it cannot be used)."""
+    if scheduler is None:
+        return Workers(slots, jobs)
+    return ClusterWorkers(scheduler)
+
+
 def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None = None, jobs: int | None = None,
-              show_progress: bool = True, workers: Workers | None = None) -> list[CaseResult]:
+              show_progress: bool = True, workers: Workers | ClusterWorkers | None = None) -> list[CaseResult]:
     """Every case, ``jobs`` at a time (default: one per core) on ``workers`` (default: a pool for this call), in
     the order given."""
     if workers is None:
@@ -138,11 +149,12 @@ def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None 
             return run_cases(cases, robot, identified, jobs, show_progress, own)
     from tqdm import tqdm
 
-    if len(cases) > len(workers.progress):
-        raise ValueError(f"{len(cases)} cases for a pool of {len(workers.progress)} progress slots")
-    progress = workers.progress
-    for i in range(len(cases)):
-        progress[i] = 0.0
+    progress = workers.progress          # simulated s of each running case (None on a cluster: by finished case)
+    if progress is not None:
+        if len(cases) > len(progress):
+            raise ValueError(f"{len(cases)} cases for a pool of {len(progress)} progress slots")
+        for i in range(len(cases)):
+            progress[i] = 0.0
     total = sum(c.duration for c in cases)
     futures = [workers.pool.submit(_run_indexed, (i, c, robot, identified))
                for i, c in enumerate(cases)]
@@ -150,8 +162,8 @@ def run_cases(cases: Sequence[Case], robot: RobotConfig, identified: str | None 
         with tqdm(total=round(total), unit="sim s", desc="experiments") as bar:
             while not all(f.done() for f in futures):
                 time.sleep(0.5)
-                done = sum(c.duration if f.done() else progress[i] for i, (c, f) in enumerate(zip(cases, futures,
-                                                                                                 strict=True)))
+                done = sum(c.duration if f.done() else 0.0 if progress is None else progress[i]
+                           for i, (c, f) in enumerate(zip(cases, futures, strict=True)))
                 bar.update(round(done) - bar.n)
             bar.update(round(total) - bar.n)
     return [f.result() for f in futures]

@@ -21,14 +21,16 @@ identification and runs the hybrid law on the nominal model.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
 
 from mobmanip_ros.core.arbitration import PlannerParameters
 from mobmanip_ros.core.controller_settings import ControllerSettings
-from mobmanip_ros.core.robot_config import load_robot_config
+from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
 from mobmanip_ros.experiments import formulations, plots, switching
+from mobmanip_ros.experiments.cluster import ClusterError, ClusterWorkers
 from mobmanip_ros.experiments.configuration import (
     NODE,
     controller_settings_from_file,
@@ -37,7 +39,7 @@ from mobmanip_ros.experiments.configuration import (
 )
 from mobmanip_ros.experiments.identification import identify_offline
 from mobmanip_ros.experiments.report import write_table
-from mobmanip_ros.experiments.runner import CaseResult, run_cases
+from mobmanip_ros.experiments.runner import CaseResult, open_workers, run_cases
 from mobmanip_ros.experiments.scenarios import PID_FEEDFORWARD_KEY, SCENARIOS, Scenario, cases
 from mobmanip_ros.nodes.task_arbitration import SPECS as PLANNER_SPECS
 from mobmanip_ros.resources import config_file
@@ -104,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--short", type=float, default=None, help="fraction of each experiment's length to run")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run every experiment's runs on the Dask cluster of this scheduler (tcp://HOST:8786) "
+                             "instead of a local pool; same tables, bit for bit")
     parser.add_argument("--bag", action="store_true", help="also write every run as an MCAP bag")
     parser.add_argument("--controller-params", nargs="*", default=[], help="tuned hybrid_controller files")
     parser.add_argument("--planner-params", nargs="*", default=[], help="task_arbitration params files")
@@ -117,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"experiments: unknown {unknown}; choose from {[*SCENARIOS, *ASKED_BY_NAME]}", file=sys.stderr)
         return 2
+    if args.scheduler and args.jobs:
+        parser.error("--jobs sizes the local pool; a cluster's workers are its own (dask worker --nworkers)")
     if args.short is not None and not 0 < args.short <= 1:
         print(f"experiments: --short must be in (0, 1], got {args.short}", file=sys.stderr)
         return 2
@@ -129,6 +136,17 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"experiments: {exc}", file=sys.stderr)
         return 2
+    try:
+        with open_workers(0, scheduler=args.scheduler) if args.scheduler else contextlib.nullcontext() as workers:
+            return run(args, out, robot, settings, planner, workers)
+    except ClusterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def run(args: argparse.Namespace, out: Path, robot: RobotConfig, settings: dict[str, ControllerSettings],
+        planner: PlannerParameters, workers: ClusterWorkers | None) -> int:
+    """The asked experiments into ``out``, their runs on ``workers`` (None: a local pool per experiment)."""
     summary_head: list[str] = []
     if SWITCHING in args.names:
         args.names.remove(SWITCHING)
@@ -148,13 +166,13 @@ def main(argv: list[str] | None = None) -> int:
     if FORMULATIONS in args.names:
         args.names.remove(FORMULATIONS)
         table = formulations.experiment(robot, out, planner, settings.get("hybrid", ControllerSettings("hybrid")),
-                                        args.short, args.seed, identified, args.jobs, not args.quiet)
+                                        args.short, args.seed, identified, args.jobs, not args.quiet, workers)
         print(f"\nTask-priority formulations\n{table}")
         summary_head += ["## Task-priority formulations side by side", "", table,
                          "![formulations](formulations.png)", ""]
     todo = cases(args.names, args.short, args.seed, settings, planner, identified=identified is not None)
     start = time.perf_counter()
-    results = run_cases(todo, robot, identified, args.jobs, show_progress=not args.quiet)
+    results = run_cases(todo, robot, identified, args.jobs, not args.quiet, workers)
     wall = time.perf_counter() - start
     summary = [f"# §5 experiments (seed {args.seed}{', short ' + str(args.short) if args.short else ''})", "",
                f"{len(results)} runs, {sum(r.case.duration for r in results):.0f} s simulated in {wall:.0f} s. "

@@ -22,8 +22,9 @@ import numpy as np
 import yaml
 
 from mobmanip_ros.core.controller_settings import ControllerSettings
-from mobmanip_ros.core.robot_config import load_robot_config
-from mobmanip_ros.experiments.runner import Workers
+from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
+from mobmanip_ros.experiments.cluster import ClusterError
+from mobmanip_ros.experiments.runner import open_workers
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.parameters import nested
 from mobmanip_ros.tuning.objective import (
@@ -144,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chattering-weight", type=float, default=Weights().chattering,
                         help="mm of RMS TCP error one N m/s of chattering index is worth")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run every evaluation on the Dask cluster of this scheduler (tcp://HOST:8786) instead "
+                             "of a local pool; same results, bit for bit")
     parser.add_argument("--identified", default=None,
                         help="identify's arm file for the model feed-forward (hybrid, pid --feedforward); "
                              "default: the nominal model")
@@ -152,33 +156,23 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.feedforward and args.mode != "pid":
         parser.error("--feedforward is the PID's (the hybrid law has its own; plain SMC has none)")
+    if args.scheduler and args.jobs:
+        parser.error("--jobs sizes the local pool; a cluster's workers are its own (dask worker --nworkers)")
     base = ControllerSettings(args.mode, pid_feedforward=args.feedforward)
-    from tqdm import tqdm
-
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     robot = load_robot_config(config_file("robot.yaml"))
     weights = Weights(args.energy_weight, args.chattering_weight)
     train = trajectory_set(args.seed, args.train, args.duration)
     held = trajectory_set(args.seed + HELD_OUT_SEED_OFFSET, args.held_out, args.duration)
-    space = SPACES[args.mode]
     options = PsoOptions(args.particles, args.iterations, seed=args.seed)
     candidates = Candidates()
     start = time.perf_counter()
-    with Workers(options.particles, args.jobs) as workers, \
-            tqdm(total=options.particles * (options.iterations + 1), unit="candidate", desc=f"tune {args.mode}") as bar:
-        def objective(points: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-            evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers, base, bounds,
-                                  args.identified)
-            candidates.add(len(candidates.rows) // options.particles, evaluation, args.duration)
-            bar.update(len(points))
-            return evaluation.values
-
-        result = minimise(objective, np.array(space.lower), np.array(space.upper), options,
-                          start=start_point(args.mode),
-                          progress=lambda g, best: bar.set_postfix(generation=g, best=f"{best:.3f}"), bounded=True)
-        check = evaluate(args.mode, np.vstack([start_point(args.mode), result.best_position]), held, robot, weights,
-                         args.seed, workers, base, identified=args.identified)
+    try:
+        result, check = swarm(args, options, train, held, robot, weights, base, candidates)
+    except ClusterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     held_values = check.values
     per_start, per_best = check.scores
     wall = time.perf_counter() - start
@@ -192,13 +186,37 @@ def main(argv: list[str] | None = None) -> int:
     params_file.write_text(header + yaml.safe_dump(section, sort_keys=False))
     np.savetxt(out / f"tune_{args.mode}.csv", candidates.table, delimiter=",", header=",".join(CANDIDATE_COLUMNS),
                comments="")
-    report = report_text(args, options, weights, result, candidates, space.names, held, check, wall)
+    report = report_text(args, options, weights, result, candidates, SPACES[args.mode].names, held, check, wall)
     (out / f"tune_{args.mode}.md").write_text(report)
     plot(result, candidates, per_start, per_best, args.mode, out / f"tune_{args.mode}.png")
     print(report)
     print(f"tune: wrote {params_file}, {out / f'tune_{args.mode}.md'}, {out / f'tune_{args.mode}.csv'}, "
           f"{out / f'tune_{args.mode}.png'}", file=sys.stderr)
     return 0
+
+
+def swarm(args: argparse.Namespace, options: PsoOptions, train: list, held: list, robot: RobotConfig,
+          weights: Weights, base: ControllerSettings, candidates: Candidates) -> tuple[PsoResult, Evaluation]:
+    """The PSO over the training trajectories, then the defaults and the best on the held-out ones, every
+    evaluation on the local pool or the cluster (``ClusterError`` if it cannot be used)."""
+    from tqdm import tqdm
+
+    with open_workers(options.particles, args.jobs, args.scheduler) as workers, \
+            tqdm(total=options.particles * (options.iterations + 1), unit="candidate", desc=f"tune {args.mode}") as bar:
+        def objective(points: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+            evaluation = evaluate(args.mode, points, train, robot, weights, args.seed, workers, base, bounds,
+                                  args.identified)
+            candidates.add(len(candidates.rows) // options.particles, evaluation, args.duration)
+            bar.update(len(points))
+            return evaluation.values
+
+        space = SPACES[args.mode]
+        result = minimise(objective, np.array(space.lower), np.array(space.upper), options,
+                          start=start_point(args.mode),
+                          progress=lambda g, best: bar.set_postfix(generation=g, best=f"{best:.3f}"), bounded=True)
+        check = evaluate(args.mode, np.vstack([start_point(args.mode), result.best_position]), held, robot, weights,
+                         args.seed, workers, base, identified=args.identified)
+    return result, check
 
 
 def report_text(args: argparse.Namespace, options: PsoOptions, weights: Weights, result: PsoResult,

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from mobmanip_ros.core.controller_settings import ControllerSettings, PidGains
 from mobmanip_ros.core.robot_config import RobotConfig
 from mobmanip_ros.core.sliding_mode import SlidingModeGains, minimum_boundary_layer
+from mobmanip_ros.experiments.cluster import ClusterWorkers
 from mobmanip_ros.experiments.configuration import deployed_planner
 from mobmanip_ros.experiments.metrics import N_WHEELS
 from mobmanip_ros.experiments.runner import Workers, simulate
@@ -195,7 +196,7 @@ def evaluate_point(mode: str, x: NDArray, trajectories: list[Scenario], robot: R
 
 
 def evaluate(mode: str, points: NDArray, trajectories: list[Scenario], robot: RobotConfig, weights: Weights,
-             seed: int, workers: Workers | None = None, base: ControllerSettings | None = None,
+             seed: int, workers: Workers | ClusterWorkers | None = None, base: ControllerSettings | None = None,
              bounds: NDArray | None = None, identified: str | None = None) -> Evaluation:
     """J of every point over ``trajectories``, one point per task on ``workers`` (default: a pool for this
     call); a point whose J exceeds its ``bounds`` entry (default: none) may be cut (``evaluate_point``)."""
