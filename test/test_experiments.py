@@ -92,10 +92,20 @@ def test_slip_is_invisible_to_wheel_odometry_but_not_to_an_external_localisation
     assert float(odometry["rms_tcp_mm"]) > 2 * float(external["rms_tcp_mm"])
 
 
-def test_same_seed_same_numbers(tmp_path) -> None:
-    for run in ("a", "b"):
-        run_tool(experiments, "feedforward", "-o", str(tmp_path / run), "--short", SHORT, "--quiet", "--nominal")
-    assert (tmp_path / "a" / "feedforward.csv").read_text() == (tmp_path / "b" / "feedforward.csv").read_text()
+NOMINAL_FEEDFORWARD = ("feedforward", "--short", SHORT, "--quiet", "--nominal")
+
+
+@pytest.fixture(scope="module")
+def nominal_feedforward(tmp_path_factory):
+    """The feedforward experiment on the nominal model, once for the tests that need it."""
+    out = tmp_path_factory.mktemp("nominal_feedforward")
+    run_tool(experiments, *NOMINAL_FEEDFORWARD, "-o", str(out))
+    return out
+
+
+def test_same_seed_same_numbers(nominal_feedforward, tmp_path) -> None:
+    run_tool(experiments, *NOMINAL_FEEDFORWARD, "-o", str(tmp_path))
+    assert (nominal_feedforward / "feedforward.csv").read_text() == (tmp_path / "feedforward.csv").read_text()
 
 
 def test_unknown_experiment_refused(tmp_path) -> None:
@@ -152,7 +162,7 @@ def test_the_trade_off_front_is_every_candidate_no_other_beats_in_both(rng) -> N
     assert np.all(np.diff(front[:, 3]) < 0)                 # along the front, less chattering costs more error
 
 
-def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_path, arm_dynamics,
+def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(nominal_feedforward, tmp_path, arm_dynamics,
                                                                          robot_config) -> None:
     # The fake arm's own parameters (nominal links + its payload, its friction) as an identified file: the
     # feed-forward then carries what the sliding mode had to supply, so the joints track closer.
@@ -161,10 +171,10 @@ def test_feedforward_from_an_identified_file_leaves_less_to_the_feedback(tmp_pat
                                                                     plant.payload_com)
     save_identified_arm(tmp_path / "true.yaml", robot_config.arm.joint_names, full[:66], plant.arm_viscous_friction,
                         plant.arm_coulomb_friction)
-    error = {}
-    for label, extra in (("nominal", ["--nominal"]), ("identified", ["--identified", str(tmp_path / "true.yaml")])):
-        run_tool(experiments, "feedforward", "-o", str(tmp_path / label), "--short", SHORT, "--quiet", *extra)
-        error[label] = float(rows(tmp_path / label / "feedforward.csv")["Hybrid"]["rms_arm_joint_error_mrad"])
+    run_tool(experiments, "feedforward", "-o", str(tmp_path), "--short", SHORT, "--quiet", "--identified",
+             str(tmp_path / "true.yaml"))
+    error = {label: float(rows(folder / "feedforward.csv")["Hybrid"]["rms_arm_joint_error_mrad"])
+             for label, folder in (("nominal", nominal_feedforward), ("identified", tmp_path))}
     assert error["identified"] < 0.8 * error["nominal"], error
 
 
