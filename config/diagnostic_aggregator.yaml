@@ -3,7 +3,10 @@
 # is named "<node>: <task>", as diagnostic_updater names them ("/<ns>/<node>: <task>" when namespaced, as its
 # use_fqn does: hence "contains", not "startswith"), and falls in exactly one group below
 # (test/test_diagnostics_names.py runs the stack and checks it; test_namespaces.py a namespaced one).
-analyzers:
+# Both launch files start the aggregator with this file; its node is "analyzers", in the launch's namespace,
+# hence "/**/". It reads the absolute /diagnostics, so with several robots on one graph each one's aggregator
+# shows every robot's statuses (their names differ by namespace).
+/**/analyzers:
   ros__parameters:
     path: MobileManipulator
     controller:

@@ -80,6 +80,13 @@ launch:
     - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros export_urdf')"}
     remap:
     - {from: joint_states, to: robot/joint_states}
+# The stack's statuses grouped as config/diagnostic_aggregator.yaml says, on /diagnostics_agg.
+- node:
+    pkg: diagnostic_aggregator
+    exec: aggregator_node
+    namespace: $(var namespace)
+    param:
+    - {from: $(find-pkg-share mobmanip_ros)/config/diagnostic_aggregator.yaml}
 - node:
     pkg: mobmanip_ros
     exec: activate

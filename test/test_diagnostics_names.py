@@ -17,7 +17,7 @@ from mobmanip_ros.ros.launcher import PROCESS_ONLY, STACK
 
 pytestmark = pytest.mark.live
 
-ANALYZERS = yaml.safe_load(config_file("diagnostic_aggregator.yaml").read_text())["analyzers"]["ros__parameters"]
+ANALYZERS = yaml.safe_load(config_file("diagnostic_aggregator.yaml").read_text())["/**/analyzers"]["ros__parameters"]
 NOT_IN_THE_SIM = {"recording"}           # bag_recorder's group: no recorder runs in this graph
 
 
@@ -39,6 +39,12 @@ def test_every_status_of_the_stack_is_named_by_node_and_task_and_has_one_group()
         g.wait_for(lambda: g.nodes["hybrid_controller"].mode == "active", 10.0, "the stack up")
         time.sleep(1.5)
         statuses = {s.name: s for _, a in g.probe.messages["/diagnostics"] for s in a.status}
+        # Each node's publisher keeps only its newest array, as diagnostic_updater's does (history depth 1; the
+        # graph's endpoint info does not carry the depth, the publishers do).
+        depths = {(name, p.qos_profile.depth) for name, node in g.nodes.items() for p in node.publishers
+                  if p.topic_name == "/diagnostics"}
+    assert {name for name, _ in depths} == set(STACK) - set(PROCESS_ONLY), depths
+    assert all(depth == 1 for _, depth in depths), depths
     pattern = re.compile(rf"^({'|'.join(STACK)}): \S.*$")
     assert all(pattern.match(name) for name in statuses), sorted(statuses)
     assert {name.split(":")[0] for name in statuses} == set(STACK) - set(PROCESS_ONLY), "every node reports"

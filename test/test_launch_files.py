@@ -28,7 +28,9 @@ LAUNCH_FILES = sorted((ROOT / "launch").glob("*.launch.yaml"))
 SUBSTITUTION = re.compile(r"\$\((\S+)(?: ([^)]*))?\)")
 PACKAGE_SHARE = "$(find-pkg-share mobmanip_ros)/"
 OTHER_EXECUTABLES = {("robot_state_publisher", "robot_state_publisher"),
-                     ("joint_state_publisher", "joint_state_publisher")}
+                     ("joint_state_publisher", "joint_state_publisher"), ("diagnostic_aggregator", "aggregator_node")}
+AGGREGATOR_NODE = "analyzers"
+"""The node diagnostic_aggregator's aggregator_node creates (``Aggregator::Aggregator``), in the launch's namespace."""
 MANAGED = [INITIAL_STATE_SPEC]
 DECLARED = {"fake_hardware": fake_hardware.specs() + MANAGED, "hybrid_controller": hybrid_controller.SPECS + MANAGED,
             "task_arbitration": task_arbitration.SPECS, "wheel_odometry": CAN_SPECS + FEEDBACK_SPECS
@@ -123,6 +125,22 @@ def test_nodes_executables_params_files_parameters_and_remaps(path: Path) -> Non
             assert remap["from"] in STACK_TOPICS, remap
             target = expand(remap["to"], args)
             assert target in STACK_TOPICS | {topics.RVIZ_GOAL}, remap
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("namespace", ["", "/r1"])
+def test_the_aggregator_runs_with_the_stacks_analyzers_in_any_namespace(path: Path, namespace: str) -> None:
+    aggregators = [body for kind, body in actions(path) if kind == "node" and body["pkg"] == "diagnostic_aggregator"]
+    assert len(aggregators) == 1
+    [param] = aggregators[0]["param"]
+    assert param["from"] == f"{PACKAGE_SHARE}config/diagnostic_aggregator.yaml"
+    sections = yaml.safe_load((ROOT / "config" / "diagnostic_aggregator.yaml").read_text())
+    # rcl's rule for a params file's node key: "/**/" matches any namespace, a bare name only the root one.
+    node = f"{namespace}/{AGGREGATOR_NODE}"
+    matching = [key for key in sections if key == node or key.lstrip("/") == node.lstrip("/")
+                or (key.startswith("/**/") and node.endswith("/" + key[4:]))]
+    assert matching, f"no section of diagnostic_aggregator.yaml reaches {node}"
+    assert sections[matching[0]]["ros__parameters"]["path"] == "MobileManipulator"
 
 
 def test_the_robot_description_the_launch_files_publish_is_the_robots_urdf(robot_config) -> None:

@@ -20,13 +20,13 @@ import threading
 from pathlib import Path
 
 from ament_index_python.resources import get_resource
-from diagnostic_msgs.msg import DiagnosticArray, KeyValue
+from diagnostic_msgs.msg import KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from mobmanip_ros.recording.bag_writer import BagWriter, QosProfile, RecordingError, StorageOptions, qos_profile
-from mobmanip_ros.ros import diagnostics, topics
+from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.parameters import ParameterSpec, declare
 
 DEFAULTS = StorageOptions()
@@ -111,7 +111,7 @@ class BagRecorder(Node):
         self._recorded: dict[str, object] = {}
         self._rejected: dict[str, str] = {}           # topic: why it is not recorded
         self._error: str | None = None
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diagnostics_pub = diagnostics.publisher(self)
         self.create_timer(p["discovery_period"], self._discover)
         self._flush_age = p["max_chunk_interval"] * (1 - 1 / FLUSH_CHECKS_PER_INTERVAL)
         self.create_timer(p["max_chunk_interval"] / FLUSH_CHECKS_PER_INTERVAL, self._flush_due_chunk,

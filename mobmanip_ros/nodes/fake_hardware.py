@@ -36,7 +36,6 @@ import time
 
 import can
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from std_srvs.srv import SetBool
@@ -190,7 +189,7 @@ class FakeHardware(ManagedNode):
         self.context.on_shutdown(self._stop_clock)
         self._odom_pub = self.create_publisher(Odometry, topics.GROUND_TRUTH_ODOM, 10)
         self._tcp_pub = self.create_publisher(PoseStamped, topics.GROUND_TRUTH_TCP, 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diagnostics_pub = diagnostics.publisher(self)
         self.create_timer(1.0 / p["ground_truth_rate"], self._publish_ground_truth)
         self._loop = LoopMonitor(p["control_rate"])
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)

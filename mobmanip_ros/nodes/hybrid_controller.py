@@ -25,7 +25,6 @@ from __future__ import annotations
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -80,7 +79,7 @@ class HybridControllerNode(ManagedNode):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._effort_pub = self.create_publisher(JointState, topics.EFFORT_COMMAND, 10)
         self._tracking_pub = self.create_publisher(Bool, topics.TRACKING, latched)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diagnostics_pub = diagnostics.publisher(self)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self._on_reference, REFERENCE_QOS)
         self.create_service(Trigger, "~/estop", self._on_estop)
         self.create_service(Trigger, "~/clear_estop", self._on_clear_estop)

@@ -11,7 +11,6 @@ import threading
 import time
 
 import can
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from mobmanip_ros.control.periodic import PeriodicThread
@@ -20,7 +19,7 @@ from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.bus import listen, open_bus, send_frames
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.protocol import MessageId
-from mobmanip_ros.ros import diagnostics, topics
+from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
 SPECS = [spec for spec in CAN_SPECS if spec.name != "arm_bus_channel"] + [
@@ -55,7 +54,7 @@ class PlatformGuardNode(Node):
         self._listener = listen({"wheels": self._bus}, self._on_frame, self._failed, self._on_batch)
         self._ticker = PeriodicThread(1.0 / p["check_rate"], self._tick, self._failed, "platform guard")
         self._ticker.start()
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diagnostics_pub = diagnostics.publisher(self)
         self.create_timer(1.0 / p["diagnostics_rate"], self._publish_diagnostics)
         self.context.on_shutdown(self._close)
 

@@ -197,7 +197,7 @@ class TaskArbitration(Node):
         self._ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, 10)
         self._tcp_pub = self.create_publisher(PoseStamped, topics.TCP_POSE, 10)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.STATUS, 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diagnostics_pub = diagnostics.publisher(self)
         self.create_subscription(PoseStamped, topics.GOAL, self._guarded(topics.GOAL, self._on_goal), 10)
         self.create_subscription(PoseStamped, topics.BASE_GOAL, self._guarded(topics.BASE_GOAL, self._on_base_goal),
                                  10)

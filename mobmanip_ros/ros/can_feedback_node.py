@@ -20,7 +20,6 @@ import threading
 import time
 
 import can
-from diagnostic_msgs.msg import DiagnosticArray
 
 from mobmanip_ros.control.loop_health import LoopMonitor
 from mobmanip_ros.core.robot_config import load_robot_config
@@ -29,7 +28,7 @@ from mobmanip_ros.hardware.bus_load import check_bus_load
 from mobmanip_ros.hardware.drives import load_drive_layout
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample, joint_velocity_limits
 from mobmanip_ros.hardware.protocol import CanSimpleCodec, MessageId
-from mobmanip_ros.ros import diagnostics, topics
+from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import CAN_SPECS, ParameterSpec, config_path, declare
 
@@ -66,7 +65,7 @@ class CanFeedbackNode(ManagedNode):
         self._stale: list[str] = [d.joint for d in self.tracker.drives]
         self._callback_errors = 0
         self._lock = threading.Lock()
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diagnostics_pub = diagnostics.publisher(self)
         self.create_timer(1.0 / self.params["diagnostics_rate"], self._check_health)
         self._listener: BusListener | None = None
         self.context.on_shutdown(self._stop_listening)  # no publishing into a context that is gone

@@ -3,7 +3,17 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from mobmanip_ros.ros import topics
+
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+QUEUE_DEPTH = 1
+"""/diagnostics's history depth, as diagnostic_updater's Updater has it: each array replaces the node's last
+one, so a slow reader (the aggregator, a bag) gets the newest state, never a backlog."""
+
+
+def publisher(node):
+    """The node's /diagnostics publisher (``node``: an rclpy Node)."""
+    return node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, QUEUE_DEPTH)
 
 
 def task_name(node, task: str) -> str:

@@ -20,7 +20,6 @@ from types import FrameType
 
 import can
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -30,7 +29,7 @@ from rclpy.utilities import remove_ros_args
 
 from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.core.errors import ConfigError
-from mobmanip_ros.ros import diagnostics, topics
+from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.managed import bring_up
 from mobmanip_ros.ros.parameters import REALTIME_SPEC
 
@@ -121,7 +120,7 @@ def report_scheduling(node: Node, priority: int, in_effect: bool, what: str) -> 
     """``<node>: scheduling`` on /diagnostics every ``SCHEDULING_REPORT_PERIOD`` s: OK with SCHED_FIFO in effect,
     WARN with the refusal and its remedy, so a robot that lost its real-time priority shows it on the aggregator,
     not only once in a log."""
-    publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+    publisher = diagnostics.publisher(node)
     level = diagnostics.OK if in_effect else diagnostics.WARN
     policy = "SCHED_FIFO" if in_effect else "SCHED_OTHER"
 
