@@ -16,12 +16,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import can
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.ros.parameters import ParameterSpec, declare
+from mobmanip_ros.ros.rclpy_internals import lifecycle_state_label, refuse_invalid_transitions
 
 UNCONFIGURED, INACTIVE, ACTIVE = "unconfigured", "inactive", "active"
 INITIAL_STATES = (UNCONFIGURED, INACTIVE, ACTIVE)
@@ -33,6 +33,7 @@ its reason. Anything else is a bug: rclpy's ERROR path (on_error, then unconfigu
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
 
+@refuse_invalid_transitions          # a transition the state has not: refused and logged (ros2/rclpy#1209)
 class ManagedNode(LifecycleNode):
     """A lifecycle node with one failure line per refused transition (see the module's docstring)."""
 
@@ -46,22 +47,11 @@ class ManagedNode(LifecycleNode):
 
     @property
     def lifecycle_state(self) -> str:
-        return self._state_machine.current_state[1]
+        return lifecycle_state_label(self)
 
     @property
     def is_active(self) -> bool:
         return self.lifecycle_state == ACTIVE
-
-    def _LifecycleNodeMixin__change_state(self, transition_id: int) -> TransitionCallbackReturn:  # noqa: N802
-        """rclpy's transition step, but a transition the state machine does not have (``ros2 lifecycle set`` of
-        deactivate on an inactive node) is refused with a logged reason: rclpy raises it out of the
-        change_state service's callback, which would end the executor, and the process with it."""
-        try:
-            return super()._LifecycleNodeMixin__change_state(transition_id)
-        except _rclpy.RCLError as exc:
-            self.get_logger().warning(f"transition {transition_id} refused in state {self.lifecycle_state}: "
-                                      f"{' '.join(str(exc).split())}")
-            return FAILURE
 
     def configure(self) -> None:
         """unconfigured -> inactive: open the buses; no motor moves."""

@@ -22,7 +22,6 @@ import can
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
@@ -32,8 +31,9 @@ from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.managed import bring_up
 from mobmanip_ros.ros.parameters import REALTIME_SPEC
+from mobmanip_ros.ros.rclpy_internals import RCLError, UnknownROSArgsError
 
-STARTUP_ERRORS = (ValueError, OSError, can.CanError, _rclpy.RCLError, _rclpy.UnknownROSArgsError)
+STARTUP_ERRORS = (ValueError, OSError, can.CanError, RCLError, UnknownROSArgsError)
 """Raised by rclpy.init (arguments, params files), by ``declare`` and the config loaders (ConfigError, a
 ValueError), and by python-can (unknown interface, absent channel): one ``error:`` line and exit code 2."""
 STOP_POLL = 0.05
@@ -78,9 +78,9 @@ class StopSignals:
 
 def describe(exc: BaseException, node: str | None = None) -> str:
     """One line naming the cause of a start-up failure (and the node that was starting, if known)."""
-    if isinstance(exc, _rclpy.UnknownROSArgsError):
+    if isinstance(exc, UnknownROSArgsError):
         text = f"unknown ROS argument(s) {exc}"
-    elif isinstance(exc, _rclpy.RCLError):
+    elif isinstance(exc, RCLError):
         text = f"cannot initialise ROS: {_RCL_LOCATION.sub('', str(exc))}"
     elif isinstance(exc, ConfigError):
         text = str(exc)
