@@ -144,7 +144,9 @@ def checked_reference(msg, names: tuple[str, ...], now: float, max_age: float
     point, duplicate or missing joints, non-finite values, no stamp (its age is taken from it), stamped more than
     ``max_age`` ahead of ``now`` (the node's clock), or a point for an instant further than ``max_age`` from it."""
     if len(msg.points) != 1:
-        raise ValueError(f"{len(msg.points)} points (need 1)")
+        raise ValueError(f"{len(msg.points)} points: this controller tracks one-point references streamed at its "
+                         f"rate (task_arbitration's); send a motion as goals to task_arbitration instead "
+                         f"(README: 'Multi-point trajectories')")
     if len(set(msg.joint_names)) != len(msg.joint_names):
         raise ValueError("duplicate joint names")
     point = msg.points[0]
