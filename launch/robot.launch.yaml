@@ -2,7 +2,7 @@
 # robot_state_publisher with the package's URDF. `ros2 launch mobmanip_ros robot.launch.yaml`.
 # The drive nodes are lifecycle nodes that configure themselves at start (buses open, drives idle); nothing
 # arms a motor until hybrid_controller is activated: by hand (`ros2 lifecycle set /hybrid_controller
-# activate`, or `ros2 run mobmanip_ros activate`), or here with activate:=true (docs/safety.md).
+# activate`, or `ros2 run mobmanip_ros mobmanip_activate`), or here with activate:=true (docs/safety.md).
 # test/test_launch_files.py checks this file statically.
 launch:
 - arg: {name: namespace, default: "", description: "namespace of this robot's topics (e.g. /robot1)"}
@@ -77,7 +77,7 @@ launch:
     exec: robot_state_publisher
     namespace: $(var namespace)
     param:
-    - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros export_urdf')"}
+    - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros mobmanip_export_urdf')"}
     remap:
     - {from: joint_states, to: robot/joint_states}
 # The stack's statuses grouped as config/diagnostic_aggregator.yaml says, on /diagnostics_agg.
@@ -89,6 +89,6 @@ launch:
     - {from: $(find-pkg-share mobmanip_ros)/config/diagnostic_aggregator.yaml}
 - node:
     pkg: mobmanip_ros
-    exec: activate
+    exec: mobmanip_activate
     namespace: $(var namespace)
     if: $(var activate)

@@ -81,7 +81,7 @@ launch:
     exec: robot_state_publisher
     namespace: $(var namespace)
     param:
-    - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros export_urdf')"}
+    - {name: robot_description, value: "$(command 'ros2 run mobmanip_ros mobmanip_export_urdf')"}
     remap:
     - {from: joint_states, to: robot/joint_states}
 # The stack's statuses grouped as config/diagnostic_aggregator.yaml says, on /diagnostics_agg.
@@ -93,6 +93,6 @@ launch:
     - {from: $(find-pkg-share mobmanip_ros)/config/diagnostic_aggregator.yaml}
 - node:
     pkg: mobmanip_ros
-    exec: activate
+    exec: mobmanip_activate
     namespace: $(var namespace)
     args: fake_hardware wheel_odometry arm_joint_state hybrid_controller

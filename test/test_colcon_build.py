@@ -40,7 +40,7 @@ def run_sourced(ws: Path, command: str) -> subprocess.CompletedProcess:
 
 
 def test_installed_executable_runs_from_ament_share(workspace: Path) -> None:
-    exe = workspace / "install" / "mobmanip_ros" / "lib" / "mobmanip_ros" / "export_urdf"
+    exe = workspace / "install" / "mobmanip_ros" / "lib" / "mobmanip_ros" / "mobmanip_export_urdf"
     assert exe.is_file()
     out = workspace / "robot.urdf"
     result = run_sourced(workspace, f"{exe} -o {out}")

@@ -35,7 +35,7 @@ MANAGED = [INITIAL_STATE_SPEC]
 DECLARED = {"fake_hardware": fake_hardware.specs() + MANAGED, "hybrid_controller": hybrid_controller.SPECS + MANAGED,
             "task_arbitration": task_arbitration.SPECS, "wheel_odometry": CAN_SPECS + FEEDBACK_SPECS
             + wheel_odometry.SPECS + MANAGED, "arm_joint_state": CAN_SPECS + FEEDBACK_SPECS + MANAGED,
-            "platform_guard": platform_guard.SPECS, "activate": []}
+            "platform_guard": platform_guard.SPECS, "mobmanip_activate": []}
 STACK_TOPICS = {v for k, v in vars(topics).items() if k.isupper() and isinstance(v, str)}
 
 
@@ -168,7 +168,7 @@ def test_activation_is_explicit_and_in_order(path: Path) -> None:
                       for k, v in (section.get("ros__parameters") or {}).items() if k == "initial_state"]
             effective = states[-1] if states else INITIAL_STATE_SPEC.default      # the last params file wins
             assert effective == "inactive", (node["exec"], states)
-    [activation] = [n for n in nodes if n["exec"] == "activate"]
+    [activation] = [n for n in nodes if n["exec"] == "mobmanip_activate"]
     if path.name == "robot.launch.yaml":
         assert activation["if"] == "$(var activate)" and args["activate"] == "false"
     else:

@@ -1,7 +1,7 @@
 """``activate [node ...]``: configure and activate the robot's managed nodes in order (``ros.activation``).
 
 Without names: wheel_odometry, arm_joint_state, then hybrid_controller (which arms the drives). Names are
-relative: ``ros2 run mobmanip_ros activate --ros-args -r __ns:=/robot1`` activates that robot's nodes. Exit
+relative: ``ros2 run mobmanip_ros mobmanip_activate --ros-args -r __ns:=/robot1`` activates that robot's nodes. Exit
 code 2 and one ``error:`` line when a node cannot be brought to active.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros bag_recover <bag folder> [-o out]``: rebuild a bag whose recorder was killed.
+"""``ros2 run mobmanip_ros mobmanip_bag_recover <bag folder> [-o out]``: rebuild a bag whose recorder was killed.
 
 Keeps every chunk that decodes; damaged chunks are skipped and listed. Exit code 0: everything that
 reached the disk was recovered; 1: recovered, but damaged chunks or records were skipped; 2: nothing

@@ -1,4 +1,5 @@
-"""``ros2 run mobmanip_ros bench_cluster``: what an evaluation costs on each backend of ``tune`` and ``experiments``.
+"""``ros2 run mobmanip_ros mobmanip_bench_cluster``: what an evaluation costs on each backend of ``tune`` and
+``experiments``.
 
 On the local process pool and on a Dask cluster (``--scheduler ADDRESS``, or a local one of ``--workers``
 single-thread worker processes started here), measures: the round trip of an empty task (its median over

@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros bench_control``: figures of the control path (a benchmark, not a test).
+"""``ros2 run mobmanip_ros mobmanip_bench_control``: figures of the control path (a benchmark, not a test).
 
 1. Compute per cycle (median, p99, max) of the planner and of each control law, offline (``bench_hot_paths``).
 2. The composed loop (every node in one process, virtual CAN): achieved control rate and deadline

@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros bench_experiments``: how fast the §5 experiments simulate, and how that scales.
+"""``ros2 run mobmanip_ros mobmanip_bench_experiments``: how fast the §5 experiments simulate, and how that scales.
 
 Runs the slip experiment's hybrid case (the longest, 300 s at full length) at several lengths, one
 at a time (so the runs do not share a core), and prints: wall time, simulated seconds per wall second

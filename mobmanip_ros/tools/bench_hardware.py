@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros bench_hardware``: CAN bus load and frame-to-topic latency of the hardware path.
+"""``ros2 run mobmanip_ros mobmanip_bench_hardware``: CAN bus load and frame-to-topic latency of the hardware path.
 
 Prints (1) the worst-case load of each bus at several control rates, and (2)
 the latency from the CAN frame that completes a sample (the last encoder

@@ -1,4 +1,5 @@
-"""``ros2 run mobmanip_ros bench_identification``: recording and identification figures (a benchmark, not a test).
+"""``ros2 run mobmanip_ros mobmanip_bench_identification``: recording and identification figures (a benchmark,
+not a test).
 
 1. Recorder throughput for /joint_states-sized messages (10 joints), and its CPU cost at the stack's rates.
 2. Identification time for the paper's 500 samples x 6 joints.

@@ -1,4 +1,5 @@
-"""``ros2 run mobmanip_ros excite -o run``: optimise an excitation (Eq. 33-37) and record it on the fake hardware.
+"""``ros2 run mobmanip_ros mobmanip_excite -o run``: optimise an excitation (Eq. 33-37) and record it on the fake
+hardware.
 
 Writes ``<out>/excitation.yaml`` (with the fake's true payload, friction and Eq. 38 errors, for identify's
 report) and the bag ``<out>/bag`` (/joint_states, /effort_command) of ``--periods`` periods, from a run of

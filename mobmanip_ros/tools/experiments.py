@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros experiments [name ...] -o OUT``: the paper's §5 experiments on the simulated robot.
+"""``ros2 run mobmanip_ros mobmanip_experiments [name ...] -o OUT``: the paper's §5 experiments on the simulated robot.
 
 Experiments (all by default): slip, arc, feedforward, comparison (``experiments/scenarios.py`` says
 what each runs); asked by name: ``switching`` runs §3's task switching through every criterion with both

@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros export_urdf [-c robot.yaml] [-o robot.urdf]``: write the robot's URDF."""
+"""``ros2 run mobmanip_ros mobmanip_export_urdf [-c robot.yaml] [-o robot.urdf]``: write the robot's URDF."""
 from __future__ import annotations
 
 import argparse

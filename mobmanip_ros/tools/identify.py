@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros identify <bag> -o params.yaml``: identify the arm's dynamic parameters (§4.1).
+"""``ros2 run mobmanip_ros mobmanip_identify <bag> -o params.yaml``: identify the arm's dynamic parameters (§4.1).
 
 Reads /joint_states (positions and efforts, the effort being the drives' current through Eq. 38) and the
 excitation ``excite`` played (``--excitation``, default: ``excitation.yaml`` beside the bag). It cuts the run

@@ -1,4 +1,4 @@
-"""``ros2 run mobmanip_ros mission``: the README's main job, a simulated mission on the fake hardware.
+"""``ros2 run mobmanip_ros mobmanip_mission``: the README's main job, a simulated mission on the fake hardware.
 
 Starts the simulated robot as the robot runs it, every node its own process over the cross-process CAN
 bus (``ros.launcher``, config/stack.yaml; ``--one-process`` composes them in this process instead, as

@@ -1,4 +1,5 @@
-"""``ros2 run mobmanip_ros tune MODE -o OUT``: PSO over a control law's gains, as the paper tunes its sliding surface.
+"""``ros2 run mobmanip_ros mobmanip_tune MODE -o OUT``: PSO over a control law's gains, as the paper tunes its
+sliding surface.
 
 MODE is hybrid, smc or pid (``tuning/objective.py`` gives each one's search space and the objective:
 RMS TCP error plus weighted mean mechanical power and chattering index). The swarm starts from the package
