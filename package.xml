@@ -31,6 +31,9 @@
   <exec_depend>robot_state_publisher</exec_depend>
   <exec_depend>joint_state_publisher</exec_depend>
   <exec_depend>diagnostic_aggregator</exec_depend>
+  <!-- launch/*.launch.yaml: `ros2 launch` and its YAML front end -->
+  <exec_depend>ros2launch</exec_depend>
+  <exec_depend>launch_yaml</exec_depend>
   <!-- pinocchio: a ROS package of its own in jazzy/distribution.yaml (ros-jazzy-pinocchio) -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -47,6 +50,12 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
+  <!-- what the tests run: scripts/test (two at a time), test_colcon_build, test_wheel_install. Dask
+       (test_cluster) has no rosdep key: that test skips with the reason when it is absent. -->
+  <test_depend>python3-pytest-xdist</test_depend>
+  <test_depend>python3-colcon-common-extensions</test_depend>
+  <test_depend>python3-pip</test_depend>
+  <test_depend>python3-wheel</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -21,6 +21,8 @@ keys:
   robot_state_publisher: {source: jazzy/distribution.yaml, noble: "ros: robot_state_publisher (launch files)"}
   joint_state_publisher: {source: jazzy/distribution.yaml, noble: "ros: joint_state_publisher 2.4.3-1 (launch files)"}
   diagnostic_aggregator: {source: jazzy/distribution.yaml, noble: "ros: diagnostics (config/diagnostic_aggregator.yaml)"}
+  ros2launch:          {source: jazzy/distribution.yaml, noble: "ros: launch_ros 0.26.12-1 (launch files)"}
+  launch_yaml:         {source: jazzy/distribution.yaml, noble: "ros: launch 3.4.11-1 (launch files)"}
   pinocchio:           {source: jazzy/distribution.yaml, noble: "ros: pinocchio 4.1.0-1 (ros2-gbp/pinocchio-release)"}
   python3-numpy:       {source: rosdep/python.yaml, noble: "apt: python3-numpy"}
   python3-scipy:       {source: rosdep/python.yaml, noble: "apt: python3-scipy"}
@@ -33,3 +35,7 @@ keys:
   python3-pytest:      {source: rosdep/python.yaml, noble: "apt: python3-pytest"}
   python3-hypothesis:  {source: rosdep/python.yaml, noble: "apt: python3-hypothesis"}
   python3-rosbags-pip: {source: rosdep/python.yaml, noble: "pip: rosbags"}
+  python3-pytest-xdist: {source: rosdep/python.yaml, noble: "apt: python3-pytest-xdist"}
+  python3-colcon-common-extensions: {source: rosdep/python.yaml, noble: "apt: python3-colcon-common-extensions"}
+  python3-pip:         {source: rosdep/python.yaml, noble: "apt: python3-pip"}
+  python3-wheel:       {source: rosdep/python.yaml, noble: "apt: python3-wheel"}

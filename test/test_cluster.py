@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-distributed = pytest.importorskip("distributed")
+distributed = pytest.importorskip("distributed", reason="Dask is the tools' optional cluster extra (pip install "
+                                  "'.[cluster]'); rosdep has no key for it, so a rosdep install may lack it")
 
 ROOT = Path(__file__).resolve().parent.parent
 SWARM = ["smc", "--particles", "4", "--iterations", "2", "--train", "1", "--held-out", "1", "--duration", "1.5"]

@@ -51,3 +51,25 @@ def test_installed_executable_runs_from_ament_share(workspace: Path) -> None:
     share, module = where.stdout.split()
     assert Path(share) == workspace / "install" / "mobmanip_ros" / "share" / "mobmanip_ros"
     assert str(workspace / "install") in module, "the installed package, not the source tree, must be imported"
+
+
+def test_colcon_test_runs_a_selection_and_writes_nothing_to_stderr(tmp_path: Path) -> None:
+    """``colcon test`` as a robot's CI runs it: pytest.ini's filters keep the third-party DeprecationWarnings
+    out, so colcon reports no stderr section (it prints one for any output there)."""
+    colcon = shutil.which("colcon")
+    pkg = tmp_path / "src" / "mobmanip_ros"
+    pkg.mkdir(parents=True)
+    for name in (*SOURCES, "pytest.ini", "test"):
+        (shutil.copytree if (ROOT / name).is_dir() else shutil.copy2)(ROOT / name, pkg / name)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # test_recording_recover imports mcap_ros2, whose DeprecationWarning reached stderr before the filter.
+    for step in (["build"], ["test", "--pytest-args", "test/test_mecanum.py", "test/test_recording_recover.py"]):
+        done = subprocess.run([colcon, *step, "--packages-select", "mobmanip_ros"], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    output = done.stdout + done.stderr
+    assert "--- stderr" not in output and "had stderr output" not in output, done.stdout[-3000:]
+    summary = subprocess.run([colcon, "test-result", "--all"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                             timeout=60)
+    assert summary.returncode == 0 and " 0 errors, 0 failures" in summary.stdout, summary.stdout
+    assert int(summary.stdout.split(" tests,")[0].split()[-1]) > 10, summary.stdout
