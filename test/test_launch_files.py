@@ -202,3 +202,21 @@ def test_the_one_process_composition_is_the_process_stack_but_its_process_only_n
     from mobmanip_ros.nodes.sim import STACK as COMPOSED
     from mobmanip_ros.ros.launcher import PROCESS_ONLY, STACK
     assert [node.NODE_NAME for node in COMPOSED] == [n for n in STACK if n not in PROCESS_ONLY]
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_the_launch_files_start_the_one_stack_the_launcher_and_sim_start(path: Path) -> None:
+    """ros/launcher.py's STACK is the one list of the stack's nodes: the sim launch starts it in its order, each
+    with the launcher's params files (its own config, then stack.yaml); the robot launch starts it without
+    the fake hardware, each with its own config then the robot's params file."""
+    from mobmanip_ros.ros.launcher import NODE_CONFIGS, STACK, STACK_PARAMS
+    acts = actions(path)
+    args = {body["name"]: str(body.get("default", "")) for kind, body in acts if kind == "arg"}
+    nodes = [body for kind, body in acts if kind == "node" and body["pkg"] == "mobmanip_ros"
+             and body["exec"] in DECLARED and body["exec"] != "mobmanip_activate"]
+    simulated = path.name == "sim.launch.yaml"
+    assert [n["exec"] for n in nodes] == [n for n in STACK if simulated or n != "fake_hardware"]
+    for node in nodes:
+        files = [Path(expand(p["from"], args)).name for p in node.get("param", []) if "from" in p]
+        own = [NODE_CONFIGS[node["exec"]]] if node["exec"] in NODE_CONFIGS else []
+        assert files == own + (list(STACK_PARAMS) if simulated else ["robot_params.yaml"]), (node["exec"], files)
