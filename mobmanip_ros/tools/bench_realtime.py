@@ -21,7 +21,9 @@ case:
   N m/s: ``experiments/metrics.py``'s index, but of the drives' measured currents, not the commanded torque).
 
 ``--params FILE`` gives every process one more parameters file (a ``tune`` output, to re-check tuned gains on
-the stack); ``--velocity-noise`` the fake drives' velocity noise (the §5 experiments use 0.05 rad/s).
+the stack); ``--velocity-noise`` the fake drives' velocity noise (the §5 experiments use 0.05 rad/s);
+``--busy N`` starts N normal-priority busy processes beside the stack and prints the CPU they got (what a
+FIFO stack leaves the rest of the computer).
 
     python -m mobmanip_ros.tools.bench_realtime [--cases processes:100 processes:250 one-process:100 ...]
 """
@@ -30,6 +32,8 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -80,6 +84,7 @@ class CaseResult:
     to_joint_states_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     to_odom_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cpu: dict[str, float] = field(default_factory=dict)       # % of a core
+    busy_cpu: list[float] = field(default_factory=list)       # % of a core, each normal-priority busy process
     rss_mb: dict[str, float] = field(default_factory=dict)
     hold_error_mrad: float = float("nan")
     goal_error_mm: float = float("nan")
@@ -150,6 +155,7 @@ class Extras:
 
     params_files: tuple[str, ...] = ()
     velocity_noise: float = 0.0         # rad/s, the fake drives' velocity_noise_std
+    busy: int = 0                       # normal-priority busy processes beside the stack (issue 24 item 4)
 
 
 def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[RosGraph, dict[str, int], str, str]:
@@ -201,6 +207,7 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offs
         except AssertionError:
             status = controller_status()
             result.note = f"never tracked: {status.message if status else 'no controller status'}"
+        busy = [start_busy(stack) for _ in range(extras.busy)]     # before the probe takes FIFO: they inherit it
         if mode == "processes":     # once the stack runs: the children must not start under the probe's policy
             in_effect, what = use_fifo(CONSUMER_PRIORITY)
             stack.callback(use_fifo, 0)
@@ -214,11 +221,11 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offs
         stack.callback(bus.close)
         time.sleep(1.0)
         t0, wall0 = time.monotonic(), time.time()
-        cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        cpu0 = {name: cpu_seconds(pid) for name, pid in {**pids, **busy_pids(busy)}.items()}
         time.sleep(hold)
         result.hold_error_mrad = hold_error(g, wall0 + hold - 1.0)
         if result.note or g.probe.latest(TRUTH_TCP) is None:
-            return finish(result, g, bus, pids, cpu0, t0, wall0)
+            return finish(result, g, bus, pids, cpu0, t0, wall0, busy)
         tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
         goal = tcp.translation + goal_offset
         publisher = g.probe.create_publisher(PoseStamped, topics.resolved(topics.GOAL), 10)
@@ -231,14 +238,28 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offs
         result.chattering = arm_chattering(g, moved_at)
         result.goal_error_mm = 1e3 * float(np.linalg.norm(
             conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose).translation - goal))
-        return finish(result, g, bus, pids, cpu0, t0, wall0)
+        return finish(result, g, bus, pids, cpu0, t0, wall0, busy)
+
+
+def start_busy(stack: ExitStack) -> subprocess.Popen:
+    """A normal-priority process that only spins (a user's perception node at full load, say), ended with the
+    case."""
+    process = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    stack.callback(process.wait)
+    stack.callback(process.kill)
+    return process
+
+
+def busy_pids(busy: list[subprocess.Popen]) -> dict[str, int]:
+    return {f"busy {i}": p.pid for i, p in enumerate(busy)}
 
 
 def finish(result: CaseResult, g: RosGraph, bus: BusTimes, pids: dict[str, int], cpu0: dict[str, float],
-           t0: float, wall0: float) -> CaseResult:
+           t0: float, wall0: float, busy: list[subprocess.Popen]) -> CaseResult:
     """The figures measured since ``t0`` (monotonic) / ``wall0`` (time.time())."""
     elapsed = time.monotonic() - t0
     result.cpu = {name: 100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
+    result.busy_cpu = [100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in busy_pids(busy).items()]
     result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
     loop_statistics(g, t0, result)
     result.feedback_to_torque_ms = bus.latencies_ms(wall0)
@@ -325,6 +346,10 @@ def print_results(results: list[CaseResult]) -> None:
         total = sum(r.cpu.values())
         parts = ", ".join(f"{n} {c:.0f} % ({r.rss_mb[n]:.0f})" for n, c in r.cpu.items())
         print(f"  {r.case:22s} total {total:5.0f} %: {parts}")
+        if r.busy_cpu:
+            print(f"  {'':22s} beside it, {len(r.busy_cpu)} normal-priority busy process(es): "
+                  + ", ".join(f"{c:.0f} %" for c in r.busy_cpu) + f" (together {sum(r.busy_cpu):.0f} % of the "
+                  f"{100 * (os.cpu_count() or 1):.0f} % the machine has)")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -339,8 +364,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--params", nargs="*", default=[], metavar="FILE",
                         help="more parameters files for every process (processes modes)")
     parser.add_argument("--velocity-noise", type=float, default=0.0, help="the fake drives' velocity noise (rad/s)")
+    parser.add_argument("--busy", type=int, default=0,
+                        help="normal-priority busy processes beside the stack: what a FIFO stack leaves the rest")
     args = parser.parse_args(argv)
-    extras = Extras(tuple(str(Path(f).resolve()) for f in args.params), args.velocity_noise)
+    extras = Extras(tuple(str(Path(f).resolve()) for f in args.params), args.velocity_noise, args.busy)
     results = []
     for case in args.cases:
         mode, rate = case.split(":")
