@@ -110,10 +110,10 @@ def test_a_worker_killed_mid_generation_changes_nothing(cluster, local_swarm, tm
     run = subprocess.Popen([sys.executable, "-m", "mobmanip_ros.tools.tune", *SWARM, "-o", str(tmp_path / "cluster"),
                             "--scheduler", cluster.address], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     with cluster.client() as client:
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline and not any(client.processing().values()):
+        deadline, processing = time.monotonic() + 120.0, {}
+        while time.monotonic() < deadline and not any((processing := client.processing()).values()):
             time.sleep(0.05)
-        busy = next(address for address, tasks in client.processing().items() if tasks)
+        busy = next(address for address, tasks in processing.items() if tasks)     # the snapshot that had one
         pid = client.run(os.getpid, workers=[busy])[busy]
     os.kill(pid, signal.SIGKILL)
     out, err = run.communicate(timeout=300)

@@ -217,13 +217,32 @@ def platform_speed(odom: Odometry) -> float:
     return float(np.hypot(odom.twist.twist.linear.x, odom.twist.twist.linear.y))
 
 
+GOAL_TRIES = 3
+"""Goals sent before the planner reports one taken. A writer that sees the planner's reader may publish before
+that reader has matched the writer in turn, and DDS drops such a sample: the goal was lost and the platform
+never moved (a clean-clone run: 'timed out waiting for the platform at 0.3 m/s')."""
+
+
 def send_goal(g: RosGraph, offset) -> np.ndarray:
+    """The goal ``offset`` from the true TCP, sent until the planner's status says it moves towards one."""
     tcp = conversions.se3_from_pose(g.probe.latest(TRUTH_TCP).pose)
     goal = tcp.translation + np.asarray(offset, float)
     publisher = g.probe.create_publisher(PoseStamped, "/whole_body/goal", 10)
     g.wait_for(lambda: publisher.get_subscription_count() > 0, 5.0, "the planner subscribed to the goal")
-    publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(), pin.SE3(tcp.rotation, goal)))
-    return goal
+    for _ in range(GOAL_TRIES):
+        sent = time.monotonic()
+        publisher.publish(conversions.pose_stamped("odom", g.probe.get_clock().now().to_msg(),
+                                                   pin.SE3(tcp.rotation, goal)))
+
+        def taken(sent: float = sent) -> bool:
+            return any(diagnostics.value(m.status[0], "state") in ("moving", "reached")
+                       for m in g.probe.since(STATUS, sent))
+        try:
+            g.wait_for(taken, 2.0, "the planner to take the goal")
+            return goal
+        except AssertionError:
+            print("send_goal: the planner did not take the goal; sent again")
+    raise AssertionError(f"the planner took none of {GOAL_TRIES} goals\n{statuses(g)}")
 
 
 def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path) -> None:
