@@ -5,7 +5,6 @@ every parameter set by name is one the node declares, every remap names a topic 
 robot description the launch files run `export_urdf` for is a URDF with the robot's joints."""
 from __future__ import annotations
 
-import ast
 import contextlib
 import io
 import re
@@ -14,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from test_wheel_install import console_scripts
 
 from mobmanip_ros.nodes import fake_hardware, hybrid_controller, platform_guard, task_arbitration, wheel_odometry
 from mobmanip_ros.ros import topics
@@ -40,13 +40,7 @@ STACK_TOPICS = {v for k, v in vars(topics).items() if k.isupper() and isinstance
 
 
 def entry_points() -> set[str]:
-    tree = ast.parse((ROOT / "setup.py").read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Dict):
-            for key, value in zip(node.keys, node.values, strict=True):
-                if isinstance(key, ast.Constant) and key.value == "console_scripts":
-                    return {ast.literal_eval(e).split("=")[0].strip() for e in value.elts}
-    raise AssertionError("setup.py has no console_scripts")
+    return set(console_scripts())
 
 
 def actions(path: Path) -> list[tuple[str, dict]]:

@@ -39,7 +39,7 @@ from mobmanip_ros.experiments.configuration import (
 )
 from mobmanip_ros.experiments.identification import identify_offline
 from mobmanip_ros.experiments.report import write_table
-from mobmanip_ros.experiments.runner import CaseResult, open_workers, run_cases
+from mobmanip_ros.experiments.runner import CaseResult, run_cases
 from mobmanip_ros.experiments.scenarios import PID_FEEDFORWARD_KEY, SCENARIOS, Scenario, cases
 from mobmanip_ros.nodes.task_arbitration import SPECS as PLANNER_SPECS
 from mobmanip_ros.resources import config_file
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiments: {exc}", file=sys.stderr)
         return 2
     try:
-        with open_workers(0, scheduler=args.scheduler) if args.scheduler else contextlib.nullcontext() as workers:
+        with ClusterWorkers(args.scheduler) if args.scheduler else contextlib.nullcontext() as workers:
             return run(args, out, robot, settings, planner, workers)
     except ClusterError as exc:
         print(f"error: {exc}", file=sys.stderr)
