@@ -199,6 +199,10 @@ class CanSimpleCodec:
             raise ValueError(f"DBC lacks CAN Simple messages {sorted(missing)}")
         self._fast = {i: layout for i, m in self._by_id.items() if (layout := compile_float_layout(m)) is not None}
         self._shortest = {i: SHORT_COMMANDS.get(i, m.length) for i, m in self._by_id.items()}
+        self._float_decoders = {int(i): (self._fast[int(i)], self._shortest[int(i)], self._by_id[int(i)].length, kind)
+                                for i, kind in _FLOAT_MESSAGES.items()}
+        """Per all-float message id: (layout, shortest, DBC length, decoded type): ``decode``'s hot path, one
+        lookup per frame (a drive's feedback is two such frames per period)."""
 
     def _encode(self, node_id: int, message: MessageId, signals: dict[str, float]) -> tuple[int, bytes]:
         return arbitration_id(node_id, message), self._by_id[int(message)].encode(signals, scaling=False)
@@ -255,19 +259,22 @@ class CanSimpleCodec:
         if is_remote:
             return Rejected(can_id, "remote_frame")
         node_id, message_id = split_arbitration_id(can_id)
+        floats = self._float_decoders.get(message_id)
+        if floats is not None:
+            layout, shortest, length, kind = floats
+            if not shortest <= len(data) <= length:
+                return Rejected(can_id, "wrong_length")
+            values = layout.unpack(data if len(data) == length else bytes(data).ljust(length, b"\0"))
+            # float32 values cannot overflow a float64 sum, so it is finite exactly when every value is.
+            if not math.isfinite(sum(values)):
+                return Rejected(can_id, "non_finite")
+            return kind(node_id, *values)
         message = self._by_id.get(message_id)
         if message is None:
             return Rejected(can_id, "unknown_message")
         if not self._shortest[message_id] <= len(data) <= message.length:
             return Rejected(can_id, "wrong_length")
-        data = bytes(data).ljust(message.length, b"\0")
-        fast = self._fast.get(message_id)
-        if fast is not None:
-            values = fast.unpack(bytes(data))
-            if not all(math.isfinite(v) for v in values):
-                return Rejected(can_id, "non_finite")
-            return _FLOAT_MESSAGES[MessageId(message_id)](node_id, *values)
-        s = message.decode(bytes(data), scaling=False, decode_choices=False)
+        s = message.decode(bytes(data).ljust(message.length, b"\0"), scaling=False, decode_choices=False)
         if any(isinstance(v, float) and not math.isfinite(v) for v in s.values()):
             return Rejected(can_id, "non_finite")
         match MessageId(message_id):
