@@ -14,15 +14,15 @@ class ArmJointState(CanFeedbackNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, "arm", [], **kwargs)
-        self._names = self.robot.arm.joint_names
+        self._joint_states = conversions.JointStateStream(self.robot.arm.joint_names)
         self._pub = self.create_lifecycle_publisher(JointState, topics.JOINT_STATES, 10)
 
     def on_sample(self, sample: JointSample) -> None:
         if not self._pub.is_activated:
             return
         effort = sample.effort if np.all(np.isfinite(sample.effort)) else None
-        self._pub.publish(conversions.joint_state(conversions.stamp_from_seconds(sample.stamp), self._names,
-                                                  sample.position, sample.velocity, effort))
+        self._pub.publish(self._joint_states.message(conversions.stamp_from_seconds(sample.stamp), sample.position,
+                                                     sample.velocity, effort))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -42,6 +42,7 @@ class ExcitationPlayer(Node):
         self.state = StateCache(self, robot.platform.wheel_names, robot.arm.joint_names)
         self._wheels: np.ndarray | None = None
         self._t0: float | None = None
+        self._references = conversions.ReferenceStream(self.names)
         self._pub = self.create_publisher(JointTrajectory, topics.REFERENCE, 10)
         self.create_timer(1.0 / p["control_rate"], self._step)
 
@@ -63,8 +64,8 @@ class ExcitationPlayer(Node):
             q, qd, qdd = (x[0] for x in self.trajectory.sample(t))
         else:
             q, qd, qdd = self.trajectory.q_init, np.zeros(6), np.zeros(6)
-        self._pub.publish(conversions.trajectory_point_reference(
-            self.get_clock().now().to_msg(), self.names, np.concatenate([self._wheels, q]),
+        self._pub.publish(self._references.message(
+            self.get_clock().now().to_msg(), np.concatenate([self._wheels, q]),
             np.concatenate([np.zeros(4), qd]), np.concatenate([np.zeros(4), qdd])))
 
 

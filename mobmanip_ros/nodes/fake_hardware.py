@@ -187,6 +187,7 @@ class FakeHardware(ManagedNode):
         self.periods = 0                          # drive periods run since start
         self.disarmed_in_period: list[int | None] = [None] * 10   # per axis, the period it last went unpowered
         self.context.on_shutdown(self._stop_clock)
+        self._truth = conversions.OdometryStream(TRUTH_FRAME, TRUTH_CHILD_FRAME)
         self._odom_pub = self.create_publisher(Odometry, topics.GROUND_TRUTH_ODOM, 10)
         self._tcp_pub = self.create_publisher(PoseStamped, topics.GROUND_TRUTH_TCP, 10)
         self._diagnostics_pub = diagnostics.publisher(self)
@@ -338,8 +339,7 @@ class FakeHardware(ManagedNode):
     def _publish_ground_truth(self) -> None:
         with self._lock:
             stamp = conversions.stamp_from_seconds(self._state_stamp)
-            odom = conversions.odometry(TRUTH_FRAME, TRUTH_CHILD_FRAME, stamp, self.plant.state.base_pose,
-                                        self.plant.body_twist(self._slip_now))
+            odom = self._truth.message(stamp, self.plant.state.base_pose, self.plant.body_twist(self._slip_now))
             tcp = conversions.pose_stamped(TRUTH_FRAME, stamp, self.plant.tcp_pose())
         self._odom_pub.publish(odom)
         self._tcp_pub.publish(tcp)

@@ -77,6 +77,7 @@ class HybridControllerNode(ManagedNode):
             self.loop = ControlLoop(loop_params, self._on_event)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._effort_commands = conversions.JointStateStream(self.names)
         self._effort_pub = self.create_publisher(JointState, topics.EFFORT_COMMAND, 10)
         self._tracking_pub = self.create_publisher(Bool, topics.TRACKING, latched)
         self._diagnostics_pub = diagnostics.publisher(self)
@@ -105,8 +106,8 @@ class HybridControllerNode(ManagedNode):
         elif kind == "torques" and self._streaming:
             to_ros = self._ros_now() - time.time()
             for stamp, torque in args[0]:
-                self._effort_pub.publish(conversions.joint_state(conversions.stamp_from_seconds(stamp + to_ros),
-                                                                 self.names, effort=torque))
+                self._effort_pub.publish(self._effort_commands.message(
+                    conversions.stamp_from_seconds(stamp + to_ros), effort=torque))
 
     def _log(self, level: str, message: str) -> None:
         """The loop's log lines (one call site per severity: rclpy refuses a site that changes it)."""

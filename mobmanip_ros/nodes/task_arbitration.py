@@ -194,6 +194,7 @@ class TaskArbitration(Node):
         self._dt = 1.0 / p["control_rate"]
         self._planned_to: float | None = None     # the monotonic instant the planner's time has reached
         self._tcp_pose_period, self._tcp_pose_at = 1.0 / p["tcp_pose_rate"], -math.inf
+        self._references = conversions.ReferenceStream(self.names)
         self._ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, 10)
         self._tcp_pub = self.create_publisher(PoseStamped, topics.TCP_POSE, 10)
         self._status_pub = self.create_publisher(DiagnosticArray, topics.STATUS, 10)
@@ -393,8 +394,8 @@ class TaskArbitration(Node):
         it with its state there."""
         stamp = self.get_clock().now().to_msg()
         lead = 0.0 if self._planned_to is None else self._planned_to - time.monotonic()
-        self._ref_pub.publish(conversions.trajectory_point_reference(
-            stamp, self.names, self.planner.position, self.planner.velocity, self.planner.acceleration, lead))
+        self._ref_pub.publish(self._references.message(stamp, self.planner.position, self.planner.velocity,
+                                                       self.planner.acceleration, lead))
         now = time.monotonic()
         if now - self._tcp_pose_at >= self._tcp_pose_period:
             self._tcp_pose_at = now

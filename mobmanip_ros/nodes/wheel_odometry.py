@@ -61,6 +61,10 @@ class WheelOdometry(CanFeedbackNode):
         self.pose = np.array(self.params["initial_pose"], dtype=float)
         self._last_position: np.ndarray | None = None
         self._names = p.wheel_names
+        self._wheel_states = conversions.JointStateStream(self._names)
+        self._odometry = conversions.OdometryStream(self.params["odom_frame"], self.params["base_frame"],
+                                                    self.params["pose_covariance_diagonal"],
+                                                    self.params["twist_covariance_diagonal"])
         self._odom_pub = self.create_lifecycle_publisher(Odometry, topics.ODOM, 10)
         self._wheel_pub = self.create_lifecycle_publisher(JointState, topics.WHEEL_STATES, 10)
         self._tf_pub = (self.create_lifecycle_publisher(TFMessage, topics.TF, TF_QOS)
@@ -76,13 +80,10 @@ class WheelOdometry(CanFeedbackNode):
             return                      # inactive: the pose follows the wheels, nothing is published
         twist = self.mecanum.body_twist(sample.velocity)
         stamp = conversions.stamp_from_seconds(sample.stamp)
-        self._wheel_pub.publish(conversions.joint_state(stamp, self._names, sample.position, sample.velocity,
-                                                        sample.effort))
-        odom_frame, base_frame = self.params["odom_frame"], self.params["base_frame"]
-        self._odom_pub.publish(conversions.odometry(odom_frame, base_frame, stamp, self.pose, twist,
-                                                    self.params["pose_covariance_diagonal"],
-                                                    self.params["twist_covariance_diagonal"]))
+        self._wheel_pub.publish(self._wheel_states.message(stamp, sample.position, sample.velocity, sample.effort))
+        self._odom_pub.publish(self._odometry.message(stamp, self.pose, twist))
         if self._tf_pub is not None:
+            odom_frame, base_frame = self.params["odom_frame"], self.params["base_frame"]
             tf = TransformStamped()
             tf.header.frame_id, tf.header.stamp, tf.child_frame_id = odom_frame, stamp, base_frame
             tf.transform.translation.x, tf.transform.translation.y = float(self.pose[0]), float(self.pose[1])

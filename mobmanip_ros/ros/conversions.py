@@ -1,19 +1,38 @@
 """Arrays and poses <-> ROS messages (REP 103/105 frames, SI units)."""
 from __future__ import annotations
 
+import array
 import functools
+import math
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+NANOSECONDS = 1_000_000_000
 
 
 def stamp_from_seconds(seconds: float) -> Time:
-    sec = int(np.floor(seconds))
-    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+    """``seconds`` as a Time, to the nearest nanosecond (a fraction that rounds up to the next second carries into
+    it). The whole seconds come off first: their difference is exact, where ``seconds * 1e9`` of a time since
+    1970 would be rounded to 256 ns."""
+    sec = math.floor(seconds)
+    carry, nanosec = divmod(round((seconds - sec) * 1e9), NANOSECONDS)
+    return Time(sec=sec + carry, nanosec=nanosec)
+
+
+def float_array(values: Sequence[float] | np.ndarray | None) -> array.array:
+    """``values`` as the ``array('d')`` a message's float64[] field holds: assigned as is, where a list is checked
+    element by element by the field's setter (about 5 us of a 250 Hz stream's 9 us per JointState here)."""
+    out = array.array("d")
+    if values is not None:
+        out.frombytes(np.asarray(values, dtype=np.float64).tobytes())
+    return out
 
 
 def seconds_from_stamp(stamp: Time) -> float:
@@ -21,7 +40,7 @@ def seconds_from_stamp(stamp: Time) -> float:
 
 
 def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 
 
 def pose_from_se3(transform: pin.SE3) -> Pose:
@@ -50,20 +69,37 @@ def pose_stamped(frame_id: str, stamp: Time, transform: pin.SE3) -> PoseStamped:
     return msg
 
 
+class OdometryStream:
+    """The Odometry of one planar stream: frames and covariances set once, the rest refilled by ``message`` (a
+    250 Hz stream then builds no message; the one returned is overwritten by the next call)."""
+
+    def __init__(self, frame_id: str, child_frame_id: str, pose_covariance: Sequence[float] | None = None,
+                 twist_covariance: Sequence[float] | None = None) -> None:
+        self._msg = Odometry()
+        self._msg.header.frame_id, self._msg.child_frame_id = frame_id, child_frame_id
+        if pose_covariance is not None:
+            self._msg.pose.covariance = np.diag(pose_covariance).reshape(-1)
+        if twist_covariance is not None:
+            self._msg.twist.covariance = np.diag(twist_covariance).reshape(-1)
+
+    def message(self, stamp: Time, pose: np.ndarray, twist: np.ndarray) -> Odometry:
+        """Planar pose (x, y, yaw) in the frame and body twist (v_x, v_y, omega) in the child frame."""
+        msg = self._msg
+        msg.header.stamp = stamp
+        position, orientation = msg.pose.pose.position, msg.pose.pose.orientation
+        position.x, position.y = float(pose[0]), float(pose[1])
+        half_yaw = float(pose[2]) / 2
+        orientation.z, orientation.w = math.sin(half_yaw), math.cos(half_yaw)
+        twist_msg = msg.twist.twist
+        twist_msg.linear.x, twist_msg.linear.y, twist_msg.angular.z = float(twist[0]), float(twist[1]), float(twist[2])
+        return msg
+
+
 def odometry(frame_id: str, child_frame_id: str, stamp: Time, pose: np.ndarray, twist: np.ndarray,
              pose_covariance: list[float] | None = None, twist_covariance: list[float] | None = None) -> Odometry:
-    """Planar pose (x, y, yaw) in ``frame_id`` and body twist (v_x, v_y, omega) in ``child_frame_id``."""
-    msg = Odometry()
-    msg.header.frame_id, msg.header.stamp, msg.child_frame_id = frame_id, stamp, child_frame_id
-    msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
-    msg.pose.pose.orientation = yaw_quaternion(float(pose[2]))
-    msg.twist.twist.linear.x, msg.twist.twist.linear.y = float(twist[0]), float(twist[1])
-    msg.twist.twist.angular.z = float(twist[2])
-    if pose_covariance is not None:
-        msg.pose.covariance = np.diag(pose_covariance).reshape(-1).tolist()
-    if twist_covariance is not None:
-        msg.twist.covariance = np.diag(twist_covariance).reshape(-1).tolist()
-    return msg
+    """A new Odometry: planar pose (x, y, yaw) in ``frame_id`` and body twist (v_x, v_y, omega) in
+    ``child_frame_id``."""
+    return OdometryStream(frame_id, child_frame_id, pose_covariance, twist_covariance).message(stamp, pose, twist)
 
 
 def planar_twist(msg: Odometry) -> np.ndarray:
@@ -75,38 +111,55 @@ def planar_twist(msg: Odometry) -> np.ndarray:
 def planar_pose(msg: Odometry) -> np.ndarray:
     """(x, y, yaw) of an Odometry pose."""
     q = msg.pose.pose.orientation
-    yaw = np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
     return np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, yaw])
 
 
-def joint_state(stamp: Time, names: tuple[str, ...], position=None, velocity=None, effort=None) -> JointState:
-    msg = JointState()
-    msg.header.stamp = stamp
-    msg.name = list(names)
-    msg.position = [] if position is None else [float(x) for x in position]
-    msg.velocity = [] if velocity is None else [float(x) for x in velocity]
-    msg.effort = [] if effort is None else [float(x) for x in effort]
-    return msg
+class JointStateStream:
+    """The JointState of one stream of fixed joint names, refilled by ``message`` (the one returned is overwritten by
+    the next call)."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self._msg = JointState()
+        self._msg.name = list(names)
+
+    def message(self, stamp: Time, position=None, velocity=None, effort=None) -> JointState:
+        msg = self._msg
+        msg.header.stamp = stamp
+        msg.position, msg.velocity, msg.effort = float_array(position), float_array(velocity), float_array(effort)
+        return msg
 
 
-def trajectory_point_reference(stamp: Time, names: tuple[str, ...], position, velocity, acceleration,
-                               time_from_start: float = 0.0):
-    """A one-point JointTrajectory: the reference of every actuator at ``time_from_start`` s after ``stamp``
-    (negative: before it)."""
-    from builtin_interfaces.msg import Duration
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+def joint_state(stamp: Time, names: Sequence[str], position=None, velocity=None, effort=None) -> JointState:
+    """A new JointState (a field left None is empty)."""
+    return JointStateStream(names).message(stamp, position, velocity, effort)
 
-    msg = JointTrajectory()
-    msg.header.stamp = stamp
-    msg.joint_names = list(names)
-    point = JointTrajectoryPoint()
-    point.positions = [float(x) for x in position]
-    point.velocities = [float(x) for x in velocity]
-    point.accelerations = [float(x) for x in acceleration]
-    nanoseconds = round(1e9 * time_from_start)
-    point.time_from_start = Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
-    msg.points = [point]
-    return msg
+
+class ReferenceStream:
+    """One-point JointTrajectory references of fixed joint names, refilled by ``message`` (the one returned is
+    overwritten by the next call)."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self._msg = JointTrajectory()
+        self._msg.joint_names = list(names)
+        self._point = JointTrajectoryPoint()
+        self._msg.points = [self._point]
+
+    def message(self, stamp: Time, position, velocity, acceleration, time_from_start: float = 0.0) -> JointTrajectory:
+        """The reference of every actuator at ``time_from_start`` s after ``stamp`` (negative: before it)."""
+        self._msg.header.stamp = stamp
+        point = self._point
+        point.positions, point.velocities = float_array(position), float_array(velocity)
+        point.accelerations = float_array(acceleration)
+        sec, nanosec = divmod(round(1e9 * time_from_start), NANOSECONDS)
+        point.time_from_start = Duration(sec=sec, nanosec=nanosec)
+        return self._msg
+
+
+def trajectory_point_reference(stamp: Time, names: Sequence[str], position, velocity, acceleration,
+                               time_from_start: float = 0.0) -> JointTrajectory:
+    """A new one-point JointTrajectory: ``ReferenceStream.message``."""
+    return ReferenceStream(names).message(stamp, position, velocity, acceleration, time_from_start)
 
 
 def seconds_from_duration(duration) -> float:
