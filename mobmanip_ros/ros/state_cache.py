@@ -48,10 +48,10 @@ def plausible(*arrays: np.ndarray) -> bool:
 
 def unit_quaternion(q: Quaternion) -> bool:
     """``q`` is a unit quaternion (within ``QUATERNION_NORM_TOLERANCE``)."""
-    components = np.array([q.x, q.y, q.z, q.w])
-    # |component| <= 1 for a unit quaternion: checked first, so the square cannot overflow.
-    return bool((np.abs(components) <= 1.0 + QUATERNION_NORM_TOLERANCE).all()
-                and abs(float(components @ components) - 1.0) <= QUATERNION_NORM_TOLERANCE)
+    components = (q.x, q.y, q.z, q.w)
+    # |component| <= 1 for a unit quaternion: checked first, so the square cannot overflow (NaN compares False).
+    return (all(abs(c) <= 1.0 + QUATERNION_NORM_TOLERANCE for c in components)
+            and abs(sum(c * c for c in components) - 1.0) <= QUATERNION_NORM_TOLERANCE)
 
 
 class StateCache:
@@ -101,15 +101,13 @@ class StateCache:
 
     def _planar(self, msg: Odometry) -> tuple[np.ndarray, np.ndarray] | None:
         """(pose, twist) of an Odometry message, or None (counted) if it is not a measurement."""
-        p = msg.pose.pose.position
-        if not (unit_quaternion(msg.pose.pose.orientation) and plausible(np.array([p.x, p.y, p.z]))):
+        p, t = msg.pose.pose.position, msg.twist.twist
+        # Plain floats, not arrays: a 250 Hz stream's check costs a third of numpy's here.
+        values = (p.x, p.y, p.z, t.linear.x, t.linear.y, t.angular.z)
+        if not (unit_quaternion(msg.pose.pose.orientation) and all(abs(v) <= MAX_COORDINATE for v in values)):
             self.malformed += 1
             return None
-        pose, twist = planar_pose(msg), planar_twist(msg)
-        if not plausible(pose, twist):
-            self.malformed += 1
-            return None
-        return pose, twist
+        return planar_pose(msg), planar_twist(msg)
 
     def _on_odom(self, msg: Odometry) -> None:
         planar = self._planar(msg)
