@@ -6,7 +6,7 @@ A test that is not marked and builds a graph fails at once, naming the mark, ins
 with another test's graph (what makes timing flaky on 2 cores)."""
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -18,8 +18,7 @@ from mobmanip_ros.core.robot_config import RobotConfig, load_robot_config
 from mobmanip_ros.core.robot_model import RobotModel
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.domains import DomainReservation
-from mobmanip_ros.ros.graph import RosGraph, params_from_file
-from mobmanip_ros.ros.parameters import ParameterSpec
+from mobmanip_ros.ros.graph import RosGraph
 
 
 @pytest.fixture(autouse=True)
@@ -31,13 +30,6 @@ def _graphs_only_in_live_tests(request: pytest.FixtureRequest, monkeypatch: pyte
         raise RuntimeError(f"{request.node.nodeid} builds a ROS graph: mark its module "
                            "'pytestmark = pytest.mark.live' (scripts/test runs those one at a time)")
     monkeypatch.setattr(RosGraph, "__init__", refuse)
-
-
-def deployed_parameters(node: str, specs: Sequence[ParameterSpec] = ()) -> dict:
-    """``node``'s parameters as the node reads them: its declared defaults (``specs``), then
-    config/<node>.yaml's."""
-    common, per_node = params_from_file(str(config_file(f"{node}.yaml")))
-    return {spec.name: spec.default for spec in specs} | common | per_node[node]
 
 
 def still(position: np.ndarray):

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import deployed_parameters
 
 from mobmanip_ros.control.supervisor import ACTIVE
 from mobmanip_ros.nodes.task_arbitration import SPECS as PLANNER_SPECS
 from mobmanip_ros.ros.controller_parameters import SPECS as CONTROLLER_SPECS
+from mobmanip_ros.ros.graph import deployed_parameters
 from mobmanip_ros.sim.disturbances import SlipSchedule
 from mobmanip_ros.sim.supervised_loop import SupervisedMission
 

@@ -7,11 +7,12 @@ an in-process graph on the wall clock (test_faults), comparing two live runs.
 from __future__ import annotations
 
 import numpy as np
-from conftest import deployed_parameters, smooth_move
+from conftest import smooth_move
 
 from mobmanip_ros.control.supervisor import ACTIVE, TimedReference
 from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.ros.controller_parameters import SPECS as CONTROLLER_SPECS
+from mobmanip_ros.ros.graph import deployed_parameters
 from mobmanip_ros.sim.supervised_loop import SupervisedRobot
 
 SHOULDER_LIFT = 5

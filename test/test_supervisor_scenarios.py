@@ -15,7 +15,6 @@ from dataclasses import dataclass, field, replace
 import can
 import numpy as np
 import pytest
-from conftest import deployed_parameters
 
 from mobmanip_ros.control.platform_guard import STOPPED, PlatformGuard
 from mobmanip_ros.control.stack import StackOptions, stack_from_parameters
@@ -32,6 +31,7 @@ from mobmanip_ros.core.controllers import ActuatorReference
 from mobmanip_ros.core.models import nominal_arm
 from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState
 from mobmanip_ros.ros.controller_parameters import SPECS as CONTROLLER_SPECS
+from mobmanip_ros.ros.graph import deployed_parameters
 from mobmanip_ros.sim.supervised_loop import SupervisedRobot
 
 RATE = 250.0

@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,10 +25,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros.activation import ServiceClients
 from mobmanip_ros.ros.domains import DomainReservation
 from mobmanip_ros.ros.managed import ACTIVE, INITIAL_STATE_SPEC, bring_up
-from mobmanip_ros.ros.parameters import flattened
+from mobmanip_ros.ros.parameters import ParameterSpec, flattened
 
 GIL_SWITCH_INTERVAL = 2e-4
 """s. CPython hands the GIL to a waiting thread after 5 ms by default; with the CAN notifier threads and the
@@ -194,3 +195,10 @@ def params_from_file(path: str, overrides: dict[str, Any] | None = None) -> tupl
     for section in per_node.values():
         section.update(overrides or {})
     return common, per_node
+
+
+def deployed_parameters(node: str, specs: Sequence[ParameterSpec] = ()) -> dict[str, Any]:
+    """``node``'s parameters as the node reads them from the package alone: its declared defaults (``specs``),
+    then config/<node>.yaml's (what the offline assembly of a node, ``sim.supervised_loop``, is given)."""
+    common, per_node = params_from_file(str(config_file(f"{node}.yaml")))
+    return {spec.name: spec.default for spec in specs} | common | per_node[node]
