@@ -13,6 +13,7 @@ import queue
 import select
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -25,7 +26,7 @@ import pytest
 
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.hardware.bus import drain, listen, open_bus, send_frames
-from mobmanip_ros.hardware.unix_can import UnixCanBus, channel_directory
+from mobmanip_ros.hardware.unix_can import MAX_VERDICTS, UnixCanBus, _Peer, channel_directory
 
 ROOT = Path(__file__).resolve().parents[1]
 LINE_TIMEOUT = 60.0
@@ -306,6 +307,32 @@ def test_filters_set_later_reach_the_senders(channel: str, buses: list) -> None:
     sender.send(can.Message(arbitration_id=0x021, is_extended_id=False, data=b"\x05"))
     assert bytes(receiver.recv(LINE_TIMEOUT).data) == b"\x05"
 
+
+
+def test_a_peers_cached_verdicts_follow_python_cans_rule_and_stay_bounded() -> None:
+    """The per-peer verdict cache against python-can's own ``_matches_filters`` on a virtual bus with the same
+    filters, over more distinct ids than the cache holds, asked twice, and again after the filters change."""
+    stages = ([{"can_id": 0x009, "can_mask": 0x1F, "extended": False}, {"can_id": 0x1ABCDE00, "can_mask": 0x1FFFFF00}],
+              [{"can_id": 0x021, "can_mask": 0x7FF}])
+    ids = [*range(0, 0x800, 1), *range(0x1ABCDE00 - 2 * MAX_VERDICTS, 0x1ABCDE00 + 0x200, 3)]
+    local, remote = socket.socketpair()
+    reference = can.Bus(interface="virtual", channel="verdicts")
+    try:
+        peer = _Peer(local, is_self=False)
+        for stage in stages:
+            reference.set_filters(stage)
+            peer.set_filters(tuple((f["can_id"], f["can_mask"], f.get("extended")) for f in stage), b"x")
+            for _ in range(2):
+                for can_id in ids:
+                    for extended in (False, True) if can_id <= 0x7FF else (True,):
+                        expected = reference._matches_filters(can.Message(arbitration_id=can_id,
+                                                                          is_extended_id=extended))
+                        assert peer.takes(can_id, extended) is expected, (stage, hex(can_id), extended)
+                        assert len(peer._verdicts) <= MAX_VERDICTS
+    finally:
+        reference.shutdown()
+        local.close()
+        remote.close()
 
 
 INVALID_FILTERS = {

@@ -48,7 +48,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -74,6 +74,8 @@ MAX_PACKET = MAX_BATCH * (FRAME.size + MAX_DATA)
 EXTENDED, REMOTE, ERROR, FD, BITRATE_SWITCH, ERROR_STATE, OWN = (1 << i for i in range(7))
 RACY_MTIME_NS = 50_000_000
 """ns: a directory scanned this soon after its last change is scanned again (file times are coarse)."""
+MAX_VERDICTS = 4096
+"""Filter verdicts a sender keeps per peer (a peer meeting more distinct ids starts its cache again)."""
 CompiledFilters = tuple[tuple[int, int, bool | None], ...]
 """(can_id, can_mask, extended or None) per filter; empty: every frame."""
 
@@ -139,6 +141,24 @@ class _Peer:
     published: bytes | None = None
     """Its filters file as last read: an invalid one is logged when its content is new."""
     next_sequence: int = 0
+    _verdicts: dict[tuple[int, bool], bool] = field(default_factory=dict)
+    """``takes`` per (arbitration id, extended) under the current filters: a sender meets the same few ids every
+    period, and the filter walk per frame per peer was the fake hardware's largest cost of a send."""
+
+    def set_filters(self, filters: CompiledFilters, published: bytes | None) -> None:
+        """Filters taken from its file (``published``, None while there is none)."""
+        self.filters, self.published = filters, published
+        self._verdicts.clear()
+
+    def takes(self, arbitration_id: int, is_extended: bool) -> bool:
+        """Whether its filters take the frame (python-can's rule, ``_takes``)."""
+        key = (arbitration_id, is_extended)
+        verdict = self._verdicts.get(key)
+        if verdict is None:
+            if len(self._verdicts) >= MAX_VERDICTS:
+                self._verdicts.clear()
+            verdict = self._verdicts[key] = _takes(self.filters, arbitration_id, is_extended)
+        return verdict
 
 
 @dataclass
@@ -227,7 +247,7 @@ class UnixCanBus(can.BusABC):
                 raise can.CanOperationError(f"no other node on {self.channel_info} to acknowledge the frame")
             now = time.time()
             for peer_id, peer in list(self._peers.items()):
-                taken = [f for f in frames if _takes(peer.filters, f[0], f[1])]
+                taken = [f for f in frames if peer.takes(f[0], f[1])]
                 own = OWN if peer.is_self else 0
                 for start in range(0, len(taken), MAX_BATCH):
                     packet = bytearray()
@@ -376,15 +396,14 @@ class UnixCanBus(can.BusABC):
         try:
             published = (self.directory / (peer_id + FILTERS_SUFFIX)).read_bytes()
         except OSError:                  # not written yet, or gone: send it everything, it filters itself
-            peer.filters, peer.published = (), None
+            peer.set_filters((), None)
             return
         if published == peer.published:
             return
-        peer.published = published
         try:
-            peer.filters = _compiled(published)
+            peer.set_filters(_compiled(published), published)
         except ValueError as exc:
-            peer.filters = ()
+            peer.set_filters((), published)
             LOG.warning("%s: node %s published invalid CAN filters (%s): sending it every frame",
                         self.channel_info, peer_id, exc)
 
