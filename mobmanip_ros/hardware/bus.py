@@ -17,9 +17,11 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.hardware.unix_can import UnixCanBus
+from mobmanip_ros.hardware.wire import WireMessage
 
 REFUSED_INTERFACES = ("udp_multicast",)
 """Interfaces that would put CAN traffic on the host network."""
@@ -31,6 +33,18 @@ NOTIFIER_TIMEOUT = 0.05
 SYSFS_NET = Path("/sys/class/net")
 IFF_UP = 0x1
 """The administrative up flag of a network interface (linux/if.h), in /sys/class/net/<name>/flags."""
+
+
+class WireVirtualBus(VirtualBus):
+    """python-can's in-process ``virtual`` bus whose receivers also get each frame's send instant
+    (``wire.WireMessage.sent``) beside the stamp it carries, as the ``unix`` bus gives it."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        super().send(WireMessage(sent=time.time(), timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                 is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                 is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
+                                 bitrate_switch=msg.bitrate_switch,
+                                 error_state_indicator=msg.error_state_indicator), timeout)
 
 
 def check_interface_up(channel: str, sysfs: Path = SYSFS_NET) -> None:
@@ -73,9 +87,9 @@ def open_bus(interface: str, channel: str, bitrate: float, receive_own_messages:
     if interface == "socketcan":
         check_interface_up(channel)
     try:
-        if interface == "unix":   # python-can finds it by its entry point only where the package is installed
+        if interface in ("unix", "virtual"):   # unix: python-can finds it only where the package is installed
             del kwargs["interface"]
-            return UnixCanBus(**kwargs)
+            return (UnixCanBus if interface == "unix" else WireVirtualBus)(**kwargs)
         return can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise ConfigError(f"cannot open CAN bus {channel!r} on interface {interface!r}: "

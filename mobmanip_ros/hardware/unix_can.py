@@ -23,7 +23,9 @@ Like CAN: frames of one sender arrive in order, stamped with ``time.time()`` at 
 virtual bus does), or with the timestamp the sent ``can.Message`` carries if the sender's bus was opened with
 ``preserve_timestamps`` (python-can's virtual bus has the same option): an emulated drive stamps its frame with
 the instant it would have been on the wire, as socketcan stamps a real one at reception, so a late sender
-cannot make its samples look closer in time than they are. A send never blocks; a receiver whose buffer is
+cannot make its samples look closer in time than they are. Either way every received frame is a
+``wire.WireMessage`` whose ``sent`` is the send time, so a receiver can tell the sample's instant from the
+wire's (issue 24). A send never blocks; a receiver whose buffer is
 full loses frames (the kernel's socket buffer, about 270 frames per sender, like socketcan's), counted in
 ``rx_overflows``; a send that finds no other live instance on the channel raises ``can.CanOperationError`` (no node to
 acknowledge). A peer whose process died is noticed by the kernel (hang-up or refused connection), dropped
@@ -54,6 +56,8 @@ from pathlib import Path
 import can
 from can.typechecking import CanFilters
 
+from mobmanip_ros.hardware.wire import WireMessage
+
 LOG = logging.getLogger(__name__)
 SOCKET_SUFFIX = ".sock"
 FILTERS_SUFFIX = ".filters"
@@ -64,8 +68,9 @@ MAX_SOCKET_PATH = 107
 STAGING_LIFETIME = 10.0
 """s after which a staging socket left in a channel directory is taken for a killed instance's."""
 """bytes of an AF_UNIX path (108 with its terminating NUL)."""
-FRAME = struct.Struct("<QdIBBB")
-"""Per frame: per connection sequence number, send time, arbitration id, flags, dlc, data length; then the data."""
+FRAME = struct.Struct("<QddIBBB")
+"""Per frame: per connection sequence number, stamp (the send time, or the sender's own), send time, arbitration
+id, flags, dlc, data length; then the data."""
 MAX_BATCH = 64
 """Frames in one packet at most (a longer batch goes as several packets)."""
 MAX_DATA = 64
@@ -252,7 +257,7 @@ class UnixCanBus(can.BusABC):
                 for start in range(0, len(taken), MAX_BATCH):
                     packet = bytearray()
                     for arbitration_id, _, flags, dlc, data, stamp in taken[start:start + MAX_BATCH]:
-                        packet += FRAME.pack(peer.next_sequence, stamp if self.preserve_timestamps else now,
+                        packet += FRAME.pack(peer.next_sequence, stamp if self.preserve_timestamps else now, now,
                                              arbitration_id, flags | own, dlc, len(data))
                         packet += data
                         peer.next_sequence += 1
@@ -300,7 +305,7 @@ class UnixCanBus(can.BusABC):
             self._inbound[sock.fileno()] = _Inbound(sock)
             self._poller.register(sock, select.EPOLLIN)
 
-    def _read(self, inbound: _Inbound) -> list[can.Message]:
+    def _read(self, inbound: _Inbound) -> list[WireMessage]:
         """The frames of the sender's next packet; none at its end of file (the connection is closed then)."""
         try:
             packet = inbound.sock.recv(MAX_PACKET)
@@ -315,12 +320,12 @@ class UnixCanBus(can.BusABC):
             return []
         msgs, offset = [], 0
         while offset < len(packet):
-            sequence, stamp, arbitration_id, flags, dlc, length = FRAME.unpack_from(packet, offset)
+            sequence, stamp, sent, arbitration_id, flags, dlc, length = FRAME.unpack_from(packet, offset)
             offset += FRAME.size + length
             self.rx_overflows += sequence - inbound.next_sequence
             inbound.next_sequence = sequence + 1
-            msgs.append(can.Message(
-                timestamp=stamp, arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
+            msgs.append(WireMessage(
+                sent=sent, timestamp=stamp, arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
                 is_remote_frame=bool(flags & REMOTE), is_error_frame=bool(flags & ERROR), is_fd=bool(flags & FD),
                 bitrate_switch=bool(flags & BITRATE_SWITCH), error_state_indicator=bool(flags & ERROR_STATE),
                 dlc=dlc, data=packet[offset - length:offset], channel=self.channel, is_rx=not flags & OWN))

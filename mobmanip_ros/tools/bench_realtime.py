@@ -11,7 +11,10 @@ case:
 - the controller's loop: achieved rate, late cycles (> 1.5 periods apart), worst gap (its /diagnostics);
   and the late share of the fake drives' own periods ("drives %": where lateness starts);
 - CAN arm encoder frame -> torque frame on the bus, and frame -> /joint_states and /odom in another
-  process (the probe's receive time against the message's stamp, the frame's time): median, p99, max. With
+  process (the probe's receive time against the message's stamp, the frame's time): median, p99, max. Each
+  twice: from the sample's instant (the frame's stamp: the fake's plant step and send are counted), and from
+  the wire (the instant the frame was sent, which the unix and virtual buses record beside its stamp and
+  socketcan stamps: the stack's own path). With
   ``processes`` the probe runs at a real-time consumer's priority, below the stack's;
   under the normal scheduler beside five FIFO processes it would measure its own wait for a core;
 - CPU (% of one core over the measured window) and RSS per process;
@@ -35,14 +38,15 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
 import numpy as np
 import pinocchio as pin
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -52,8 +56,9 @@ from trajectory_msgs.msg import JointTrajectory
 from mobmanip_ros.control.realtime import use_fifo
 from mobmanip_ros.core.kinematics import N_ARM
 from mobmanip_ros.experiments.metrics import chattering_index
-from mobmanip_ros.hardware.bus import open_bus
+from mobmanip_ros.hardware.bus import listen, open_bus
 from mobmanip_ros.hardware.protocol import MessageId, split_arbitration_id
+from mobmanip_ros.hardware.wire import wire_time
 from mobmanip_ros.nodes.sim import STACK
 from mobmanip_ros.resources import config_file
 from mobmanip_ros.ros import conversions, diagnostics, topics
@@ -83,6 +88,9 @@ class CaseResult:
     feedback_to_torque_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     to_joint_states_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     to_odom_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wire_to_torque_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wire_to_joint_states_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wire_to_odom_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cpu: dict[str, float] = field(default_factory=dict)       # % of a core
     busy_cpu: list[float] = field(default_factory=list)       # % of a core, each normal-priority busy process
     rss_mb: dict[str, float] = field(default_factory=dict)
@@ -94,43 +102,68 @@ class CaseResult:
 
 
 class BusTimes:
-    """Another host on the arm bus: the times of the arm's encoder frames and of the torque commands."""
+    """Another host on a bus: per encoder frame its stamp (the sample's instant) and when it went on the wire
+    (``wire.wire_time``), and the same per torque command to node 0. Taken by ``record``, from a receive thread
+    (``listen``) or directly."""
 
-    def __init__(self, interface: str, channel: str) -> None:
-        self.bus = open_bus(interface, channel, 1e6)
-        self.encoder: list[float] = []
-        self.torque: list[float] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+    def __init__(self) -> None:
+        self.encoder: list[tuple[float, float]] = []      # (stamp, wire) s, in arrival order
+        self.torque: list[tuple[float, float]] = []
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            msg = self.bus.recv(0.05)
-            if msg is None:
-                continue
-            node, message = split_arbitration_id(msg.arbitration_id)
-            if message == MessageId.GET_ENCODER_ESTIMATES:
-                self.encoder.append(msg.timestamp)
-            elif message == MessageId.SET_INPUT_TORQUE and node == 0:
-                self.torque.append(msg.timestamp)
+    def record(self, msg: can.Message) -> None:
+        node, message = split_arbitration_id(msg.arbitration_id)
+        if message == MessageId.GET_ENCODER_ESTIMATES:
+            self.encoder.append((msg.timestamp, wire_time(msg)))
+        elif message == MessageId.SET_INPUT_TORQUE and node == 0:
+            self.torque.append((msg.timestamp, wire_time(msg)))
 
-    def latencies_ms(self, since: float) -> np.ndarray:
-        """Per torque command, the time since the newest encoder frame before it."""
-        encoder = np.array(self.encoder)
+    def to_torque_ms(self, since: float, wire: bool) -> np.ndarray:
+        """Per torque command sent after ``since`` (s, wall clock), ms since the newest encoder frame before it:
+        from the frame's stamp (the sample's instant: the fake's plant step and send counted), or from when
+        it went on the wire (``wire``: the stack's own path only)."""
+        column = 1 if wire else 0
+        encoder = np.array([e[column] for e in self.encoder])
         out = []
-        for t in self.torque:
-            if t < since:
+        for command in self.torque:
+            if command[1] < since:
                 continue
-            k = np.searchsorted(encoder, t) - 1
+            k = np.searchsorted(encoder, command[column]) - 1
             if k >= 0:
-                out.append(1e3 * (t - encoder[k]))
+                out.append(1e3 * (command[column] - encoder[k]))
         return np.array(out)
 
+    def to_topic_ms(self, messages: list[tuple[float, object]], since: float) -> np.ndarray:
+        """Per (receive instant, message) received after ``since`` (s, wall clock), ms from when the last
+        encoder frame of the sample it is stamped with went on the wire; messages of no such sample (before
+        the recording started) are left out."""
+        completed: dict[tuple[int, int], float] = {}
+        for stamp, wire in self.encoder:
+            key = stamp_key(conversions.stamp_from_seconds(stamp))
+            completed[key] = max(wire, completed.get(key, wire))
+        return np.array([1e3 * (received - completed[key]) for received, msg in messages
+                         if received >= since and (key := stamp_key(msg.header.stamp)) in completed])
+
+
+def stamp_key(stamp: Time) -> tuple[int, int]:
+    return stamp.sec, stamp.nanosec
+
+
+class BusRecorder:
+    """``BusTimes`` of the named buses (name -> (interface, channel)), each received on its own bus instance."""
+
+    def __init__(self, channels: BusChannels) -> None:
+        self.times = {name: BusTimes() for name in channels}
+        self._buses = {name: open_bus(interface, channel, 1e6) for name, (interface, channel) in channels.items()}
+        self._listener = listen(self._buses, lambda name, msg: self.times[name].record(msg), self._failed)
+
+    @staticmethod
+    def _failed(exc: Exception) -> None:
+        print(f"bench_realtime: the bus probe's receive failed: {exc!r}", file=sys.stderr, flush=True)
+
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-        self.bus.shutdown()
+        self._listener.stop()
+        for bus in self._buses.values():
+            bus.shutdown()
 
 
 def cpu_seconds(pid: int) -> float:
@@ -158,8 +191,12 @@ class Extras:
     busy: int = 0                       # normal-priority busy processes beside the stack (issue 24 item 4)
 
 
-def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[RosGraph, dict[str, int], str, str]:
-    """(probe graph, pid per process, CAN interface, arm channel) of a started case."""
+BusChannels = dict[str, tuple[str, str]]
+"""Per bus (arm, wheel): its CAN interface and channel."""
+
+
+def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[RosGraph, dict[str, int], BusChannels]:
+    """(probe graph, pid per process, (CAN interface, channel) of the arm and wheel buses) of a started case."""
     softened = rate < PAPER_RATE
     fake = {"velocity_noise_std": extras.velocity_noise}
     if mode == "one-process":
@@ -168,7 +205,7 @@ def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[Ros
             per_node["hybrid_controller"] = {"control_rate": rate}
         per_node["fake_hardware"] = {**per_node.get("fake_hardware", {}), **fake}
         g = stack.enter_context(RosGraph(list(STACK), common, per_node))
-        return g, {"one process": os.getpid()}, "virtual", g.channels["arm_bus_channel"]
+        return g, {"one process": os.getpid()}, bus_channels("virtual", g.channels)
     g = stack.enter_context(RosGraph([], domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0"))))
     channels = unique_stack_channels()
     files = ("sim.yaml", "stack.yaml") if softened else ("stack.yaml",)
@@ -183,14 +220,18 @@ def start(stack: ExitStack, mode: str, rate: float, extras: Extras) -> tuple[Ros
     activate_in_order(g.probe.call, MANAGED)
     pids = processes.pids()
     pids.update({f"{name} loop": child for name, pid in list(pids.items()) for child in child_pids(pid)})
-    return g, pids, "unix", channels["arm_bus_channel"]
+    return g, pids, bus_channels("unix", channels)
+
+
+def bus_channels(interface: str, channels: dict[str, str]) -> BusChannels:
+    return {bus: (interface, channels[f"{bus}_bus_channel"]) for bus in ("arm", "wheel")}
 
 
 def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offset: np.ndarray,
              extras: Extras = Extras()) -> CaseResult:
     result = CaseResult(f"{mode} {rate:.0f} Hz")
     with ExitStack() as stack:
-        g, pids, interface, arm_channel = start(stack, mode, rate, extras)
+        g, pids, buses = start(stack, mode, rate, extras)
         for topic, kind in (("/diagnostics", DiagnosticArray), ("/whole_body/status", DiagnosticArray),
                             (TRUTH_TCP, PoseStamped), ("/whole_body/reference", JointTrajectory)):
             g.probe.record(topic, kind)
@@ -217,7 +258,7 @@ def run_case(mode: str, rate: float, hold: float, goal_timeout: float, goal_offs
             # not the stack's latency (with one process they are the stack's own, so they stay there).
             gc.disable()
             stack.callback(gc.enable)
-        bus = BusTimes(interface, arm_channel)
+        bus = BusRecorder(buses)
         stack.callback(bus.close)
         time.sleep(1.0)
         t0, wall0 = time.monotonic(), time.time()
@@ -254,7 +295,7 @@ def busy_pids(busy: list[subprocess.Popen]) -> dict[str, int]:
     return {f"busy {i}": p.pid for i, p in enumerate(busy)}
 
 
-def finish(result: CaseResult, g: RosGraph, bus: BusTimes, pids: dict[str, int], cpu0: dict[str, float],
+def finish(result: CaseResult, g: RosGraph, bus: BusRecorder, pids: dict[str, int], cpu0: dict[str, float],
            t0: float, wall0: float, busy: list[subprocess.Popen]) -> CaseResult:
     """The figures measured since ``t0`` (monotonic) / ``wall0`` (time.time())."""
     elapsed = time.monotonic() - t0
@@ -262,10 +303,14 @@ def finish(result: CaseResult, g: RosGraph, bus: BusTimes, pids: dict[str, int],
     result.busy_cpu = [100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in busy_pids(busy).items()]
     result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
     loop_statistics(g, t0, result)
-    result.feedback_to_torque_ms = bus.latencies_ms(wall0)
+    arm, wheel = bus.times["arm"], bus.times["wheel"]
+    result.feedback_to_torque_ms = arm.to_torque_ms(wall0, wire=False)
+    result.wire_to_torque_ms = arm.to_torque_ms(wall0, wire=True)
     result.to_joint_states_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/joint_states"]
                                                     if m[0] >= wall0])
+    result.wire_to_joint_states_ms = arm.to_topic_ms(g.probe.messages_wall["/joint_states"], wall0)
     result.to_odom_ms = stamp_latencies_ms([m for m in g.probe.messages_wall["/odom"] if m[0] >= wall0])
+    result.wire_to_odom_ms = wheel.to_topic_ms(g.probe.messages_wall["/odom"], wall0)
     return result
 
 
@@ -331,7 +376,7 @@ def spread(values: np.ndarray) -> str:
 
 
 def print_results(results: list[CaseResult]) -> None:
-    print(f"\n{'case':22s} {'rate Hz':>8s} {'late %':>7s} {'gap ms':>7s} {'drives %':>8s} {'fb->torque ms':>18s} "
+    print(f"\n{'case':22s} {'rate Hz':>8s} {'late %':>7s} {'gap ms':>7s} {'drives %':>8s} {'sample->torque ms':>18s} "
           f"{'->joint_states ms':>18s} {'->odom ms':>18s} {'hold mrad':>9s} {'goal mm':>8s} {'chatter N m/s':>13s}")
     for r in results:
         late = 100.0 * r.late_cycles / max(r.cycles, 1)
@@ -341,6 +386,11 @@ def print_results(results: list[CaseResult]) -> None:
               f"{'' if r.reached else ' (not reached)'}")
         if r.note:
             print(f"{'':22s} {r.note}")
+    print(f"\nfrom the wire (the stack's own path; the fake's plant step and send not counted):\n{'case':22s} "
+          f"{'wire->torque ms':>18s} {'wire->joint_states':>18s} {'wire->odom ms':>18s}")
+    for r in results:
+        print(f"{r.case:22s} {spread(r.wire_to_torque_ms):>18s} {spread(r.wire_to_joint_states_ms):>18s} "
+              f"{spread(r.wire_to_odom_ms):>18s}")
     print("\n(latencies: median / p99 / max)\nCPU, % of one core (RSS MB):")
     for r in results:
         total = sum(r.cpu.values())
