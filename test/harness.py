@@ -8,12 +8,12 @@ from collections.abc import Callable
 
 import can
 import numpy as np
+from home import HOME
 from lifecycle_msgs.msg import Transition
 from rclpy.duration import Duration
 from trajectory_msgs.msg import JointTrajectory
 
 from mobmanip_ros.core.mecanum import MecanumKinematics
-from mobmanip_ros.core.robot_config import load_robot_config
 from mobmanip_ros.hardware.feedback import FeedbackTracker, JointSample
 from mobmanip_ros.hardware.protocol import AxisState, CanSimpleCodec, ControlMode
 from mobmanip_ros.nodes.sim import STACK
@@ -24,9 +24,6 @@ from mobmanip_ros.ros.graph import RosGraph, params_from_file
 
 __all__ = ["HOME", "BusDriver", "ReferenceFeed", "RosGraph", "activate", "deactivate", "sim_graph",
            "wheel_twist_tracker"]
-
-HOME = load_robot_config(config_file("robot.yaml")).arm.home_posture
-"""The robot's home posture (robot.yaml), where the fake hardware starts."""
 
 Profile = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 

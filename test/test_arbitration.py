@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
-from harness import HOME
+from home import HOME
 
 from mobmanip_ros.core.arbitration import GoalBounds, GoalRejected, KeepOutBox, PlannerParameters, WholeBodyPlanner
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.needs_ros   # its workers import the tuner, pinocchio's models with it
 distributed = pytest.importorskip("distributed", reason="Dask is the tools' optional cluster extra (pip install "
                                   "'.[cluster]'); rosdep has no key for it, so a rosdep install may lack it")
 

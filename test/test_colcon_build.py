@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.needs_ros
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "mobmanip_ros", "config")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from harness import HOME
+from home import HOME
 
 from mobmanip_ros.core.dynamics import ArmDynamics
 from mobmanip_ros.core.identification.current_calibration import calibrate_drives, payload_parameter_change

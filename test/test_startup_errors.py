@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.needs_ros
 ROOT = Path(__file__).resolve().parents[1]
 CASES = {
     "bad range": ("hybrid_controller", ["-p", "can_interface:=virtual", "-p", "smc.alpha:=-1.0"], "smc.alpha = -1.0"),

@@ -12,6 +12,9 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.needs_ros
 ROOT = Path(__file__).resolve().parents[1]
 
 
