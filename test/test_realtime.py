@@ -67,7 +67,7 @@ def test_every_thread_goes_fifo_and_back(extra_thread) -> None:
     try:
         in_effect, what = realtime.use_fifo(20)
         assert in_effect and what.startswith("SCHED_FIFO 20")
-        assert policies(os.getpid()) == {(os.SCHED_FIFO, 20)}
+        assert policies(os.getpid()) == {(os.SCHED_FIFO, 20), (os.SCHED_FIFO, 21)}   # 21: the runaway guard
     finally:
         assert realtime.use_fifo(0) == (True, "normal scheduler")
     assert policies(os.getpid()) == {(os.SCHED_OTHER, 0)}
@@ -101,9 +101,71 @@ def test_a_node_process_takes_its_own_priority_not_its_launchers(tmp_path, ros_d
             while not (has_dds_threads(pid) and (priority == 0 or "scheduling:" in log.read_text())):
                 assert not processes.dead() and time.monotonic() < deadline, log.read_text()
                 time.sleep(0.05)
-            expected = (os.SCHED_FIFO, priority) if priority else (os.SCHED_OTHER, 0)
-            assert policies(pid) == {expected}
+            expected = {(os.SCHED_FIFO, priority), (os.SCHED_FIFO, priority + 1)} if priority else {(os.SCHED_OTHER, 0)}
+            assert policies(pid) == expected     # priority + 1: its runaway guard
             if priority:
                 assert f"SCHED_FIFO {priority} on" in log.read_text()
     finally:
         realtime.use_fifo(0)
+
+
+SPINNING_CHILD = """
+import json, os, sys, threading, time
+from mobmanip_ros.control import realtime
+
+in_effect, what = realtime.use_fifo(10)
+rest, duration = float(sys.argv[1]), float(sys.argv[2])   # s asleep after each ms of work; s in all
+spent, stop = [0.0], threading.Event()
+
+def worker():
+    end = time.monotonic() + duration
+    while time.monotonic() < end and not stop.is_set():
+        busy = time.thread_time() + 0.001
+        while time.thread_time() < busy:
+            pass
+        spent[0] = time.thread_time()
+        if rest:
+            time.sleep(rest)
+
+thread = threading.Thread(target=worker, daemon=True)
+thread.start()
+while not realtime.demotion() and thread.is_alive():
+    time.sleep(0.01)
+policies = sorted({os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")})
+stop.set()
+thread.join()
+print(json.dumps({"in_effect": in_effect, "what": what, "demotion": realtime.demotion(), "worker_cpu": spent[0],
+                  "policies": policies}))
+"""
+
+
+def run_child(rest: float, duration: float) -> dict:
+    import json
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, "-c", SPINNING_CHILD, str(rest), str(duration)], capture_output=True,
+                            text=True, timeout=30)
+    assert result.returncode == 0, f"exit {result.returncode} (-9: the kill limit): {result.stderr[-2000:]}"
+    return json.loads(result.stdout)
+
+
+@pytest.mark.skipif(not permitted(), reason="no CAP_SYS_NICE or rtprio limit here")
+def test_a_fifo_thread_that_spins_makes_its_process_leave_fifo_within_a_window() -> None:
+    """A worker thread that never blocks (a runaway loop; the main thread sleeps): at the runaway guard's first
+    window over the bound every thread goes to the normal scheduler, the process says why, and the kernel's
+    kill limit never fires (RLIMIT_RTTIME: the worker hands the GIL over, which resets its count)."""
+    child = run_child(rest=0.0, duration=5.0)
+    assert child["in_effect"] and f"left above {realtime.RUNAWAY_SHARE:.0%}" in child["what"]
+    assert "left SCHED_FIFO: the process used" in child["demotion"]
+    assert child["policies"] == [os.SCHED_OTHER]
+    assert child["worker_cpu"] < 2.5 * realtime.RUNAWAY_WINDOW     # demoted at the first or second look
+
+
+@pytest.mark.skipif(not permitted(), reason="no CAP_SYS_NICE or rtprio limit here")
+def test_a_fifo_thread_that_blocks_every_period_keeps_fifo() -> None:
+    """The nodes' shape, busier than any of them: 1 ms of work, then 0.5 ms of blocking wait, for 2.5 s. Two
+    thirds of a core is under the guard's bound, and more CPU in all than the kill limit does not reach it,
+    since RLIMIT_RTTIME counts from the last blocking call."""
+    child = run_child(rest=0.0005, duration=2.5)
+    assert child["demotion"] == "" and child["policies"] == [os.SCHED_FIFO]
+    assert child["worker_cpu"] > realtime.KILL_LIMIT

@@ -288,7 +288,8 @@ def test_a_goal_is_reached_and_sigint_leaves_drives_safe_and_no_process(tmp_path
             if permitted():
                 wanted = {name: yaml.safe_load(config_file("stack.yaml").read_text())[f"/**/{name}"]["ros__parameters"]
                           ["realtime_priority"] for name in processes.pids()}
-                expected = {n: {(os.SCHED_FIFO, p) if p else (os.SCHED_OTHER, 0)} for n, p in wanted.items()}
+                expected = {n: {(os.SCHED_FIFO, p), (os.SCHED_FIFO, p + 1)} if p else {(os.SCHED_OTHER, 0)}
+                            for n, p in wanted.items()}        # p + 1: each FIFO process's runaway guard
                 assert {n: policies(pid) for n, pid in processes.pids().items()} == expected
                 # Each real-time process says so on /diagnostics, in one aggregator group.
                 reports = {n: status_of(g, f"{n}: scheduling") for n, p in wanted.items() if p}

@@ -27,7 +27,7 @@ import numpy as np
 from mobmanip_ros.control.isolated import IsolatedObject
 from mobmanip_ros.control.loop_health import LoopMonitor, LoopReport
 from mobmanip_ros.control.periodic import PeriodicThread
-from mobmanip_ros.control.realtime import use_fifo
+from mobmanip_ros.control.realtime import demotion, use_fifo
 from mobmanip_ros.control.stack import sampling_problem, stack_from_parameters
 from mobmanip_ros.control.supervisor import ARMED_MODES, FAULT, Supervisor, SupervisorSettings, TimedReference
 from mobmanip_ros.core.controller_settings import ControllerSettings
@@ -256,9 +256,12 @@ class ControlLoop:
 
     # -- the cycle -------------------------------------------------------------------------------------------
     def _on_watchdog(self) -> None:
-        """No feedback-driven cycle for 1.5 control periods: run one, which finds the state stale and acts."""
+        """No feedback-driven cycle for 1.5 control periods: run one, which finds the state stale and acts. And
+        the process's own demotion from SCHED_FIFO (a runaway thread), said while it lasts."""
         if self._buses and time.monotonic() - self._last_cycle > 1.5 * self.dt:
             self._cycle()
+        if demotion():
+            self._log_throttled("scheduling", f"control process scheduling: {demotion()}")
 
     def _watchdog_failed(self, exc: Exception) -> None:
         self.callback_errors += 1

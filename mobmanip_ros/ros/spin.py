@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from mobmanip_ros.control.realtime import use_fifo
+from mobmanip_ros.control.realtime import demotion, use_fifo
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.ros import diagnostics
 from mobmanip_ros.ros.managed import bring_up
@@ -118,15 +118,22 @@ def schedule(nodes: Sequence[Node]) -> None:
 
 def report_scheduling(node: Node, priority: int, in_effect: bool, what: str) -> None:
     """``<node>: scheduling`` on /diagnostics every ``SCHEDULING_REPORT_PERIOD`` s: OK with SCHED_FIFO in effect,
-    WARN with the refusal and its remedy, so a robot that lost its real-time priority shows it on the aggregator,
-    not only once in a log."""
+    WARN with the refusal and its remedy, ERROR (and one error line) once a runaway thread made the process leave
+    SCHED_FIFO, so a robot that lost its real-time priority shows it on the aggregator, not only in a log."""
     publisher = diagnostics.publisher(node)
-    level = diagnostics.OK if in_effect else diagnostics.WARN
-    policy = "SCHED_FIFO" if in_effect else "SCHED_OTHER"
+    logged_demotion = False
 
     def publish() -> None:
+        nonlocal logged_demotion
+        level, policy, message = ((diagnostics.OK, "SCHED_FIFO", what) if in_effect
+                                  else (diagnostics.WARN, "SCHED_OTHER", what))
+        if demotion():      # a runaway thread: the process left SCHED_FIFO (control/realtime.py)
+            level, policy, message = diagnostics.ERROR, "SCHED_OTHER", demotion()
+            if not logged_demotion:
+                node.get_logger().error(f"scheduling: {message}")
+                logged_demotion = True
         publisher.publish(diagnostics.array(node.get_clock().now().to_msg(), diagnostics.status(
-            diagnostics.task_name(node, "scheduling"), level, what, policy=policy, wanted_priority=priority)))
+            diagnostics.task_name(node, "scheduling"), level, message, policy=policy, wanted_priority=priority)))
     publish()
     node.create_timer(SCHEDULING_REPORT_PERIOD, publish)
 
