@@ -1,4 +1,4 @@
-"""ros/rclpy_internals.py's three uses of rclpy internals: each check fails, naming the use, when an rclpy
+"""ros/rclpy_internals.py's four uses of rclpy internals: each check fails, naming the use, when an rclpy
 release renames or removes what it relies on; and the guarded transition does what it is for."""
 from __future__ import annotations
 
@@ -32,6 +32,29 @@ def test_every_transition_still_goes_through_the_guarded_method() -> None:
     assert callback and "self.__change_state(" in inspect.getsource(callback[0]), "the service callback changed"
     assert getattr(ManagedNode, rclpy_internals.CHANGE_STATE) is not getattr(LifecycleNodeMixin,
                                                                               rclpy_internals.CHANGE_STATE)
+
+
+def test_a_nodes_overrides_are_still_read_where_rclpy_keeps_them(ros_domain: int) -> None:
+    """A command-line override that no declaration takes: rclpy still holds it, under its name, as a Parameter
+    (a node is built without an executor or a graph: nothing is spun)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    context = Context()
+    rclpy.init(args=["--ros-args", "-p", "old_name:=2.5", "-p", "declared:=1"], context=context,
+               domain_id=ros_domain)
+    try:
+        node = Node("overrides_probe", context=context)
+        node.declare_parameter("declared", 0)
+        overrides = rclpy_internals.parameter_overrides(node)
+        assert isinstance(overrides["old_name"], Parameter) and overrides["old_name"].value == 2.5
+        assert overrides["declared"].value == 1 and node.get_parameter("declared").value == 1
+        assert "old_name" not in [p.name for p in node.get_parameters_by_prefix("").values()]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
 
 
 @pytest.mark.live

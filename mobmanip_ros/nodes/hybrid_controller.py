@@ -42,6 +42,7 @@ from mobmanip_ros.ros import conversions, diagnostics, topics
 from mobmanip_ros.ros.controller_parameters import RENAMED, SPECS
 from mobmanip_ros.ros.managed import ManagedNode
 from mobmanip_ros.ros.parameters import config_path, declare, on_tunable_change
+from mobmanip_ros.ros.rclpy_internals import parameter_overrides
 
 __all__ = ["SPECS", "HybridControllerNode", "main"]
 REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -58,7 +59,7 @@ class HybridControllerNode(ManagedNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        old = sorted(set(RENAMED) & set(self._parameter_overrides))
+        old = sorted(set(RENAMED) & set(parameter_overrides(self)))
         if old:
             raise ConfigError("hybrid_controller: parameter(s) renamed: " + ", ".join(f"{n} is now {RENAMED[n]}"
                                                                                       for n in old))

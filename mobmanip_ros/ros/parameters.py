@@ -31,6 +31,7 @@ from rclpy.parameter import Parameter
 
 from mobmanip_ros.core.errors import ConfigError
 from mobmanip_ros.resources import config_file
+from mobmanip_ros.ros.rclpy_internals import parameter_overrides
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
@@ -111,7 +112,7 @@ def _requested_value(node: Node, spec: ParameterSpec) -> Any:
     """The value rclpy refused: the override (command line, params file) if any, else the table default.
 
     rclpy's exceptions carry it only inside their text, so this reads rclpy's own override table."""
-    override = node._parameter_overrides.get(spec.name)
+    override = parameter_overrides(node).get(spec.name)
     value = spec.default if override is None else override.value
     return list(value) if isinstance(value, (tuple, array)) else value
 

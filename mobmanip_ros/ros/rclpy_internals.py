@@ -13,17 +13,30 @@ test/test_rclpy_internals.py fails loudly, naming which, when an rclpy release c
    fixed upstream by ros2/rclpy#1319; the Jazzy wheels here do not have the fix.
    ``refuse_invalid_transitions`` wraps the name-mangled method so the transition is refused with a logged
    reason; with the fix in rclpy it is never reached and changes nothing.
+4. A node's parameter overrides (command line, params files) before they are declared: rclpy keeps them in
+   ``Node._parameter_overrides`` with no public getter, and silently ignores an override that no declaration
+   takes. Read to name a value rclpy refused (``parameters.declare``'s error) and to refuse a renamed
+   parameter's old name instead of ignoring it (``hybrid_controller``).
 """
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.lifecycle.node import LifecycleNodeMixin
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 RCLError = _rclpy.RCLError
 UnknownROSArgsError = _rclpy.UnknownROSArgsError
 CHANGE_STATE = "_LifecycleNodeMixin__change_state"
 """``LifecycleNodeMixin.__change_state`` as Python mangles it: every transition, by service or trigger_*."""
+
+
+def parameter_overrides(node: Node) -> Mapping[str, Parameter]:
+    """name -> the override rclpy holds for ``node`` (command line, then params files), declared or not."""
+    return node._parameter_overrides
 
 
 def lifecycle_state_label(node: LifecycleNodeMixin) -> str:
