@@ -23,6 +23,7 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from mobmanip_ros.resources import config_file
 
@@ -51,7 +52,7 @@ STACKS_SHOWN = 6000
 def child_pids(pid: int) -> list[int]:
     """The processes ``pid`` started (the controller's control process, control/isolated.py), from /proc."""
     try:
-        return [int(c) for c in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
     except FileNotFoundError:
         return []
 
@@ -100,8 +101,12 @@ class NodeProcesses:
         for command in self.commands:
             out = open(os.path.join(self.log_dir, f"{command.name}.log"), "wb") if self.log_dir else subprocess.PIPE
             # A session of its own: a terminal's Ctrl-C reaches the launcher alone, which stops the nodes in order.
-            child = subprocess.Popen(command.argv(os.getpid()), env=self.env, stdout=out, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+            try:
+                child = subprocess.Popen(command.argv(os.getpid()), env=self.env, stdout=out,
+                                         stderr=subprocess.STDOUT, start_new_session=True)
+            finally:
+                if out is not subprocess.PIPE:
+                    out.close()         # the child has its own copy of the descriptor
             self.children[command.name] = child
             if out is subprocess.PIPE:
                 relay = threading.Thread(target=self._relay, args=(command.name, child.stdout), daemon=True)
@@ -152,7 +157,7 @@ class NodeProcesses:
         if not self.log_dir:
             return ""
         try:
-            text = open(os.path.join(self.log_dir, f"{name}.log"), errors="replace").read()
+            text = Path(self.log_dir, f"{name}.log").read_text(errors="replace")
         except OSError:
             return ""
         dump = re.search(r"(Current t|T)hread 0x", text)
