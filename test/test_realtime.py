@@ -169,3 +169,30 @@ def test_a_fifo_thread_that_blocks_every_period_keeps_fifo() -> None:
     child = run_child(rest=0.0005, duration=2.5)
     assert child["demotion"] == "" and child["policies"] == [os.SCHED_FIFO]
     assert child["worker_cpu"] > realtime.KILL_LIMIT
+
+
+def test_a_demotion_turns_the_nodes_scheduling_status_to_error_with_its_reason(monkeypatch) -> None:
+    """What ``spin.schedule`` reports for a FIFO process: OK while in effect; ERROR, SCHED_OTHER and the guard's
+    reason once the process left SCHED_FIFO (set here as the guard sets it)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from mobmanip_ros.ros import diagnostics
+    from mobmanip_ros.ros.graph import RosGraph
+    from mobmanip_ros.ros.spin import report_scheduling
+
+    def scheduling_status(g: RosGraph):
+        name = diagnostics.task_name(g.probe, "scheduling")
+        found = [s for _, arr in g.probe.messages["/diagnostics"] for s in arr.status if s.name == name]
+        return found[-1] if found else None
+
+    with RosGraph([]) as g:
+        g.probe.record("/diagnostics", DiagnosticArray)
+        report_scheduling(g.probe, 50, True, "SCHED_FIFO 50 on 9 threads")
+        g.wait_for(lambda: (s := scheduling_status(g)) is not None and s.level == diagnostics.OK, 5.0, "an OK report")
+        assert diagnostics.value(scheduling_status(g), "policy") == "SCHED_FIFO"
+        reason = "left SCHED_FIFO: the process used 97 % of a core over 1 s"
+        monkeypatch.setattr(realtime, "_demoted", reason)
+        g.wait_for(lambda: scheduling_status(g).level == diagnostics.ERROR, 5.0, "the report of the demotion")
+        status = scheduling_status(g)
+        assert status.message == reason and diagnostics.value(status, "policy") == "SCHED_OTHER"
+        assert diagnostics.value(status, "wanted_priority") == "50"
