@@ -299,8 +299,12 @@ def finish(result: CaseResult, g: RosGraph, bus: BusRecorder, pids: dict[str, in
            t0: float, wall0: float, busy: list[subprocess.Popen]) -> CaseResult:
     """The figures measured since ``t0`` (monotonic) / ``wall0`` (time.time())."""
     elapsed = time.monotonic() - t0
-    result.cpu = {name: 100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
-    result.busy_cpu = [100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in busy_pids(busy).items()]
+
+    def share(name: str, pid: int) -> float:
+        """% of one core ``pid`` used since ``t0``."""
+        return 100.0 * (cpu_seconds(pid) - cpu0[name]) / elapsed
+    result.cpu = {name: share(name, pid) for name, pid in pids.items()}
+    result.busy_cpu = [share(name, pid) for name, pid in busy_pids(busy).items()]
     result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
     loop_statistics(g, t0, result)
     arm, wheel = bus.times["arm"], bus.times["wheel"]
