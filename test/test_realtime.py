@@ -151,22 +151,25 @@ def run_child(rest: float, duration: float) -> dict:
 
 @pytest.mark.skipif(not permitted(), reason="no CAP_SYS_NICE or rtprio limit here")
 def test_a_fifo_thread_that_spins_makes_its_process_leave_fifo_within_a_window() -> None:
-    """A worker thread that never blocks (a runaway loop; the main thread sleeps): at the runaway guard's first
-    window over the bound every thread goes to the normal scheduler, the process says why, and the kernel's
-    kill limit never fires (RLIMIT_RTTIME: the worker hands the GIL over, which resets its count)."""
-    child = run_child(rest=0.0, duration=5.0)
-    assert child["in_effect"] and f"left above {realtime.RUNAWAY_SHARE:.0%}" in child["what"]
-    assert "left SCHED_FIFO: the process used" in child["demotion"]
+    """A worker thread that never blocks (a runaway loop; the main thread sleeps): after the runaway guard's
+    ``RUNAWAY_WINDOWS`` windows over the bound every thread goes to the normal scheduler, the process says why,
+    and the kernel's kill limit never fires (RLIMIT_RTTIME: the worker hands the GIL over, which resets its
+    count)."""
+    child = run_child(rest=0.0, duration=10.0)
+    assert child["in_effect"] and "runaway guard at 11" in child["what"]
+    assert f"killed after {realtime.KILL_LIMIT:g} s of CPU without blocking" in child["what"]
+    assert "left SCHED_FIFO: thread" in child["demotion"]
     assert child["policies"] == [os.SCHED_OTHER]
-    assert child["worker_cpu"] < 2.5 * realtime.RUNAWAY_WINDOW     # demoted at the first or second look
+    windows = realtime.RUNAWAY_WINDOWS * realtime.RUNAWAY_WINDOW
+    assert windows - realtime.RUNAWAY_WINDOW < child["worker_cpu"] < windows + 1.5 * realtime.RUNAWAY_WINDOW
 
 
 @pytest.mark.skipif(not permitted(), reason="no CAP_SYS_NICE or rtprio limit here")
 def test_a_fifo_thread_that_blocks_every_period_keeps_fifo() -> None:
-    """The nodes' shape, busier than any of them: 1 ms of work, then 0.5 ms of blocking wait, for 2.5 s. Two
-    thirds of a core is under the guard's bound, and more CPU in all than the kill limit does not reach it,
-    since RLIMIT_RTTIME counts from the last blocking call."""
-    child = run_child(rest=0.0005, duration=2.5)
+    """The nodes' shape, busier than any of them: 1 ms of work, then 0.5 ms of blocking wait, for longer than the
+    guard's windows and the kill limit. Two thirds of a core is under the guard's bound, and more CPU in all
+    than the kill limit does not reach it, since RLIMIT_RTTIME counts from the last blocking call."""
+    child = run_child(rest=0.0005, duration=1.5 * realtime.KILL_LIMIT)
     assert child["demotion"] == "" and child["policies"] == [os.SCHED_FIFO]
     assert child["worker_cpu"] > realtime.KILL_LIMIT
 

@@ -20,8 +20,8 @@ def test_a_refusal_names_the_remedy_and_leaves_every_thread_normal(monkeypatch) 
     in_effect, said = realtime.use_fifo(55)
     assert not in_effect
     user = pwd.getpwuid(os.getuid()).pw_name
-    assert f"'{user} - rtprio 55' in /etc/security/limits.d/" in said
-    assert "LimitRTPRIO=55" in said and "realtime_priority 0" in said
+    assert f"'{user} - rtprio 56' in /etc/security/limits.d/" in said     # 56: the runaway guard's, one above
+    assert "LimitRTPRIO=56" in said and "realtime_priority 0" in said
     assert f"RLIMIT_RTPRIO is {resource.getrlimit(resource.RLIMIT_RTPRIO)[0]}" in said
     assert "Operation not permitted" in said
     # All or nothing: after the refused request every thread was set back to the normal scheduler.

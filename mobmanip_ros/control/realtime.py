@@ -13,14 +13,17 @@ A FIFO thread that spins takes its core from every normal process, the planner a
 included. The kernel's RT throttling cannot be relied on for this: this machine has it off
 (``sched_rt_runtime_us`` = ``sched_rt_period_us``), and a FIFO busy loop pinned to a core beside a normal one
 took 93 % of it and left the normal one 3.4 % (issue 24 item 4). So a process under SCHED_FIFO bounds itself:
-- a runaway guard thread, one priority above the process's, wakes every ``RUNAWAY_WINDOW`` s. If the process
-  used more than ``RUNAWAY_SHARE`` of a core over that window (the stack's busiest process uses about a third
-  of one here), every thread leaves SCHED_FIFO for the normal scheduler, where it shares the cores fairly.
+- a runaway guard thread, one priority above the process's (where RLIMIT_RTPRIO allows; else at it), wakes
+  every ``RUNAWAY_WINDOW`` s. If one thread used more than ``RUNAWAY_SHARE`` of a core in ``RUNAWAY_WINDOWS``
+  windows in a row (the stack's busiest process uses about a third of one here), every thread leaves
+  SCHED_FIFO for the normal scheduler, where it shares the cores fairly. Per thread, not per process: a
+  composition of several nodes in one process may use more than a core in all without any one running away.
   ``demotion()`` says why, for the node's diagnostics. RLIMIT_RTTIME's SIGXCPU cannot do this job for Python
   (measured: a spinning worker thread ran 5 s without one): a spinning thread hands the GIL over every 5 ms
   when another thread wants it, and that handover is a blocking call, which resets the kernel's count;
-- RLIMIT_RTTIME at ``KILL_LIMIT`` is the backstop for a thread that spins inside C code while holding the GIL,
-  where the guard cannot run: the kernel kills the process, and its drives stop by their watchdog.
+- RLIMIT_RTTIME at ``KILL_LIMIT`` (or a lower limit already set) is the backstop for a thread that spins
+  inside C code while holding the GIL, where the guard cannot run: the kernel kills the process, and its
+  drives stop by their watchdog.
 """
 from __future__ import annotations
 
@@ -29,17 +32,23 @@ import pwd
 import resource
 import threading
 import time
+from pathlib import Path
 
 RUNAWAY_WINDOW = 1.0
-"""s over which the runaway guard measures the process's CPU."""
+"""s over which the runaway guard measures each thread's CPU."""
 RUNAWAY_SHARE = 0.9
-"""Share of one core over a window above which the process leaves SCHED_FIFO."""
-KILL_LIMIT = 1.0
-"""s of CPU a real-time thread may use without a blocking call before the kernel kills the process."""
+"""Share of one core a single thread may use over a window."""
+RUNAWAY_WINDOWS = 3
+"""Windows in a row over ``RUNAWAY_SHARE`` after which the process leaves SCHED_FIFO (a burst is not a runaway)."""
+KILL_LIMIT = 5.0
+"""s of CPU a real-time thread may use without a blocking call before the kernel kills the process: past the
+guard's ``RUNAWAY_WINDOWS`` windows, so that it is the backstop, never the first answer."""
 MAX_PRIORITY = 99
 """SCHED_FIFO's highest priority on Linux."""
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+_lock = threading.Lock()
 _demoted = ""
-"""Why this process left SCHED_FIFO on its own, if it did."""
+"""Why this process left SCHED_FIFO on its own, if it did (since its last ``use_fifo``)."""
 
 
 def use_fifo(priority: int) -> tuple[bool, str]:
@@ -47,20 +56,21 @@ def use_fifo(priority: int) -> tuple[bool, str]:
     scheduler for 0.
 
     Returns whether it is in effect and a sentence saying what was done or why it was refused."""
-    _RunawayGuard.stop()
-    tasks = os.listdir("/proc/self/task")
-    try:
-        _set_all(tasks, priority)
-    except OSError as exc:
-        _set_all(tasks, 0)      # all or nothing: a half real-time process would invert its own priorities
-        return False, (f"SCHED_FIFO {priority} refused ({exc.strerror}): running under the normal scheduler. "
-                       + remedy(priority))
-    if not priority:
-        return True, "normal scheduler"
-    resource.setrlimit(resource.RLIMIT_RTTIME, (int(KILL_LIMIT * 1e6), int(KILL_LIMIT * 1e6)))
-    _RunawayGuard.start(priority)
-    return True, (f"SCHED_FIFO {priority} on {len(tasks)} threads, left above {RUNAWAY_SHARE:.0%} of a core "
-                  f"over {RUNAWAY_WINDOW:g} s")
+    global _demoted
+    with _lock:
+        _RunawayGuard.stop()
+        _demoted = ""
+        tasks = os.listdir("/proc/self/task")
+        try:
+            _set_all(tasks, priority)
+        except OSError as exc:
+            _set_all(tasks, 0)      # all or nothing: a half real-time process would invert its own priorities
+            return False, (f"SCHED_FIFO {priority} refused ({exc.strerror}): running under the normal scheduler. "
+                           + remedy(priority))
+        if not priority:
+            return True, "normal scheduler"
+        kill = _limit_rttime()
+        return True, f"SCHED_FIFO {priority} on {len(tasks)} threads; {kill}; {_RunawayGuard.start(priority)}"
 
 
 def demotion() -> str:
@@ -68,18 +78,36 @@ def demotion() -> str:
     return _demoted
 
 
+def _limit_rttime() -> str:
+    """RLIMIT_RTTIME at ``KILL_LIMIT`` (or the lower limit already in place); what is in effect."""
+    wanted = int(KILL_LIMIT * 1e6)
+    soft, hard = resource.getrlimit(resource.RLIMIT_RTTIME)
+    limit = wanted if hard == resource.RLIM_INFINITY else min(wanted, hard)
+    if soft != resource.RLIM_INFINITY and soft <= limit:
+        return f"killed after {soft / 1e6:g} s of CPU without blocking (RLIMIT_RTTIME as set)"
+    try:
+        resource.setrlimit(resource.RLIMIT_RTTIME, (limit, limit))
+    except (ValueError, OSError) as exc:
+        return f"RLIMIT_RTTIME not set ({exc})"
+    return f"killed after {limit / 1e6:g} s of CPU without blocking"
+
+
 class _RunawayGuard:
-    """The process's one runaway guard thread (see the module's docstring)."""
+    """The process's one runaway guard thread (see the module's docstring); used under ``_lock``."""
 
     _thread: threading.Thread | None = None
     _stopping = threading.Event()
 
     @classmethod
-    def start(cls, priority: int) -> None:
-        cls._stopping = threading.Event()
-        cls._thread = threading.Thread(target=cls._run, args=(min(priority + 1, MAX_PRIORITY), cls._stopping),
+    def start(cls, priority: int) -> str:
+        """Start it one priority above ``priority`` where RLIMIT_RTPRIO allows, else at ``priority``; what it
+        runs at, once it does."""
+        cls._stopping, started, placed = threading.Event(), threading.Event(), []
+        cls._thread = threading.Thread(target=cls._run, args=(priority, cls._stopping, started, placed),
                                        name="runaway guard", daemon=True)
         cls._thread.start()
+        started.wait()
+        return placed[0]
 
     @classmethod
     def stop(cls) -> None:
@@ -89,31 +117,63 @@ class _RunawayGuard:
         cls._thread = None
 
     @staticmethod
-    def _run(priority: int, stopping: threading.Event) -> None:
+    def _run(priority: int, stopping: threading.Event, started: threading.Event, placed: list[str]) -> None:
+        try:
+            above = min(priority + 1, MAX_PRIORITY)
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(above))   # this thread only
+                placed.append(f"runaway guard at {above}")
+            except PermissionError:     # an rtprio limit of exactly ``priority``: it stays at the process's
+                placed.append(f"runaway guard at {priority} (rtprio {above} would put it above the process)")
+        finally:
+            started.set()
+        _RunawayGuard._watch(stopping)
+
+    @staticmethod
+    def _watch(stopping: threading.Event) -> None:
+        """Every window, each thread's CPU; ``RUNAWAY_WINDOWS`` in a row over the bound by one thread: demote."""
         global _demoted
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))   # this thread only
-        cpu, wall = time.process_time(), time.monotonic()
+        before, over = _thread_ticks(), {}
+        wall = time.monotonic()
         while not stopping.wait(RUNAWAY_WINDOW):
-            share = (time.process_time() - cpu) / (time.monotonic() - wall)
-            cpu, wall = time.process_time(), time.monotonic()
-            if share > RUNAWAY_SHARE:
+            now, elapsed = _thread_ticks(), time.monotonic() - wall
+            wall = time.monotonic()
+            shares = {tid: (ticks - before.get(tid, ticks)) / CLOCK_TICKS / elapsed for tid, ticks in now.items()}
+            over = {tid: over.get(tid, 0) + 1 for tid, share in shares.items() if share > RUNAWAY_SHARE}
+            before = now
+            runaway = next((tid for tid, count in over.items() if count >= RUNAWAY_WINDOWS), None)
+            if runaway is not None:    # (not under _lock: use_fifo holds it while it joins this thread)
                 _set_all(os.listdir("/proc/self/task"), 0)
-                _demoted = (f"left SCHED_FIFO: the process used {share:.0%} of a core over {RUNAWAY_WINDOW:g} s "
-                            f"(a runaway thread; the bound is {RUNAWAY_SHARE:.0%}), now under the normal scheduler "
-                            "until it restarts")
+                _demoted = (f"left SCHED_FIFO: thread {runaway} used {shares[runaway]:.0%} of a core for "
+                            f"{RUNAWAY_WINDOWS} windows of {RUNAWAY_WINDOW:g} s (a runaway; the bound is "
+                            f"{RUNAWAY_SHARE:.0%}), now under the normal scheduler until use_fifo again")
                 return
 
 
+def _thread_ticks() -> dict[int, int]:
+    """Per thread of this process, its CPU so far (clock ticks, user + system), from /proc."""
+    ticks = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:            # a thread that ended meanwhile
+            continue
+        ticks[int(tid)] = int(fields[11]) + int(fields[12])
+    return ticks
+
+
 def remedy(priority: int) -> str:
-    """What grants this process's user SCHED_FIFO ``priority``: the exact lines, with the limit it has now."""
+    """What grants this process's user SCHED_FIFO ``priority`` and its runaway guard one above: the exact lines,
+    with the limit it has now."""
     soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
     try:
         user = pwd.getpwuid(os.getuid()).pw_name
     except KeyError:
         user = str(os.getuid())
-    return (f"Its RLIMIT_RTPRIO is {soft}. To allow it: '{user} - rtprio {priority}' in "
+    above = min(priority + 1, MAX_PRIORITY)       # one above: its runaway guard's
+    return (f"Its RLIMIT_RTPRIO is {soft}. To allow it: '{user} - rtprio {above}' in "
             "/etc/security/limits.d/99-mobmanip.conf, then log in again; or, run from a systemd unit, "
-            f"LimitRTPRIO={priority} in its [Service] section; or realtime_priority 0 to mean the normal scheduler")
+            f"LimitRTPRIO={above} in its [Service] section; or realtime_priority 0 to mean the normal scheduler")
 
 
 def _set_all(tasks: list[str], priority: int) -> None:
