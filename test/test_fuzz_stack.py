@@ -23,6 +23,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from mobmanip_ros.core.coupled_inertia import CoupledInertia
 from mobmanip_ros.hardware.protocol import AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, CanSimpleCodec, MessageId
 
 pytestmark = pytest.mark.live
@@ -92,7 +93,7 @@ def random_reference(rng: np.random.Generator, names: tuple[str, ...], probe) ->
     return msg
 
 
-def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
+def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics, robot_config) -> None:
     rng = np.random.default_rng(20261213)
     codec = CanSimpleCodec()
     with sim_graph() as g:
@@ -163,16 +164,24 @@ def test_random_frames_goals_and_references_cannot_hurt(arm_dynamics) -> None:
             pose = [m.pose.pose.position.x, m.pose.pose.position.y, m.twist.twist.linear.x, m.twist.twist.angular.z]
             assert np.isfinite(pose).all() and abs(pose[2]) < 5.0, f"/odom {pose}"
         # Every arming starts from the measured state: its first periods command what holding the arm needs, plus
-        # at most the inertia times the reference limiter's acceleration bound (a rogue reference may pull; after
-        # that the law tracks it, within the limiter's bounds, which is motion, not a transition's kick).
-        a_limit = 1.25 * controller.params["reference_joint_acceleration_limit"]   # the limiter's jitter margin
+        # at most the inertia times the reference limiter's acceleration bounds (a rogue reference may pull; after
+        # that the law tracks it, within the limiter's bounds, which is motion, not a transition's kick). The
+        # inertia is the whole body's in actuator space (core/coupled_inertia.py), as the law's feedback scales by
+        # it (feedback_inertia: coupled): an arm row also answers the wheels' accelerations, through the arm's
+        # reaction on the platform. (With the arm's own H(q) alone the bound missed that term, and a shoulder_lift
+        # arming once came to 36.1 N m against 34.7.)
+        params = controller.params
+        assert params["feedback_inertia"] == "coupled", "the bound below is the coupled law's"
+        a_limits = 1.25 * np.array([params["reference_wheel_acceleration_limit"]] * 4   # the limiter's jitter margin
+                                   + [params["reference_joint_acceleration_limit"]] * 6)
+        coupled = CoupledInertia(robot_config)
         armings = [i for i, (before, after, _, _) in enumerate(cycles)
                    if before in ("brake", "fault") and after in ("hold", "active")]
         for i in armings:
             for _, _, torque, q in cycles[i:i + ARMING_PERIODS]:
                 if np.any(torque[4:] != 0.0):                 # armed (a refused input sends the brake's zeros)
                     excess = np.abs(torque[4:] - arm_dynamics.gravity(q))
-                    bound = HOLD_MARGIN + np.abs(arm_dynamics.mass_matrix(q)).sum(axis=1) * a_limit
+                    bound = HOLD_MARGIN + np.abs(coupled.matrix_unchecked(np.asarray(q, float))[4:]) @ a_limits
                     assert np.all(excess <= bound), f"arming kick {np.round(excess, 1)} N m over {np.round(bound, 1)}"
         print(f"fuzz: {FRAMES} frames, {GOALS} goals, {REFERENCES} references; {len(cycles)} cycles, "
               f"{len(armings)} armings; modes seen {sorted({after for _, after, _, _ in cycles})}")
