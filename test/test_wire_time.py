@@ -56,6 +56,7 @@ def test_a_socketcan_frame_is_stamped_on_the_wire_and_a_copy_keeps_the_send_inst
     plain = can.Message(timestamp=3.5, arbitration_id=0x009, is_extended_id=False)
     assert wire_time(plain) == 3.5
     wired = WireMessage(sent=4.0, timestamp=3.5, arbitration_id=0x009, data=b"\x05\x06", is_extended_id=False)
+    assert isinstance(copy.copy(wired), WireMessage) and copy.copy(wired).sent == 4.0
     twin = copy.deepcopy(wired)
     assert isinstance(twin, WireMessage) and (twin.sent, twin.timestamp, bytes(twin.data)) == (4.0, 3.5, b"\x05\x06")
     assert twin.equals(wired, timestamp_delta=0.0)

@@ -20,8 +20,11 @@ class WireMessage(can.Message):
         super().__init__(**fields)
         self.sent = sent
 
+    def __copy__(self) -> WireMessage:
+        return self.__deepcopy__({})
+
     def __deepcopy__(self, memo: dict) -> WireMessage:
-        """python-can's copies build a plain ``can.Message``; this one keeps the class and ``sent``."""
+        """python-can's copies build a plain ``can.Message``; these keep the class and ``sent``."""
         return WireMessage(sent=self.sent, timestamp=self.timestamp, arbitration_id=self.arbitration_id,
                            is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
                            is_error_frame=self.is_error_frame, channel=self.channel, dlc=self.dlc,

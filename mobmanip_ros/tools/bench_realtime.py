@@ -53,7 +53,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.control.realtime import use_fifo
+from mobmanip_ros.control.realtime import demotion, use_fifo
 from mobmanip_ros.core.kinematics import N_ARM
 from mobmanip_ros.experiments.metrics import chattering_index
 from mobmanip_ros.hardware.bus import listen, open_bus
@@ -148,12 +148,17 @@ def stamp_key(stamp: Time) -> tuple[int, int]:
     return stamp.sec, stamp.nanosec
 
 
+RECORDED_IDS = (MessageId.GET_ENCODER_ESTIMATES, MessageId.SET_INPUT_TORQUE)
+"""The frames ``BusTimes`` uses: filtered at the sender (unix) so the probe costs the stack no other sends."""
+
+
 class BusRecorder:
     """``BusTimes`` of the named buses (name -> (interface, channel)), each received on its own bus instance."""
 
     def __init__(self, channels: BusChannels) -> None:
         self.times = {name: BusTimes() for name in channels}
-        self._buses = {name: open_bus(interface, channel, 1e6) for name, (interface, channel) in channels.items()}
+        self._buses = {name: open_bus(interface, channel, 1e6, message_ids=RECORDED_IDS)
+                       for name, (interface, channel) in channels.items()}
         self._listener = listen(self._buses, lambda name, msg: self.times[name].record(msg), self._failed)
 
     @staticmethod
@@ -306,6 +311,8 @@ def finish(result: CaseResult, g: RosGraph, bus: BusRecorder, pids: dict[str, in
     result.cpu = {name: share(name, pid) for name, pid in pids.items()}
     result.busy_cpu = [share(name, pid) for name, pid in busy_pids(busy).items()]
     result.rss_mb = {name: rss_mb(pid) for name, pid in pids.items()}
+    if demotion():      # the probe's own runaway guard fired: its figures are not a FIFO consumer's any more
+        result.note = f"{result.note} the probe {demotion()}".strip()
     loop_statistics(g, t0, result)
     arm, wheel = bus.times["arm"], bus.times["wheel"]
     result.feedback_to_torque_ms = arm.to_torque_ms(wall0, wire=False)
