@@ -123,7 +123,7 @@ class _RunawayGuard:
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(above))   # this thread only
                 placed.append(f"runaway guard at {above}")
-            except PermissionError:     # an rtprio limit of exactly ``priority``: it stays at the process's
+            except OSError:     # an rtprio limit of exactly ``priority``: it stays at the process's
                 placed.append(f"runaway guard at {priority} (rtprio {above} would put it above the process)")
         finally:
             started.set()
@@ -133,12 +133,12 @@ class _RunawayGuard:
     def _watch(stopping: threading.Event) -> None:
         """Every window, each thread's CPU; ``RUNAWAY_WINDOWS`` in a row over the bound by one thread: demote."""
         global _demoted
-        before, over = _thread_ticks(), {}
+        before, over = _thread_cpu(), {}
         wall = time.monotonic()
         while not stopping.wait(RUNAWAY_WINDOW):
-            now, elapsed = _thread_ticks(), time.monotonic() - wall
+            now, elapsed = _thread_cpu(), time.monotonic() - wall
             wall = time.monotonic()
-            shares = {tid: (ticks - before.get(tid, ticks)) / CLOCK_TICKS / elapsed for tid, ticks in now.items()}
+            shares = {tid: (used - before.get(tid, used)) / elapsed for tid, used in now.items()}
             over = {tid: over.get(tid, 0) + 1 for tid, share in shares.items() if share > RUNAWAY_SHARE}
             before = now
             runaway = next((tid for tid, count in over.items() if count >= RUNAWAY_WINDOWS), None)
@@ -150,16 +150,22 @@ class _RunawayGuard:
                 return
 
 
-def _thread_ticks() -> dict[int, int]:
-    """Per thread of this process, its CPU so far (clock ticks, user + system), from /proc."""
-    ticks = {}
+def task_cpu_seconds(stat: str) -> float:
+    """s of CPU (user + system) a task has used, from its /proc ``stat`` file (``/proc/<pid>/stat`` for a process,
+    ``/proc/<pid>/task/<tid>/stat`` for a thread)."""
+    fields = Path(stat).read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def _thread_cpu() -> dict[int, float]:
+    """Per thread of this process, its CPU so far (s)."""
+    used = {}
     for tid in os.listdir("/proc/self/task"):
         try:
-            fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+            used[int(tid)] = task_cpu_seconds(f"/proc/self/task/{tid}/stat")
         except OSError:            # a thread that ended meanwhile
             continue
-        ticks[int(tid)] = int(fields[11]) + int(fields[12])
-    return ticks
+    return used
 
 
 def remedy(priority: int) -> str:

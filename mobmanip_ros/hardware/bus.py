@@ -40,11 +40,7 @@ class WireVirtualBus(VirtualBus):
     (``wire.WireMessage.sent``) beside the stamp it carries, as the ``unix`` bus gives it."""
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        super().send(WireMessage(sent=time.time(), timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
-                                 is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                                 is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
-                                 bitrate_switch=msg.bitrate_switch,
-                                 error_state_indicator=msg.error_state_indicator), timeout)
+        super().send(WireMessage.of(msg, time.time()), timeout)
 
 
 def check_interface_up(channel: str, sysfs: Path = SYSFS_NET) -> None:

@@ -20,16 +20,21 @@ class WireMessage(can.Message):
         super().__init__(**fields)
         self.sent = sent
 
+    @classmethod
+    def of(cls, msg: can.Message, sent: float) -> WireMessage:
+        """``msg``'s every field (its data copied), sent at ``sent``."""
+        return cls(sent=sent, timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                   is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                   is_error_frame=msg.is_error_frame, channel=msg.channel, dlc=msg.dlc, data=bytearray(msg.data),
+                   is_fd=msg.is_fd, is_rx=msg.is_rx, bitrate_switch=msg.bitrate_switch,
+                   error_state_indicator=msg.error_state_indicator)
+
     def __copy__(self) -> WireMessage:
-        return self.__deepcopy__({})
+        return self.of(self, self.sent)
 
     def __deepcopy__(self, memo: dict) -> WireMessage:
         """python-can's copies build a plain ``can.Message``; these keep the class and ``sent``."""
-        return WireMessage(sent=self.sent, timestamp=self.timestamp, arbitration_id=self.arbitration_id,
-                           is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
-                           is_error_frame=self.is_error_frame, channel=self.channel, dlc=self.dlc,
-                           data=bytearray(self.data), is_fd=self.is_fd, is_rx=self.is_rx,
-                           bitrate_switch=self.bitrate_switch, error_state_indicator=self.error_state_indicator)
+        return self.of(self, self.sent)
 
 
 def wire_time(msg: can.Message) -> float:

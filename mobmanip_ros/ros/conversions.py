@@ -86,10 +86,8 @@ class OdometryStream:
         """Planar pose (x, y, yaw) in the frame and body twist (v_x, v_y, omega) in the child frame."""
         msg = self._msg
         msg.header.stamp = stamp
-        position, orientation = msg.pose.pose.position, msg.pose.pose.orientation
-        position.x, position.y = float(pose[0]), float(pose[1])
-        half_yaw = float(pose[2]) / 2
-        orientation.z, orientation.w = math.sin(half_yaw), math.cos(half_yaw)
+        msg.pose.pose.position.x, msg.pose.pose.position.y = float(pose[0]), float(pose[1])
+        msg.pose.pose.orientation = yaw_quaternion(float(pose[2]))
         twist_msg = msg.twist.twist
         twist_msg.linear.x, twist_msg.linear.y, twist_msg.angular.z = float(twist[0]), float(twist[1]), float(twist[2])
         return msg

@@ -29,7 +29,7 @@ from contextlib import ExitStack
 
 import numpy as np
 
-from mobmanip_ros.tools.bench_realtime import BusTimes, Extras, cpu_seconds, start
+from mobmanip_ros.tools.bench_realtime import BusRecorder, Extras, cpu_seconds, start
 
 STALL = 0.05
 """s: a gap in the torque stream at least this long is a stall (the controller's max_state_age)."""
@@ -98,9 +98,9 @@ def milliseconds(stalls: list[tuple[float, float]]) -> list[int]:
 
 def trial(seconds: float) -> str:
     with ExitStack() as stack:
-        g, pids, interface, channel = start(stack, "processes", 250.0, Extras())
-        bus = BusTimes(interface, channel)
-        stack.callback(bus.close)
+        g, pids, buses = start(stack, "processes", 250.0, Extras())
+        recorder = BusRecorder({"arm": buses["arm"]})
+        stack.callback(recorder.close)
         sampler = CpuSampler(pids)
         stack.callback(sampler.close)
         time.sleep(3.0)
@@ -110,11 +110,13 @@ def trial(seconds: float) -> str:
         subprocess.run([sys.executable, "-m", "mobmanip_ros.tools.bench_discovery", "--churn", str(seconds)],
                        check=True)
         t2 = time.time()
-        if not [s for s in bus.torque if t0 <= s < t1]:
+        torque = [wire for _, wire in recorder.times["arm"].torque]      # s, when each went on the wire
+        encoder = [wire for _, wire in recorder.times["arm"].encoder]
+        if not [s for s in torque if t0 <= s < t1]:
             return "no torque frames: the controller never armed (a start-up fault)"
-        quiet, _ = gaps(bus.torque, t0, t1)
-        busy, stalls = gaps(bus.torque, t1, t2)
-        feedback, feedback_stalls = gaps(bus.encoder, t1, t2)
+        quiet, _ = gaps(torque, t0, t1)
+        busy, stalls = gaps(torque, t1, t2)
+        feedback, feedback_stalls = gaps(encoder, t1, t2)
         line = (f"quiet {quiet * 1e3:6.1f} ms, churn {busy * 1e3:6.1f} ms, stalls {milliseconds(stalls)}; "
                 f"feedback under churn {feedback * 1e3:6.1f} ms, stalls {milliseconds(feedback_stalls)}")
         if stalls:

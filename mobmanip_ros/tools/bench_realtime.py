@@ -53,7 +53,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mobmanip_ros.control.realtime import demotion, use_fifo
+from mobmanip_ros.control.realtime import demotion, task_cpu_seconds, use_fifo
 from mobmanip_ros.core.kinematics import N_ARM
 from mobmanip_ros.experiments.metrics import chattering_index
 from mobmanip_ros.hardware.bus import listen, open_bus
@@ -67,7 +67,6 @@ from mobmanip_ros.ros.graph import RosGraph, params_from_file
 from mobmanip_ros.ros.launcher import NodeProcesses, child_pids, stack_commands, unique_stack_channels
 
 TRUTH_TCP = "/fake_hardware/ground_truth/tcp_pose"
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 PAPER_RATE = 250.0
 MODES = ("one-process", "processes", "processes-normal")
 CONSUMER_PRIORITY = 40
@@ -172,8 +171,8 @@ class BusRecorder:
 
 
 def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+    """s of CPU process ``pid`` has used."""
+    return task_cpu_seconds(f"/proc/{pid}/stat")
 
 
 def rss_mb(pid: int) -> float:

@@ -70,7 +70,7 @@ def target_pid(node: int, target: str) -> int:
 def run_case(stall: float | None, trigger_speed: float, target: str) -> dict:
     """One stack: drive, then stop ``target`` for ``stall`` s (None: kill it); the figures."""
     with ExitStack() as stack:
-        g, pids, _, _ = start(stack, "processes", 250.0, Extras())
+        g, pids, _ = start(stack, "processes", 250.0, Extras())
         for topic, kind in (("/diagnostics", DiagnosticArray), (TRUTH_TCP, PoseStamped)):
             g.probe.record(topic, kind)
         for topic, kind in ((TRUTH_ODOM, Odometry), ("/effort_command", JointState)):
@@ -125,7 +125,7 @@ def startup_offset(settle: float = 2.0, window: float = 0.5) -> dict:
     (``joint``), the largest single sample (``largest``), and the planner's reference's median offset on that
     joint (``reference``: what the law was asked to hold); or NaNs and why (``joint``) when it never tracked."""
     with ExitStack() as stack:
-        g, _, _, _ = start(stack, "processes", 250.0, Extras())
+        g, _, _ = start(stack, "processes", 250.0, Extras())
         g.probe.record("/diagnostics", DiagnosticArray)
         g.probe.record("/joint_states", JointState)
         g.probe.record(topics.resolved(topics.REFERENCE), JointTrajectory)

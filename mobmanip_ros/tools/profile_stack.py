@@ -65,7 +65,7 @@ def shares(stacks: list[tuple[list[str], int]], top: int) -> tuple[list[tuple[st
 def profile(seconds: float, out: Path, top: int, native: bool) -> None:
     spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     with ExitStack() as stack:
-        _, pids, _, _ = start(stack, "processes", 250.0, Extras())
+        _, pids, _ = start(stack, "processes", 250.0, Extras())
         time.sleep(3.0)
         cpu0, t0 = {n: cpu_seconds(p) for n, p in pids.items()}, time.monotonic()
         how = ["--native"] if native else ["--nonblocking"]
