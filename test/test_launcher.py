@@ -86,3 +86,19 @@ def test_a_killed_launcher_leaves_no_orphan(tmp_path) -> None:
     while alive(child) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not alive(child), "the node outlived its launcher"
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_launcher_that_calls_rclpy_is_told_of_a_signal_not_interrupted_by_it(signum) -> None:
+    """``interrupt=False`` (run_until_signal, whose activation runs inside rclpy calls): a stop signal sets
+    ``stop_requested`` and raises nothing, where an exception between two bytecodes once left an rclpy Future
+    half made (a traceback at exit); the default still raises KeyboardInterrupt, and both put the handlers back."""
+    before = signal.getsignal(signum)
+    with NodeProcesses([], interrupt=False) as quiet:
+        os.kill(os.getpid(), signum)
+        time.sleep(0.05)                  # the handler runs at the next bytecode boundary
+        assert quiet.stop_requested
+    with pytest.raises(KeyboardInterrupt), NodeProcesses([]) as loud:
+        os.kill(os.getpid(), signum)
+        time.sleep(0.05)
+    assert loud.stop_requested and signal.getsignal(signum) is before

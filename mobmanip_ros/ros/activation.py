@@ -17,6 +17,7 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 MANAGED = ("fake_hardware", "wheel_odometry", "arm_joint_state", "hybrid_controller")
 """The managed nodes in activation order (the reverse of what depends on what)."""
@@ -107,7 +108,10 @@ class ServiceCaller:
 
     def __init__(self, args: Sequence[str] | None = None, name: str = "activate") -> None:
         self._context = rclpy.Context()
-        rclpy.init(args=list(args) if args is not None else [name], context=self._context)
+        # No rclpy signal handlers: the process's own say what a signal does (``launcher.run_until_signal`` stops
+        # its children in order); rclpy's would shut this context down under a call in progress.
+        rclpy.init(args=list(args) if args is not None else [name], context=self._context,
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(name, context=self._context)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)

@@ -92,6 +92,11 @@ class NodeProcesses:
     commands: Sequence[NodeCommand]
     env: dict[str, str] | None = None
     log_dir: str | None = None
+    interrupt: bool = True
+    """A SIGINT/SIGTERM while in use raises KeyboardInterrupt (a tool's or test's body stops at once); False: it
+    only sets ``stop_requested``, for a body that calls into rclpy, where an exception raised between two
+    bytecodes can leave rclpy's objects half made (a Future without its fields, reported at exit)."""
+    stop_requested: bool = False
     children: dict[str, subprocess.Popen] = field(default_factory=dict)
 
     errors: dict[str, str] = field(default_factory=dict)
@@ -169,7 +174,9 @@ class NodeProcesses:
         return self
 
     def _forward(self, signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
+        self.stop_requested = True
+        if self.interrupt:
+            raise KeyboardInterrupt(f"signal {signum}")
 
     def __exit__(self, *exc: object) -> None:
         try:
@@ -237,18 +244,24 @@ def run_until_signal(commands: Sequence[NodeCommand], ros_args: Sequence[str] = 
 
     names = [c.name for c in commands]
     try:
-        with NodeProcesses(commands) as processes, \
+        with NodeProcesses(commands, interrupt=False) as processes, \
                 ServiceCaller(["launcher", "--ros-args", *ros_args] if ros_args else None, "launcher") as caller:
             def check() -> None:
+                if processes.stop_requested:
+                    raise ActivationError("stopped by a signal")
                 if processes.dead():
                     raise ActivationError("a node died")
             try:
                 activate_in_order(caller.call, [n for n in MANAGED if n in names], check=check)
             except ActivationError as exc:
+                if processes.stop_requested:
+                    return 0                 # the children are stopped on the way out
                 if not processes.dead():
                     print(f"error: {exc}", file=sys.stderr, flush=True)
                     return 2
             while not (dead := processes.dead()):
+                if processes.stop_requested:
+                    return 0
                 time.sleep(0.1)
             processes.stop()
         # After the others' shutdown output: one line per node that failed, its own reason if it gave one.
