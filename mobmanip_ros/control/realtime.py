@@ -27,6 +27,7 @@ took 93 % of it and left the normal one 3.4 % (issue 24 item 4). So a process un
 """
 from __future__ import annotations
 
+import atexit
 import os
 import pwd
 import resource
@@ -107,10 +108,12 @@ class _RunawayGuard:
                                        name="runaway guard", daemon=True)
         cls._thread.start()
         started.wait()
+        atexit.register(cls.stop)   # ended before the interpreter finalizes, not left as a daemon thread in it
         return placed[0]
 
     @classmethod
     def stop(cls) -> None:
+        atexit.unregister(cls.stop)
         if cls._thread is not None and cls._thread is not threading.current_thread():
             cls._stopping.set()
             cls._thread.join()
